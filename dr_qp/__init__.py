@@ -1,0 +1,102 @@
+"""dr_qp: model-free manipulation of deformable objects with a diminishing-rigidity Jacobian.
+
+The controller of "Using Task Symmetry for Human-Robot Collaborative Manipulation of Deformable
+Objects Without Modeling Deformation", reproduced exactly in pseudo-inverse mode and as
+least-squares QPs (any solver qpsolvers knows), with collision avoidance through python-fcl.
+
+    >>> import numpy as np, dr_qp
+    >>> rest = np.stack(np.meshgrid(np.linspace(0, 1, 5), np.linspace(0, 1, 5), [0.0]), -1).reshape(-1, 3)
+    >>> ctrl = dr_qp.Controller(rest, [[0], [24]])
+    >>> poses = np.array([[*rest[0], 0, 0, 0, 1], [*rest[24], 0, 0, 0, 1]])
+    >>> cmd = ctrl.step(rest, poses, np.tile([0.0, 0.0, 0.1], (25, 1)))
+    >>> cmd.twists.shape
+    (2, 6)
+"""
+
+from .collision import (
+    Box,
+    Capsule,
+    ConvexMesh,
+    Cylinder,
+    GripperShape,
+    Obstacle,
+    ObstacleSet,
+    Proximity,
+    Sphere,
+    avoid_obstacle,
+    collision_gamma,
+    proximity,
+)
+from .config import ControllerConfig
+from .controller import FORMULATIONS, MODES, Command, Controller
+from .errors import DrQPError, InvalidInputError, NoSolutionFound, SolverNotAvailableError
+from .geometry import (
+    all_pairs,
+    grid_edge_pairs,
+    k_ring_pairs,
+    mesh_edge_pairs,
+    neighbour_pairs,
+    pair_lengths,
+    rest_distances,
+)
+from .jacobian import diminishing_rigidity_jacobian, point_jacobian, skew
+from .noise import PAPER_NOISE_FRACTION, add_sensing_noise, box_muller
+from .qp import (
+    SOLVER_LICENSES,
+    SOLVER_TOLERANCES,
+    available_solvers,
+    build_constrained_problem,
+    build_least_squares_problem,
+    build_projection_problem,
+)
+from .stretching import stretch_ratios, stretching_correction
+from .symmetry import SymmetryPlane, SymmetryTask
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Box",
+    "Capsule",
+    "Command",
+    "Controller",
+    "ControllerConfig",
+    "ConvexMesh",
+    "Cylinder",
+    "DrQPError",
+    "FORMULATIONS",
+    "GripperShape",
+    "InvalidInputError",
+    "MODES",
+    "NoSolutionFound",
+    "Obstacle",
+    "ObstacleSet",
+    "PAPER_NOISE_FRACTION",
+    "Proximity",
+    "SOLVER_LICENSES",
+    "SOLVER_TOLERANCES",
+    "SolverNotAvailableError",
+    "Sphere",
+    "SymmetryPlane",
+    "SymmetryTask",
+    "add_sensing_noise",
+    "all_pairs",
+    "available_solvers",
+    "avoid_obstacle",
+    "box_muller",
+    "build_constrained_problem",
+    "build_least_squares_problem",
+    "build_projection_problem",
+    "collision_gamma",
+    "diminishing_rigidity_jacobian",
+    "grid_edge_pairs",
+    "k_ring_pairs",
+    "mesh_edge_pairs",
+    "neighbour_pairs",
+    "pair_lengths",
+    "point_jacobian",
+    "proximity",
+    "rest_distances",
+    "skew",
+    "stretch_ratios",
+    "stretching_correction",
+]

@@ -1,0 +1,584 @@
+"""The controller: equation (1) and (2) in pinv mode, as QPs, or as one constrained QP.
+
+Build once from the rest configuration (distances, rigidity weights, pair set, FCL shapes); call
+:meth:`Controller.step` every control tick with the sensed points.  A tick is a handful of
+vectorised numpy operations on (N, G) arrays, one (6G x 6G) eigen-decomposition or QP, and one
+FCL query per gripper and nearby obstacle: no Python loop over nodes or pairs.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import partial
+from typing import Any
+
+import numpy as np
+import qpsolvers
+
+from . import qp as qpmod
+from ._validation import FloatArray, IntArray, as_array, as_index_sets, as_pairs, as_points, check_choice
+from .collision import GripperShape, Obstacle, ObstacleSet, Proximity, _avoid, _fcl_transform
+from .config import ControllerConfig
+from .errors import InvalidInputError, NoSolutionFound
+from .geometry import neighbour_pairs, rest_distances
+from .jacobian import fill_jacobian, normal_equations, rigidity_weights, skew
+
+__all__ = ["Controller", "Command", "MODES", "FORMULATIONS"]
+
+MODES = ("pinv", "qp")
+FORMULATIONS = ("paper", "constrained")
+
+
+@dataclass(frozen=True)
+class Command:
+    """What one control tick produced.
+
+    Attributes:
+        twists: (G, 6) gripper twists ``[vx, vy, vz, wx, wy, wz]``, world frame, m/s and rad/s.
+        gamma: (G,) equation (2)'s blend factor per gripper (0 without obstacles; in the
+            constrained formulation it is reported but the collision rows do the work).
+        obstacle_distance: (G,) signed distance of each gripper to its nearest obstacle within
+            the influence distance, m (``inf`` when none).
+        mode, formulation, solver: what was run (``solver`` is None in pinv mode).
+        active_rows: labels of the constraint rows that bind at the solution, e.g.
+            ``"speed[1].vx"``, ``"collision[0,2]"`` (gripper 0, obstacle 2), ``"stretch[17,18]"``.
+        n_rows: number of inequality rows the constrained QP had (0 otherwise).
+        damped: whether Tikhonov damping was switched on (ill-conditioned Jacobian).
+        clamped: (G,) bool, whether the speed clamp scaled that gripper's twist.
+        fallback_used: the QP failed and the pinv answer was used (``config.fallback="pinv"``).
+        fallback_reason: the solver's failure when ``fallback_used``.
+        max_stretch_ratio: largest current / rest length over the pair set (sensed points).
+        timings: seconds spent in ``jacobian``, ``stretching``, ``collision``, ``build``,
+            ``solve`` and ``total``.
+        problems: the ``qpsolvers.Problem`` of each QP solved this tick, by label.
+    """
+
+    twists: FloatArray
+    gamma: FloatArray
+    obstacle_distance: FloatArray
+    mode: str
+    formulation: str | None
+    solver: str | None
+    active_rows: tuple[str, ...] = ()
+    n_rows: int = 0
+    damped: bool = False
+    clamped: Any = None
+    fallback_used: bool = False
+    fallback_reason: str | None = None
+    max_stretch_ratio: float = float("nan")
+    timings: dict[str, float] = field(default_factory=dict)
+    problems: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def build_time(self) -> float:
+        """Seconds spent assembling QPs."""
+        return self.timings.get("build", 0.0)
+
+    @property
+    def solve_time(self) -> float:
+        """Seconds spent in the solver (or the pseudo-inverse in pinv mode)."""
+        return self.timings.get("solve", 0.0)
+
+    @property
+    def total_time(self) -> float:
+        """Seconds for the whole tick."""
+        return self.timings.get("total", 0.0)
+
+
+class Controller:
+    """Diminishing-rigidity controller of a deformable object held by G grippers.
+
+    Args:
+        rest_points: (N, 3) rest positions of the object's points, m.
+        gripper_nodes: G sequences of the node indices each gripper grasps.
+        mode: ``"pinv"`` (equations 1 and 2 with pseudo-inverses, then the speed clamp) or
+            ``"qp"``.
+        solver: QP solver name known to qpsolvers (``None``: osqp).  Used in QP mode only.
+        formulation: in QP mode, ``"paper"`` (equation 1 as a least-squares QP and equation 2
+            as a projection QP per gripper: equals pinv mode to solver tolerance) or
+            ``"constrained"`` (one QP with speed bounds, collision and stretching rows).
+        config: a :class:`ControllerConfig` (default: the reference values).
+        pairs: (P, 2) node pairs for stretching (default: ``edges`` if given, else neighbours
+            closer than 1.5 times the rest spacing, :func:`dr_qp.neighbour_pairs`).
+        edges: (E, 2) mesh edges, optional; with ``geodesic=True`` the rest distances are
+            graph-geodesic over them.
+        geodesic: use geodesic rest distances (needs ``edges``).
+        gripper_shapes: a :class:`GripperShape` for all grippers or one per gripper (default
+            15 x 15 x 5 mm half-extent boxes).
+        **params: overrides of single config parameters, e.g. ``k_trans=10.0``.
+    """
+
+    def __init__(
+        self,
+        rest_points: Any,
+        gripper_nodes: Sequence[Sequence[int]],
+        *,
+        mode: str = "pinv",
+        solver: str | None = None,
+        formulation: str = "paper",
+        config: ControllerConfig | None = None,
+        pairs: Any = None,
+        edges: Any = None,
+        geodesic: bool = False,
+        gripper_shapes: GripperShape | Sequence[GripperShape] | None = None,
+        **params: Any,
+    ) -> None:
+        self.mode = check_choice("mode", mode, MODES)
+        self.formulation = check_choice("formulation", formulation, FORMULATIONS)
+        self.solver = qpmod.resolve_solver(solver) if self.mode == "qp" else (None if solver is None else str(solver))
+        if config is not None and not isinstance(config, ControllerConfig):
+            raise InvalidInputError("config", "a dr_qp.ControllerConfig", type(config).__name__)
+        self.config = (config or ControllerConfig()).replace(**params) if params else (config or ControllerConfig())
+
+        self.rest_points = as_points("rest_points", rest_points)
+        if len(self.rest_points) < 2:
+            raise InvalidInputError("rest_points", "at least 2 points (N, 3)", f"{len(self.rest_points)} points")
+        n = len(self.rest_points)
+        self.gripper_nodes: list[IntArray] = as_index_sets("gripper_nodes", gripper_nodes, n)
+        if geodesic and edges is None:
+            raise InvalidInputError("edges", "mesh edges (E, 2) when geodesic=True", "None")
+        self.edges = None if edges is None else as_pairs("edges", edges, n)
+        self.distances = rest_distances(self.rest_points, self.gripper_nodes, self.edges if geodesic else None)
+        if pairs is not None:
+            self.pairs = as_pairs("pairs", pairs, n)
+        elif self.edges is not None:
+            self.pairs = self.edges
+        else:
+            self.pairs = neighbour_pairs(self.rest_points)
+        self.rest_lengths = np.linalg.norm(
+            self.rest_points[self.pairs[:, 1]] - self.rest_points[self.pairs[:, 0]], axis=1
+        )
+        if np.any(self.rest_lengths <= 0):
+            raise InvalidInputError("pairs", "pairs of points distinct at rest", "a pair of coincident rest points")
+
+        g = len(self.gripper_nodes)
+        shapes = GripperShape() if gripper_shapes is None else gripper_shapes
+        self.gripper_shapes = [shapes] * g if isinstance(shapes, GripperShape) else list(shapes)
+        if len(self.gripper_shapes) != g or not all(isinstance(s, GripperShape) for s in self.gripper_shapes):
+            raise InvalidInputError("gripper_shapes", f"a GripperShape or {g} of them", repr(gripper_shapes))
+        self._fcl = [s.fcl_object() for s in self.gripper_shapes]
+        self._radius = np.array([s.bounding_radius() for s in self.gripper_shapes])
+
+        self._w_trans = rigidity_weights(self.distances, self.config.k_trans)
+        self._w_rot = rigidity_weights(self.distances, self.config.k_rot)
+        trans = np.add.outer(6 * np.arange(g), np.arange(3)).ravel()
+        self._sel = np.arange(6 * g) if self.config.rotation == "full" else trans
+        self._trans = trans
+        self._rot_cols = np.setdiff1d(np.arange(6 * g), trans)
+        self._warm: dict[str, FloatArray] = {}
+        self._obstacle_key: tuple[int, ...] = ()
+        self._obstacle_set = ObstacleSet(())
+
+    # -- public helpers -------------------------------------------------------------------
+    @property
+    def n_points(self) -> int:
+        """Number of points N of the object."""
+        return len(self.rest_points)
+
+    @property
+    def n_grippers(self) -> int:
+        """Number of grippers G."""
+        return len(self.gripper_nodes)
+
+    def jacobian(self, points: Any, gripper_poses: Any) -> FloatArray:
+        """(3N, 6G) diminishing-rigidity Jacobian at ``points`` (N, 3) and ``gripper_poses`` (G, 7)."""
+        x = as_points("points", points, self.n_points)
+        poses = self._poses(gripper_poses)
+        return fill_jacobian(
+            np.empty((3 * self.n_points, 6 * self.n_grippers)), x, poses[:, :3], self._w_trans, self._w_rot
+        )
+
+    def reset(self) -> None:
+        """Forget the warm starts (e.g. after a re-grasp)."""
+        self._warm.clear()
+
+    # -- the tick --------------------------------------------------------------------------
+    def step(
+        self,
+        points: Any,
+        gripper_poses: Any,
+        point_velocity: Any,
+        weights: Any = None,
+        obstacles: Sequence[Obstacle] | ObstacleSet = (),
+    ) -> Command:
+        """One control tick.
+
+        Args:
+            points: (N, 3) sensed point positions, m.
+            gripper_poses: (G, 7) rows ``[x, y, z, qx, qy, qz, qw]``, m.
+            point_velocity: (N, 3) desired point velocity ``Pdot``, m/s.
+            weights: (N,) non-negative row weights (0: no target), or None for all ones.
+            obstacles: dr_qp obstacles (or an :class:`ObstacleSet`) the grippers must avoid.
+
+        Returns:
+            A :class:`Command` with the twists (G, 6) and what the tick did.
+        """
+        t_start = time.perf_counter()
+        cfg = self.config
+        x = as_points("points", points, self.n_points)
+        poses = self._poses(gripper_poses)
+        vel = as_points("point_velocity", point_velocity, self.n_points)
+        w = self._weights(weights)
+        obstacle_set = self._obstacles(obstacles)
+        origins = poses[:, :3]
+        timings: dict[str, float] = {}
+
+        t0 = time.perf_counter()
+        diff = x[self.pairs[:, 1]] - x[self.pairs[:, 0]]
+        length = np.linalg.norm(diff, axis=1)
+        ratio = length / self.rest_lengths
+        target = vel
+        if cfg.stretching_gain > 0 and (
+            self.mode == "pinv" or self.formulation == "paper" or cfg.constrained_stretching_term
+        ):
+            target = vel + cfg.stretching_gain * self._stretching(diff, length, ratio)
+        timings["stretching"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        hess, grad = normal_equations(x, origins, self._w_trans, self._w_rot, w, target)
+        timings["jacobian"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        prox = self._proximities(poses, obstacle_set)
+        nearest = [p[0] if p else None for p in prox]
+        dist = np.array([np.inf if p is None else p.distance for p in nearest])
+        gamma = np.minimum(1.0, np.exp(-cfg.beta * (dist - cfg.min_distance)))
+        timings["collision"] = time.perf_counter() - t0
+
+        state = _Tick(timings=timings, problems={})
+        if self.mode == "pinv":
+            q = self._pinv_tick(hess, grad, origins, nearest, gamma, state)
+        elif self.formulation == "paper":
+            q = self._paper_qp_tick(hess, grad, origins, nearest, gamma, state)
+        else:
+            q = self._constrained_tick(x, hess, grad, origins, prox, diff, length, ratio, state)
+
+        twists = np.zeros((self.n_grippers, 6))
+        twists.reshape(-1)[self._sel] = q
+        clamped = self._clamp(twists)
+        timings["total"] = time.perf_counter() - t_start
+        for key in ("build", "solve"):
+            timings.setdefault(key, 0.0)
+        return Command(
+            twists=twists,
+            gamma=gamma,
+            obstacle_distance=dist,
+            mode=self.mode,
+            formulation=None if self.mode == "pinv" else self.formulation,
+            solver=self.solver if self.mode == "qp" else None,
+            active_rows=tuple(state.active),
+            n_rows=state.n_rows,
+            damped=state.damped,
+            clamped=clamped,
+            fallback_used=state.fallback_reason is not None,
+            fallback_reason=state.fallback_reason,
+            max_stretch_ratio=float(ratio.max()) if len(ratio) else float("nan"),
+            timings=timings,
+            problems=state.problems,
+        )
+
+    # -- the three tick bodies -------------------------------------------------------------
+    def _least_squares_matrices(self, hess: FloatArray, grad: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Hessian (with the optional rotation damping) and gradient of the least squares.
+
+        Over all 6G columns, or over the 3G translation columns when ``rotation="none"``.
+        """
+        cfg = self.config
+        hess = hess.copy()
+        if cfg.rotation_damping > 0:
+            lam_max = float(np.linalg.eigvalsh(hess)[-1])
+            hess[self._rot_cols, self._rot_cols] += cfg.rotation_damping * max(lam_max, 0.0)
+        if cfg.rotation == "none":
+            hess = hess[np.ix_(self._trans, self._trans)]
+            grad = grad[self._trans]
+        return hess, grad
+
+    def _exact_solve(self, hess: FloatArray, grad: FloatArray, state: _Tick) -> tuple[FloatArray, FloatArray]:
+        """Pseudo-inverse answer ``(J^T W J)^+ J^T W b`` (damped when ill-conditioned).
+
+        Returns the answer and the Hessian that was effectively inverted.
+        """
+        cfg = self.config
+        lam, vec = np.linalg.eigh(hess)
+        lam_max = float(lam[-1]) if lam.size else 0.0
+        if lam_max <= 1e-300:
+            return np.zeros(len(grad)), hess + np.eye(len(grad))
+        if np.sqrt(max(float(lam[0]), 0.0) / lam_max) < cfg.damping_threshold:
+            delta = (cfg.damping**2) * lam_max
+            state.damped = True
+            return vec @ ((vec.T @ grad) / (np.maximum(lam, 0.0) + delta)), hess + delta * np.eye(len(grad))
+        return vec @ ((vec.T @ grad) / lam), hess
+
+    def _pinv_tick(self, hess, grad, origins, nearest, gamma, state):  # type: ignore[no-untyped-def]
+        t0 = time.perf_counter()
+        h, g = self._least_squares_matrices(hess, grad)
+        x = self._reduce(self._exact_solve(h, g, state)[0])
+        x = self._equation_two(x, origins, nearest, gamma, state, use_qp=False)
+        state.timings["solve"] = time.perf_counter() - t0
+        return x
+
+    def _paper_qp_tick(self, hess, grad, origins, nearest, gamma, state):  # type: ignore[no-untyped-def]
+        t0 = time.perf_counter()
+        h, g = self._least_squares_matrices(hess, grad)
+        h_eff = self._qp_hessian(h, state)
+        scale = _scale(h_eff)
+        if scale == 0.0:  # no point has a target: equation (1) gives zero twists
+            state.timings["build"] = time.perf_counter() - t0
+            return self._equation_two(np.zeros(len(self._sel)), origins, nearest, gamma, state, use_qp=True)
+        problem = qpmod.build_least_squares_problem(h_eff / scale, g / scale, self.solver, bound=qpmod.LOOSE_BOUND)  # type: ignore[arg-type]
+        state.timings["build"] = time.perf_counter() - t0
+        x_solved = self._reduce(self._solve(problem, "least_squares", state, lambda: self._exact_solve(h, g, state)[0]))
+        return self._equation_two(x_solved, origins, nearest, gamma, state, use_qp=True)
+
+    def _constrained_tick(self, x, hess, grad, origins, prox, diff, length, ratio, state):  # type: ignore[no-untyped-def]
+        cfg = self.config
+        t0 = time.perf_counter()
+        h, g = self._least_squares_matrices(hess, grad)
+        if cfg.rotation == "discard":
+            reference = self._reduce(self._exact_solve(h, g, state)[0])
+            h = h[np.ix_(self._trans, self._trans)]
+            h_eff = self._qp_hessian(h, state)
+            linear_ref = reference
+        else:
+            h_eff = self._qp_hessian(h, state)
+            linear_ref = None
+        if not np.any(h_eff):  # no point has a target: keep the grippers still unless a row says otherwise
+            h_eff = np.eye(len(h_eff))
+        rows, rhs, labels = self._constraint_rows(x, origins, prox, diff, length, ratio)
+        lb, ub = self._bounds()
+        scale = _scale(h_eff) or 1.0
+        if linear_ref is None:
+            # 1/2 x^T H x - g^T x is (x - x_ref)^T H (x - x_ref) / 2 up to a constant, x_ref = H^-1 g
+            problem = qpsolvers.Problem(
+                qpmod._matrix(h_eff / scale, self.solver),  # type: ignore[arg-type]
+                -g / scale,
+                G=qpmod._matrix(rows, self.solver) if len(rhs) else None,  # type: ignore[arg-type]
+                h=rhs if len(rhs) else None,
+                lb=lb,
+                ub=ub,
+            )
+        else:
+            problem = qpmod.build_constrained_problem(h_eff / scale, linear_ref, rows, rhs, lb, ub, self.solver)  # type: ignore[arg-type]
+        state.timings["build"] = time.perf_counter() - t0
+        state.n_rows = len(rhs)
+
+        def fallback() -> FloatArray:
+            hh, gg = self._least_squares_matrices(hess, grad)
+            xx = self._reduce(self._exact_solve(hh, gg, state)[0])
+            nearest = [p[0] if p else None for p in prox]
+            dist = np.array([np.inf if p is None else p.distance for p in nearest])
+            gam = np.minimum(1.0, np.exp(-cfg.beta * (dist - cfg.min_distance)))
+            return self._equation_two(xx, origins, nearest, gam, state, use_qp=False)
+
+        x = self._solve(problem, "constrained", state, fallback)
+        if state.fallback_reason is None:
+            state.active = _active_labels(x, rows, rhs, labels, lb, ub, self._bound_labels())
+        return x
+
+    # -- pieces ----------------------------------------------------------------------------
+    def _equation_two(self, x, origins, nearest, gamma, state, *, use_qp):  # type: ignore[no-untyped-def]
+        """Blend each gripper's twist with the obstacle push of equation (2)."""
+        cfg = self.config
+        per = len(self._sel) // self.n_grippers
+        out = x.copy()
+        for gi, prox in enumerate(nearest):  # one iteration per gripper, not per node
+            if prox is None or gamma[gi] <= 0.0:
+                continue
+            jp = np.hstack([np.eye(3), -skew(prox.point_on_gripper - origins[gi])])
+            jp = jp[:, :per]  # translation-only rotation modes: J_p = I3
+            qg = x[gi * per : (gi + 1) * per]
+            push = cfg.push_speed * prox.normal
+            # equation (2)'s projection J_p^+ xdot_p + (I - J_p^+ J_p) qdot, in closed form
+            exact = _avoid(qg, jp, push, 1.0)
+            if use_qp:
+                t0 = time.perf_counter()
+                label = f"projection[{gi}]"
+                problem = qpmod.build_projection_problem(qg, jp, push, self.solver)  # type: ignore[arg-type]
+                state.timings["build"] = state.timings.get("build", 0.0) + time.perf_counter() - t0
+                projected = self._solve(problem, label, state, partial(np.copy, exact))
+            else:
+                projected = exact
+            out[gi * per : (gi + 1) * per] = gamma[gi] * projected + (1.0 - gamma[gi]) * qg
+        return out
+
+    def _solve(self, problem, label, state, fallback):  # type: ignore[no-untyped-def]
+        cfg = self.config
+        t0 = time.perf_counter()
+        state.problems[label] = problem
+        init = self._warm.get(label) if cfg.warm_start else None
+        if init is not None and len(init) != len(problem.q):
+            init = None
+        try:
+            solution = qpmod.solve(problem, self.solver, label=label, initvals=init, options=cfg.solver_options)  # type: ignore[arg-type]
+            x = np.asarray(solution.x, dtype=np.float64)
+            self._warm[label] = x
+        except NoSolutionFound as exc:
+            if cfg.fallback != "pinv":
+                raise
+            state.fallback_reason = f"{label}: {exc}"
+            x = fallback()
+        state.timings["solve"] = state.timings.get("solve", 0.0) + time.perf_counter() - t0
+        return x
+
+    def _qp_hessian(self, hess: FloatArray, state: _Tick) -> FloatArray:
+        """The Hessian a QP solver gets: damped exactly as pinv mode, else with ``eps I``."""
+        cfg = self.config
+        lam = np.linalg.eigvalsh(hess)
+        lam_max = float(lam[-1]) if lam.size else 0.0
+        if lam_max <= 1e-300:
+            return np.zeros_like(hess)
+        if np.sqrt(max(float(lam[0]), 0.0) / lam_max) < cfg.damping_threshold:
+            state.damped = True
+            return hess + (cfg.damping**2) * lam_max * np.eye(len(hess))
+        return hess + cfg.qp_regularization * lam_max * np.eye(len(hess))
+
+    def _constraint_rows(self, x, origins, prox, diff, length, ratio):  # type: ignore[no-untyped-def]
+        """Collision velocity dampers and stretching rows ``G x <= h`` over the solved columns."""
+        cfg = self.config
+        ncols = 6 * self.n_grippers
+        rows: list[FloatArray] = []
+        rhs: list[float] = []
+        labels: list[str] = []
+        for gi, found in enumerate(prox):  # per gripper and nearby obstacle
+            for p in found:
+                row = np.zeros(ncols)
+                jp = np.hstack([np.eye(3), -skew(p.point_on_gripper - origins[gi])])
+                row[6 * gi : 6 * gi + 6] = -(p.normal @ jp)
+                rows.append(row)
+                rhs.append((p.distance - cfg.min_distance) / cfg.collision_horizon)
+                labels.append(f"collision[{gi},{p.obstacle}]")
+        hit = np.flatnonzero(ratio > cfg.stretch_limit)
+        if hit.size:
+            i, j = self.pairs[hit, 0], self.pairs[hit, 1]
+            nodes, inverse = np.unique(np.concatenate([i, j]), return_inverse=True)
+            # Jacobian rows of the involved nodes only: (3K, 6G), never the full (3N, 6G)
+            j3 = fill_jacobian(
+                np.empty((3 * len(nodes), ncols)), x[nodes], origins, self._w_trans[nodes], self._w_rot[nodes]
+            ).reshape(len(nodes), 3, ncols)
+            u = diff[hit] / length[hit, None]
+            srows = np.einsum("pk,pkc->pc", u, j3[inverse[hit.size :]] - j3[inverse[: hit.size]])
+            rows.extend(srows)
+            rhs.extend([0.0] * hit.size)
+            labels.extend(f"stretch[{a},{b}]" for a, b in zip(i, j))
+        if not rows:
+            return np.zeros((0, len(self._sel))), np.zeros(0), []
+        g_mat = np.array(rows)[:, self._sel]
+        h_vec = np.array(rhs)
+        norms = np.linalg.norm(g_mat, axis=1)
+        keep = norms > 1e-12
+        keep |= h_vec < 0  # an all-zero row with negative rhs is infeasible: let the solver say so
+        norms = np.where(norms > 1e-12, norms, 1.0)
+        g_mat, h_vec = g_mat[keep] / norms[keep, None], h_vec[keep] / norms[keep]
+        return g_mat, h_vec, [lab for lab, k in zip(labels, keep) if k]
+
+    def _bounds(self) -> tuple[FloatArray, FloatArray]:
+        cfg = self.config
+        one = np.array([cfg.max_speed] * 3 + [cfg.max_speed / cfg.rotation_speed_weight] * 3)
+        ub = np.tile(one, self.n_grippers)[self._sel]
+        return -ub, ub
+
+    def _bound_labels(self) -> list[str]:
+        names = ("vx", "vy", "vz", "wx", "wy", "wz")
+        every = [f"speed[{g}].{names[k]}" for g in range(self.n_grippers) for k in range(6)]
+        return [every[c] for c in self._sel]
+
+    def _reduce(self, x: FloatArray) -> FloatArray:
+        """The applied columns of a least-squares answer: its translation part for ``"discard"``."""
+        return x[self._trans] if self.config.rotation == "discard" else x
+
+    def _clamp(self, twists: FloatArray) -> FloatArray:
+        """Scale each twist so that ``|[v, rotation_speed_weight w]| <= max_speed`` (in place)."""
+        cfg = self.config
+        norm = np.sqrt(
+            np.sum(twists[:, :3] ** 2, axis=1) + (cfg.rotation_speed_weight**2) * np.sum(twists[:, 3:] ** 2, axis=1)
+        )
+        factor = np.minimum(1.0, cfg.max_speed / np.maximum(norm, 1e-300))
+        twists *= factor[:, None]
+        return factor < 1.0
+
+    def _stretching(self, diff: FloatArray, length: FloatArray, ratio: FloatArray) -> FloatArray:
+        out = np.zeros((self.n_points, 3))
+        hit = np.flatnonzero(ratio > self.config.stretching_threshold)
+        if hit.size == 0:
+            return out
+        c = 0.5 * (length[hit] - self.rest_lengths[hit])[:, None] * diff[hit]
+        i, j = self.pairs[hit, 0], self.pairs[hit, 1]
+        for axis in range(3):
+            out[:, axis] = np.bincount(i, c[:, axis], self.n_points) - np.bincount(j, c[:, axis], self.n_points)
+        return out
+
+    def _proximities(self, poses: FloatArray, obstacle_set: ObstacleSet) -> list[list[Proximity]]:
+        if len(obstacle_set) == 0:
+            return [[] for _ in range(self.n_grippers)]
+        out = []
+        for gi, obj in enumerate(self._fcl):  # one FCL object per gripper
+            obj.setTransform(_fcl_transform(poses[gi, :3], poses[gi, 3:]))
+            out.append(obstacle_set.query(obj, poses[gi, :3], float(self._radius[gi]), self.config.collision_influence))
+        return out
+
+    # -- boundary checks ---------------------------------------------------------------------
+    def _poses(self, gripper_poses: Any) -> FloatArray:
+        poses = as_array("gripper_poses", gripper_poses, (self.n_grippers, 7))
+        qn = np.linalg.norm(poses[:, 3:], axis=1)
+        if np.any(qn < 1e-9):
+            raise InvalidInputError(
+                "gripper_poses",
+                "rows [x, y, z, qx, qy, qz, qw] with a non-zero quaternion",
+                f"zero quaternion in row {int(np.argmin(qn))}",
+            )
+        poses = poses.copy()
+        poses[:, 3:] /= qn[:, None]
+        return poses
+
+    def _weights(self, weights: Any) -> FloatArray:
+        if weights is None:
+            return np.ones(self.n_points)
+        w = as_array("weights", weights, (self.n_points,))
+        if np.any(w < 0):
+            raise InvalidInputError("weights", "non-negative weights (N,)", f"minimum {w.min()}")
+        return w
+
+    def _obstacles(self, obstacles: Any) -> ObstacleSet:
+        if isinstance(obstacles, ObstacleSet):
+            return obstacles
+        if obstacles is None:
+            obstacles = ()
+        if not isinstance(obstacles, Sequence) or isinstance(obstacles, (str, bytes)):
+            if isinstance(obstacles, Obstacle):
+                obstacles = (obstacles,)
+            else:
+                raise InvalidInputError("obstacles", "a sequence of dr_qp obstacles", type(obstacles).__name__)
+        key = tuple(id(o) for o in obstacles)
+        if key != self._obstacle_key:
+            self._obstacle_set = ObstacleSet(obstacles)
+            self._obstacle_key = key
+        return self._obstacle_set
+
+
+@dataclass
+class _Tick:
+    """Mutable record of one tick, turned into the frozen Command at the end."""
+
+    timings: dict[str, float]
+    problems: dict[str, Any]
+    active: list[str] = field(default_factory=list)
+    n_rows: int = 0
+    damped: bool = False
+    fallback_reason: str | None = None
+
+
+def _scale(h: FloatArray) -> float:
+    """Largest diagonal entry: the QP is divided by it so solvers see entries of order 1."""
+    return float(np.max(np.abs(np.diag(h)))) if h.size else 0.0
+
+
+def _active_labels(x, rows, rhs, labels, lb, ub, bound_labels, tol: float = 1e-6) -> list[str]:  # type: ignore[no-untyped-def]
+    active = []
+    if len(rhs):
+        slack = rhs - rows @ x
+        active += [lab for lab, s, r in zip(labels, slack, rhs) if s <= tol * (1.0 + abs(r))]
+    at_bound = (x - lb <= tol * (1 + np.abs(lb))) | (ub - x <= tol * (1 + np.abs(ub)))
+    active += [bound_labels[k] for k in np.flatnonzero(at_bound)]
+    return active

@@ -1,0 +1,169 @@
+"""Rest-configuration geometry: gripper distances and the pair sets of the stretching terms.
+
+Nothing here builds an N x N array: distances go through a k-d tree (Euclidean) or a sparse
+graph (geodesic), and pair sets are lists of index pairs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+from ._validation import FloatArray, IntArray, as_array, as_index_sets, as_pairs, as_points, as_scalar
+from .errors import InvalidInputError
+
+__all__ = [
+    "rest_distances",
+    "pair_lengths",
+    "grid_edge_pairs",
+    "mesh_edge_pairs",
+    "k_ring_pairs",
+    "all_pairs",
+    "neighbour_pairs",
+]
+
+
+def rest_distances(rest_points: Any, gripper_nodes: Sequence[Sequence[int]], edges: Any = None) -> FloatArray:
+    """Distance from every point to every gripper's grasped nodes, on the rest configuration.
+
+    ``d_ig = min over a in A_g of dist_rest(a, i)``.
+
+    Args:
+        rest_points: (N, 3) rest positions, m.
+        gripper_nodes: G sequences of node indices grasped by each gripper.
+        edges: optional (E, 2) mesh edges.  ``None`` (default, the reference implementation):
+            Euclidean distance between rest positions, equal to the along-cloth distance for a
+            flat cloth.  Given: graph-geodesic distance over the edges weighted by their rest
+            lengths (scipy's csgraph Dijkstra), for objects that are not flat at rest; a node
+            not connected to a gripper's nodes gets ``inf`` distance (zero influence).
+
+    Returns:
+        (N, G) distances, m.
+    """
+    x = as_points("rest_points", rest_points)
+    nodes = as_index_sets("gripper_nodes", gripper_nodes, len(x))
+    if edges is None:
+        return np.stack([cKDTree(x[a]).query(x)[0] for a in nodes], axis=1)
+    e = as_pairs("edges", edges, len(x))
+    if len(e) == 0:
+        raise InvalidInputError("edges", "at least one mesh edge for geodesic distances", "no edges")
+    w = np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1)
+    # csgraph treats explicit zeros as missing edges: keep coincident nodes connected
+    w = np.maximum(w, 1e-12)
+    graph = coo_matrix((w, (e[:, 0], e[:, 1])), shape=(len(x), len(x))).tocsr()
+    return np.stack([dijkstra(graph, directed=False, indices=a, min_only=True) for a in nodes], axis=1)
+
+
+def pair_lengths(points: Any, pairs: Any) -> FloatArray:
+    """Lengths |x_j - x_i| (P,) in m of the pairs (P, 2) on points (N, 3)."""
+    x = as_points("points", points)
+    p = as_pairs("pairs", pairs, len(x))
+    return np.linalg.norm(x[p[:, 1]] - x[p[:, 0]], axis=1)
+
+
+def grid_edge_pairs(rows: int, cols: int, diagonals: bool = False) -> IntArray:
+    """4-neighbour pairs of a row-major grid (node ``r * cols + c``), optionally with both diagonals.
+
+    Args:
+        rows, cols: grid size (>= 1 each).
+        diagonals: also pair (r, c) with (r+1, c+1) and (r+1, c-1).
+
+    Returns:
+        (P, 2) node index pairs.
+    """
+    for name, v in (("rows", rows), ("cols", cols)):
+        if int(v) != v or v < 1:
+            raise InvalidInputError(name, "a positive integer", repr(v))
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    parts = [
+        np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], axis=1),
+        np.stack([idx[:-1, :].ravel(), idx[1:, :].ravel()], axis=1),
+    ]
+    if diagonals:
+        parts.append(np.stack([idx[:-1, :-1].ravel(), idx[1:, 1:].ravel()], axis=1))
+        parts.append(np.stack([idx[:-1, 1:].ravel(), idx[1:, :-1].ravel()], axis=1))
+    return np.concatenate(parts).astype(np.intp)
+
+
+def mesh_edge_pairs(faces: Any) -> IntArray:
+    """Unique undirected edges (P, 2), smaller index first, of a triangle mesh ``faces`` (F, 3)."""
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
+        raise InvalidInputError("faces", "an integer array of shape (F, 3)", f"shape {f.shape}, dtype {f.dtype}")
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e = np.sort(e, axis=1)
+    return np.unique(e, axis=0).astype(np.intp)
+
+
+def k_ring_pairs(edges: Any, k: int, n_nodes: int | None = None) -> IntArray:
+    """Pairs of nodes at most ``k`` edges apart on the mesh graph (P, 2), smaller index first.
+
+    Args:
+        edges: (E, 2) mesh edges.
+        k: ring size (1 gives the edges themselves).
+        n_nodes: number of nodes (default: one more than the largest index).
+    """
+    e = np.asarray(edges)
+    n = int(e.max()) + 1 if n_nodes is None else int(n_nodes)
+    e = as_pairs("edges", e, n)
+    if int(k) != k or k < 1:
+        raise InvalidInputError("k", "a positive integer", repr(k))
+    a = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    a = ((a + a.T) > 0).astype(np.int8)
+    reach = a.copy()
+    power = a.copy()
+    for _ in range(int(k) - 1):
+        power = ((power @ a) > 0).astype(np.int8)
+        reach = ((reach + power) > 0).astype(np.int8)
+    upper = coo_matrix(reach)
+    keep = upper.row < upper.col
+    return np.stack([upper.row[keep], upper.col[keep]], axis=1).astype(np.intp)
+
+
+def all_pairs(n_nodes: int) -> IntArray:
+    """Every pair i < j of ``n_nodes`` nodes (P = n(n-1)/2, 2): the original reference's set.
+
+    Quadratic in the number of nodes: meant for small objects.
+    """
+    if int(n_nodes) != n_nodes or n_nodes < 2:
+        raise InvalidInputError("n_nodes", "an integer >= 2", repr(n_nodes))
+    i, j = np.triu_indices(int(n_nodes), k=1)
+    return np.stack([i, j], axis=1).astype(np.intp)
+
+
+def neighbour_pairs(rest_points: Any, factor: float = 1.2) -> IntArray:
+    """Pairs closer at rest than ``factor`` times the typical nearest-neighbour spacing.
+
+    The default pair set when no mesh is given: for a regular grid, factor 1.2 keeps the
+    4-neighbours (the reference's later code); 1.5 adds both diagonals (spacing sqrt(2)).
+    Built with a k-d tree (no N x N array).
+
+    Args:
+        rest_points: (N, 3) rest positions, m.
+        factor: radius as a multiple of the median nearest-neighbour distance (> 1).
+
+    Returns:
+        (P, 2) pairs, smaller index first.
+    """
+    x = as_points("rest_points", rest_points)
+    factor = as_scalar("factor", factor, minimum=1.0, strict=True)
+    if len(x) < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    tree = cKDTree(x)
+    nn = tree.query(x, k=2)[0][:, 1]
+    spacing = float(np.median(nn))
+    if spacing <= 0:
+        raise InvalidInputError("rest_points", "distinct rest positions", "coincident points")
+    return tree.query_pairs(spacing * factor, output_type="ndarray").astype(np.intp)
+
+
+def _as_lengths(name: str, value: Any, p: int) -> FloatArray:
+    arr = as_array(name, value, (p,))
+    if np.any(arr <= 0):
+        raise InvalidInputError(name, "positive rest lengths (m)", f"minimum {arr.min()}")
+    return arr

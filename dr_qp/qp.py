@@ -1,0 +1,204 @@
+"""Building and solving the QPs of a tick, through qpsolvers.
+
+Build is separate from solve: each ``build_*`` function returns a ``qpsolvers.Problem`` that can
+be inspected, saved (``problem.P`` ...) and re-solved; :func:`solve` calls
+``qpsolvers.solve_problem`` with explicit tolerances and a warm start and raises
+:class:`~dr_qp.NoSolutionFound` carrying the problem when the solver fails.
+
+The QP forms (``x`` is the stacked twist, 6G, or its translation part, 3G):
+
+* least squares, equation (1): ``min 1/2 x^T P x - g^T x`` with ``P = J^T W J (+ damping)``
+  and ``g = J^T W (Pdot + Pdot_s)``;
+* projection, equation (2): ``min 1/2 |x - qdot_g|^2  s.t.  J_p x = xdot_p``;
+* constrained: ``min 1/2 (x - x_ref)^T P (x - x_ref)  s.t.  G x <= h, lb <= x <= ub``, which
+  expands to the least-squares objective above (same ``P``, linear term ``-P x_ref = -g``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import qpsolvers
+import scipy.sparse as sp
+
+from ._validation import FloatArray
+from .errors import NoSolutionFound, SolverNotAvailableError
+
+__all__ = [
+    "SOLVER_TOLERANCES",
+    "LOOSE_BOUND",
+    "available_solvers",
+    "resolve_solver",
+    "solver_options",
+    "build_least_squares_problem",
+    "build_projection_problem",
+    "build_constrained_problem",
+    "solve",
+]
+
+#: Explicit tolerances per solver, so that solvers are compared at a stated accuracy rather
+#: than at their (very different) defaults.  Active-set solvers (quadprog, daqp) are exact up
+#: to round-off and take none.
+SOLVER_TOLERANCES: dict[str, dict[str, Any]] = {
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000},
+    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+    "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
+    "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    "daqp": {},
+    "quadprog": {},
+    "highs": {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
+    "cvxopt": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10},
+    "ecos": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10},
+    "scs": {"eps_abs": 1e-9, "eps_rel": 1e-9},
+    "qpalm": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    "hpipm": {},
+}
+
+#: Box on every twist component (m/s, rad/s) of the least-squares QP: far above any speed a
+#: gripper is commanded (0.2 m/s), it never binds, but it makes the problem constrained so
+#: that qpsolvers passes it to the named solver.
+LOOSE_BOUND = 1e4
+
+#: Licences of the solvers named in the README's table.
+SOLVER_LICENSES: dict[str, str] = {
+    "osqp": "Apache-2.0",
+    "quadprog": "GPL-2.0-or-later",
+    "daqp": "MIT",
+    "proxqp": "BSD-2-Clause",
+    "clarabel": "Apache-2.0",
+    "piqp": "BSD-2-Clause",
+}
+
+
+def available_solvers() -> list[str]:
+    """Names of the QP solvers that qpsolvers can use on this machine."""
+    return sorted(qpsolvers.available_solvers)
+
+
+def resolve_solver(name: str | None) -> str:
+    """The solver to use: ``None`` means osqp; unknown or missing raises SolverNotAvailableError.
+
+    ``"proxsuite"`` is accepted as another name of qpsolvers' ``"proxqp"``.
+    """
+    solver = "osqp" if name is None else str(name)
+    if solver == "proxsuite":
+        solver = "proxqp"
+    if solver not in qpsolvers.available_solvers:
+        raise SolverNotAvailableError(solver, available_solvers())
+    return solver
+
+
+def solver_options(solver: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """dr_qp's explicit tolerances for ``solver``, updated with ``overrides``."""
+    opts = dict(SOLVER_TOLERANCES.get(solver, {}))
+    opts.update(overrides or {})
+    return opts
+
+
+def _matrix(m: FloatArray | None, solver: str) -> Any:
+    """Dense for dense solvers, CSC for solvers that only take sparse matrices."""
+    if m is None:
+        return None
+    if solver in qpsolvers.sparse_solvers and solver not in qpsolvers.dense_solvers:
+        return sp.csc_matrix(m)
+    return m
+
+
+def build_least_squares_problem(
+    hessian: FloatArray, gradient: FloatArray, solver: str = "quadprog", bound: float | None = None
+) -> qpsolvers.Problem:
+    """Equation (1) as a QP: ``min 1/2 x^T H x - g^T x``.
+
+    Args:
+        hessian: (n, n) ``J^T W J`` (already damped / regularised), symmetric positive definite.
+        gradient: (n,) ``J^T W (Pdot + Pdot_s)``.
+        solver: the solver it is meant for (decides dense or sparse storage).
+        bound: optional box ``|x| <= bound`` that never binds (:data:`LOOSE_BOUND`): qpsolvers
+            answers a problem without any constraint with SciPy's LSQR instead of the named
+            solver, so the box keeps the comparison of solvers honest.
+
+    Returns:
+        The ``qpsolvers.Problem``; its minimiser is ``H^-1 g``.
+    """
+    lb = ub = None
+    if bound is not None:
+        ub = np.full(len(gradient), float(bound))
+        lb = -ub
+    return qpsolvers.Problem(_matrix(hessian, solver), -gradient, lb=lb, ub=ub)
+
+
+def build_projection_problem(
+    qdot: FloatArray, point_jac: FloatArray, push_velocity: FloatArray, solver: str = "quadprog"
+) -> qpsolvers.Problem:
+    """Equation (2)'s projection as a QP: ``min 1/2 |x - qdot|^2  s.t.  J_p x = xdot_p``.
+
+    Its solution is ``J_p^+ xdot_p + (I - J_p^+ J_p) qdot`` (``J_p`` (3, 6) has full row rank).
+
+    Args:
+        qdot: (6,) the gripper's twist from equation (1).
+        point_jac: (3, 6) ``J_p`` of the gripper's point nearest to the obstacle.
+        push_velocity: (3,) ``xdot_p``, m/s.
+        solver: the solver it is meant for.
+    """
+    return qpsolvers.Problem(
+        _matrix(np.eye(6), solver), -qdot, A=_matrix(point_jac, solver), b=np.asarray(push_velocity, dtype=float)
+    )
+
+
+def build_constrained_problem(
+    hessian: FloatArray,
+    reference: FloatArray,
+    G: FloatArray,
+    h: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    solver: str = "quadprog",
+) -> qpsolvers.Problem:
+    """The constrained QP: ``min 1/2 (x - x_ref)^T H (x - x_ref)  s.t.  G x <= h, lb <= x <= ub``.
+
+    Args:
+        hessian: (n, n) the least-squares Hessian (as in :func:`build_least_squares_problem`).
+        reference: (n,) the unconstrained least-squares answer ``x_ref`` (``H x_ref = g``).
+        G: (m, n) inequality rows (collision dampers, stretching), m may be 0.
+        h: (m,) their right-hand sides.
+        lb, ub: (n,) speed bounds.
+        solver: the solver it is meant for.
+    """
+    has_rows = len(h) > 0
+    return qpsolvers.Problem(
+        _matrix(hessian, solver),
+        -hessian @ reference,
+        G=_matrix(G, solver) if has_rows else None,
+        h=h if has_rows else None,
+        lb=lb,
+        ub=ub,
+    )
+
+
+def solve(
+    problem: qpsolvers.Problem,
+    solver: str,
+    *,
+    label: str,
+    initvals: FloatArray | None = None,
+    options: dict[str, Any] | None = None,
+) -> qpsolvers.Solution:
+    """Solve ``problem`` with ``solver`` (explicit tolerances, optional warm start).
+
+    Raises:
+        NoSolutionFound: the solver raised, returned no ``x``, or returned a non-finite one;
+            the exception carries the problem and the solver's status.
+    """
+    opts = solver_options(solver, options)
+    try:
+        solution = qpsolvers.solve_problem(problem, solver=solver, initvals=initvals, **opts)
+    except Exception as exc:  # solvers raise their own types; keep the problem for debugging
+        raise NoSolutionFound(solver, problem, label, {"error": f"{type(exc).__name__}: {exc}"}) from exc
+    x = solution.x
+    if not solution.found or x is None or not np.all(np.isfinite(x)):
+        info: dict[str, Any] = {"found": bool(solution.found)}
+        if solution.extras:
+            info["extras"] = {k: str(v)[:200] for k, v in solution.extras.items()}
+        raise NoSolutionFound(solver, problem, label, info)
+    return solution
