@@ -12,6 +12,7 @@ import pytest
 from sim.cloth import (
     STABILITY_LIMIT,
     ClothSpec,
+    _index_map,
     grid_faces,
     grid_points,
     make_cloth,
@@ -153,6 +154,21 @@ def test_positions_at_start_equal_rest_points() -> None:
         }
     finally:
         close_world(client)
+
+
+def test_index_map_undoes_a_reordering() -> None:
+    """If pybullet ever reorders the OBJ's vertices, node i is still grid node i."""
+    rest = grid_points(5)
+    order = np.random.default_rng(3).permutation(len(rest))
+    raw = rest[order] + 1e-8  # what getMeshData would return, float noise included
+    index = _index_map(raw, rest, tol=1e-6)
+    assert index is not None
+    np.testing.assert_allclose(raw[index], rest, atol=1e-6)
+    assert _index_map(rest + 1e-8, rest, tol=1e-6) is None
+    with pytest.raises(RuntimeError, match="vertices"):
+        _index_map(raw[:-1], rest, tol=1e-6)
+    with pytest.raises(RuntimeError, match="match"):
+        _index_map(raw + 0.01, rest, tol=1e-6)
 
 
 def test_unstable_time_step_is_refused() -> None:
