@@ -1,0 +1,97 @@
+site_name: dr_qp
+site_description: >-
+  Model-free deformable-object manipulation with a diminishing-rigidity Jacobian,
+  in the paper's pseudo-inverse form and as least-squares QPs through qpsolvers.
+docs_dir: docs
+strict: true
+
+exclude_docs: |
+  generated/*.md
+  gen_figures.py
+
+theme:
+  name: material
+  features:
+    - content.code.copy
+    - navigation.sections
+    - navigation.top
+    - toc.follow
+  palette:
+    - scheme: default
+      toggle:
+        icon: material/brightness-7
+        name: Dark mode
+    - scheme: slate
+      toggle:
+        icon: material/brightness-4
+        name: Light mode
+
+nav:
+  - Home: index.md
+  - Install: install.md
+  - Quickstart: quickstart.md
+  - Theory: theory.md
+  - The QP formulations: qp.md
+  - Solvers: solvers.md
+  - Your own pipeline: pipeline.md
+  - The folding experiment: folding.md
+  - Benchmarks: benchmarks.md
+  - API reference:
+      - api/index.md
+      - Controller: api/controller.md
+      - Configuration: api/config.md
+      - Jacobian: api/jacobian.md
+      - Stretching: api/stretching.md
+      - Collision: api/collision.md
+      - Symmetry task: api/symmetry.md
+      - Sensing noise: api/noise.md
+      - Geometry: api/geometry.md
+      - QP building and solving: api/qp.md
+      - Errors: api/errors.md
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - md_in_html
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.arithmatex:
+      generic: true
+  - pymdownx.details
+  - pymdownx.highlight
+  - pymdownx.inlinehilite
+  - pymdownx.superfences
+  - pymdownx.snippets:
+      base_path: [.]
+      check_paths: true
+
+plugins:
+  - search
+  - autorefs
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: google
+            docstring_options:
+              # a few Args entries document two parameters on one line ("rows, cols: ...");
+              # griffe would warn that no such parameter exists
+              warn_unknown_params: false
+              warn_missing_types: false
+            docstring_section_style: table
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_signature_annotations: true
+            separate_signature: true
+            members_order: source
+            merge_init_into_class: true
+            filters: ["!^_"]
+            heading_level: 2
+
+extra_javascript:
+  - javascripts/mathjax.js
+  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
