@@ -8,6 +8,10 @@ strict: true
 exclude_docs: |
   generated/*.md
   gen_figures.py
+  _hooks/
+
+hooks:
+  - docs/_hooks/sphinx_roles.py
 
 theme:
   name: material
