@@ -288,10 +288,7 @@ class Gripper:
                 raise ValueError(f"nodes: expected {expected}, got {nodes!r}")
         self.ignore_collisions_with(cloth.body_id)
         sim_nodes = chosen if cloth.index_map is None else cloth.index_map[chosen]
-        self.anchor_ids = [
-            p.createSoftBodyAnchor(cloth.body_id, int(k), self.body_id, -1, physicsClientId=self.client)
-            for k in sim_nodes
-        ]
+        self.anchor_ids = [_anchor(cloth, int(k), self) for k in sim_nodes]
         self._nodes = chosen.astype(np.intp)
         self._cloth = cloth
         return self.grasped_nodes
@@ -304,8 +301,8 @@ class Gripper:
         ndarray of int, shape (K,)
             The nodes that were released (empty if none).
         """
-        for anchor in self.anchor_ids:
-            p.removeConstraint(anchor, physicsClientId=self.client)
+        if self._cloth is not None and self.anchor_ids:
+            _remove_anchors(self._cloth, self)
         released = self._nodes
         self.anchor_ids = []
         self._nodes = np.zeros(0, dtype=np.intp)
@@ -322,6 +319,39 @@ class Gripper:
             f"Gripper({self.name!r}, body={self.body_id}, position={self._pose[:3].round(4).tolist()}, "
             f"grasping={len(self._nodes)} nodes)"
         )
+
+
+# --------------------------------------------------------------------------- anchor bookkeeping
+# pybullet 3.2.7 keeps a soft body's anchors in an array and each anchor constraint remembers its
+# index in it; removing one anchor shifts the later ones, so removing a second one by its id then
+# removes the wrong anchor (measured: grippers 1, 2, 3 anchor nodes in that order; after 1 and 2
+# release, the node that gripper 3 holds falls).  Anchors are therefore kept in one list per
+# cloth in creation order and removed last-first, which never shifts an anchor still in use;
+# the anchors of the other grippers are then created again where their nodes are now (their
+# offsets to their grippers are unchanged, so nothing moves).
+
+
+def _anchor(cloth: Cloth, sim_node: int, gripper: Gripper) -> int:
+    """Create one anchor and record it in the cloth's list."""
+    anchor = p.createSoftBodyAnchor(cloth.body_id, sim_node, gripper.body_id, -1, physicsClientId=gripper.client)
+    registry: list[tuple[int, int, Gripper]] = cloth.__dict__.setdefault("_anchors", [])
+    registry.append((anchor, sim_node, gripper))
+    return anchor
+
+
+def _remove_anchors(cloth: Cloth, gripper: Gripper) -> None:
+    """Remove ``gripper``'s anchors on ``cloth`` without disturbing any other gripper's."""
+    registry: list[tuple[int, int, Gripper]] = cloth.__dict__.setdefault("_anchors", [])
+    first = next((k for k, entry in enumerate(registry) if entry[2] is gripper), len(registry))
+    tail = registry[first:]
+    for anchor, _, _ in reversed(tail):
+        p.removeConstraint(anchor, physicsClientId=gripper.client)
+    del registry[first:]
+    keep = [(node, other) for _, node, other in tail if other is not gripper]
+    for other in {id(o): o for _, o in keep}.values():
+        other.anchor_ids = []
+    for node, other in keep:
+        other.anchor_ids.append(_anchor(cloth, node, other))
 
 
 def move_towards(

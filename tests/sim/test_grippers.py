@@ -198,7 +198,10 @@ def test_release_removes_exactly_its_anchors_and_the_corner_falls(client: int, c
     released = bl.release()
     assert corner in released.tolist()
     assert not bl.is_grasping and bl.anchor_ids == [] and len(bl.grasped_nodes) == 0
-    assert _constraint_ids(client) == (before | ours) - released_ids
+    # the other grippers' anchors may be re-created under new ids (see sim.grippers._remove_anchors)
+    remaining = {a for g in grippers.values() for a in g.anchor_ids}
+    assert _constraint_ids(client) == before | remaining
+    assert len(remaining) == len(ours) - len(released_ids)
     assert bl.release().size == 0  # releasing twice is harmless
     _step(client, int(0.5 / DT))
     assert cloth.positions()[corner, 2] < z_held - 0.05  # the free corner falls back
@@ -252,3 +255,27 @@ def test_gripper_does_not_push_the_cloth(client: int) -> None:
             close_world(cid)
 
     np.testing.assert_allclose(run(True), run(False), atol=1e-9)
+
+
+def test_release_keeps_a_node_another_gripper_also_holds(client: int, cloth: Cloth) -> None:
+    """pybullet removes anchors by a stale index; releasing two grippers must not free a third's node.
+
+    Measured with plain removeConstraint: grippers 1, 2, 3 anchor nodes in that order (3 on the
+    same node as 1); after 1 and 2 release, the node held by 3 fell.  This is what happens at
+    the fold's last re-grasp, where the user takes the corners the autonomous grippers hold.
+    """
+    n = SPEC.n
+    g1 = Gripper(client, cloth.rest_points[0], cloth=cloth)
+    g2 = Gripper(client, cloth.rest_points[n - 1], cloth=cloth)
+    g3 = Gripper(client, cloth.rest_points[0], cloth=cloth)
+    g1.grasp(cloth, nodes=[0])
+    g2.grasp(cloth, nodes=[n - 1])
+    g3.grasp(cloth, nodes=[0])
+    g1.release()
+    g2.release()
+    for _ in range(240):
+        g3.set_pose(np.concatenate([g3.position + [0.0, 0.0, 0.1 / 240], g3.quaternion]))
+        _step(client)
+    assert np.linalg.norm(cloth.positions()[0] - g3.position) < 1e-3
+    assert cloth.positions()[n - 1][2] < cloth.rest_points[n - 1][2] - 0.05  # g2's corner fell
+    assert len(g3.anchor_ids) == 1 and g3.is_grasping
