@@ -1,0 +1,123 @@
+"""The ``dr-qp`` command line: ``dr-qp fold``, ``dr-qp bench``, ``dr-qp sweep``.
+
+Each subcommand's options live beside the code that runs it (``sim.experiment`` for the
+fold, ``bench.run`` for the benchmarks, ``sim.sweep`` for sweeps); this module only
+dispatches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["main", "build_parser"]
+
+
+def _add_fold(sub: argparse._SubParsersAction) -> None:
+    from .experiment import FoldConfig
+
+    d = FoldConfig()
+    fold = sub.add_parser("fold", help="run the collaborative cloth fold of the paper (Fig. 1)")
+    fold.add_argument("--mode", choices=("pinv", "qp"), default=d.mode, help="controller mode (default %(default)s)")
+    fold.add_argument(
+        "--formulation",
+        choices=("paper", "constrained"),
+        default=d.formulation,
+        help="QP formulation (default %(default)s)",
+    )
+    fold.add_argument("--solver", default=None, help="QP solver known to qpsolvers (default osqp)")
+    fold.add_argument(
+        "--noise", type=float, default=d.noise, help="sensing noise std per coordinate, m (paper: 0.00125)"
+    )
+    fold.add_argument("--seed", type=int, default=d.seed, help="seed of the noise generator (default %(default)s)")
+    fold.add_argument(
+        "--nodes", type=int, default=d.nodes, help="nodes per cloth side, odd (default %(default)s; reference 45)"
+    )
+    fold.add_argument("--side", type=float, default=d.side, help="cloth side, m (default %(default)s)")
+    fold.add_argument(
+        "--obstacle", action="store_true", help="put an obstacle on the autonomous grippers' mirrored path"
+    )
+    fold.add_argument("--gui", action="store_true", help="show the Bullet window")
+    fold.add_argument("--interactive", action="store_true", help="with --gui: you are the user (keyboard and mouse)")
+    fold.add_argument("--no-gif", action="store_true", help="do not write fold.gif")
+    fold.add_argument("--out", type=Path, default=Path("runs/fold"), help="output folder (default %(default)s)")
+    fold.add_argument("--quiet", action="store_true", help="no progress bar")
+    fold.set_defaults(func=_run_fold)
+
+
+def _run_fold(args: argparse.Namespace) -> int:
+    from .experiment import FoldConfig, run_fold
+
+    cfg = FoldConfig(
+        nodes=args.nodes,
+        side=args.side,
+        mode=args.mode,
+        formulation=args.formulation,
+        solver=args.solver,
+        noise=args.noise,
+        seed=args.seed,
+        obstacle=args.obstacle,
+        gui=args.gui,
+        gif=not args.no_gif,
+    )
+    if args.interactive:
+        from .interactive import run_interactive
+
+        return run_interactive(cfg, args.out)
+    try:
+        result = run_fold(cfg, args.out, progress=not args.quiet)
+    except Exception as exc:  # the metrics were written; say where and why
+        print(f"dr-qp fold: run failed: {exc}\n  what was recorded is in {args.out / 'metrics.json'}", file=sys.stderr)
+        return 1
+    m = result.metrics
+    summary = {
+        k: m[k]
+        for k in (
+            "success",
+            "final_symmetry_error",
+            "phase1_symmetry_error_fraction",
+            "max_stretch_ratio",
+            "min_obstacle_distance",
+            "max_gamma",
+            "controller_tick_ms",
+            "sim_step_ms",
+            "wall_time_s",
+            "sim_time_s",
+        )
+    }
+    print(json.dumps(summary, indent=1))
+    print(f"wrote {args.out}/metrics.json, fold.png, symmetry.png" + ("" if args.no_gif else ", fold.gif"))
+    return 0 if result.success else 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``dr-qp`` with every subcommand."""
+    parser = argparse.ArgumentParser(prog="dr-qp", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_fold(sub)
+    try:
+        from bench.run import add_parser as add_bench
+    except ImportError:  # pragma: no cover - bench/ is part of the source tree
+        add_bench = None
+    if add_bench is not None:
+        add_bench(sub)
+    try:
+        from .sweep import add_parser as add_sweep
+    except ImportError:
+        add_sweep = None
+    if add_sweep is not None:
+        add_sweep(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``dr-qp``."""
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

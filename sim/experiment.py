@@ -1,0 +1,488 @@
+"""The collaborative fold of the paper (Fig. 1), end to end in pybullet.
+
+Per control tick: sense the cloth (simulation mesh + Box-Muller noise), build the symmetry
+targets, call the ``dr_qp`` controller (pinv or QP, any formulation and solver), apply the
+twists to the autonomous grippers over the simulator steps of the tick, and step the world.
+The user follows the storyboard of :mod:`sim.user`.  The controller sees only the noisy cloth,
+its own grippers' poses and the obstacles, never the user's grippers.
+
+:func:`run_fold` returns a :class:`FoldResult` and, given a folder, writes ``metrics.json``,
+``fold.png``, ``symmetry.png`` and ``fold.gif`` there, also when the run fails (the metrics then
+carry the error and what was recorded up to it).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pybullet as p
+
+import dr_qp
+from dr_qp import Controller, SymmetryPlane, SymmetryTask, add_sensing_noise
+from dr_qp.collision import _fcl_transform
+
+from .cloth import ClothSpec, default_grasp_radius, make_cloth, required_substeps
+from .grippers import Gripper, move_towards
+from .obstacles import create_obstacle
+from .user import PHASE_NAMES, Phase, UserScript
+from .world import close_world, make_world
+
+__all__ = ["FoldConfig", "FoldResult", "SimulationBlowUp", "run_fold", "default_obstacle", "MODE_CHOICES"]
+
+#: Modes as the command line names them: pinv, or QP with one of the two formulations.
+MODE_CHOICES = ("pinv", "qp-paper", "qp-constrained")
+
+
+class SimulationBlowUp(dr_qp.DrQPError):
+    """The simulation produced non-finite or absurd node speeds; the run stops.
+
+    Attributes:
+        time: simulated time of the detection, s.  speed: largest node speed seen, m/s.
+    """
+
+    def __init__(self, time: float, speed: float) -> None:
+        self.time, self.speed = time, speed
+        super().__init__(f"simulation blew up at t = {time:.3f} s: largest node speed {speed:.3g} m/s")
+
+
+@dataclass(frozen=True)
+class FoldConfig:
+    """Everything a fold run depends on.  Units: m, s.
+
+    Attributes:
+        nodes: nodes per cloth side (the reference scene: 45; default 25 runs a fold in well
+            under a minute on two cores).
+        side: cloth side, m (reference 0.5).
+        mode: ``"pinv"`` or ``"qp"``.  formulation: ``"paper"`` or ``"constrained"`` (QP mode).
+        solver: QP solver name (None: osqp).
+        noise: sensing noise standard deviation per coordinate, m (the paper: 0.25 % of the
+            side, :data:`dr_qp.PAPER_NOISE_FRACTION`).
+        seed: seed of the noise generator.
+        obstacle: put an obstacle on the autonomous grippers' mirrored path.
+        dt: simulator step, s; control_period: control tick, s (a multiple of dt: the
+            reference controlled every few simulator steps at 100 Hz).
+        gain: symmetry gain, 1/s: desired point velocity = gain * (target - x).  1/(3 ticks):
+            correcting the whole error in one tick oscillated in a prototype.
+        allowed_stretch: largest allowed current/rest length of a structural pair: the fold
+            fails if any pair ever exceeds it.
+        corner_tolerance: the fold succeeds when the four original corners end within this
+            fraction of the side of one another.
+        controller: overrides of :class:`dr_qp.ControllerConfig`.  Default
+            ``rotation="discard"``: the grippers apply the translation part of the paper's
+            answer (DESIGN.md: full twists stretched the cloth by up to 60 % in a prototype).
+        phase_time: duration of a moving phase, s (the paper's 4.5 s).
+        user_speed: the scripted user's speed limit, m/s.
+        gif: write fold.gif; frame_period: time between recorded frames, s.
+        gui: open the Bullet window.
+    """
+
+    nodes: int = 25
+    side: float = 0.5
+    mode: str = "pinv"
+    formulation: str = "paper"
+    solver: str | None = None
+    noise: float = 0.0
+    seed: int = 0
+    obstacle: bool = False
+    dt: float = 0.005
+    control_period: float = 0.01
+    gain: float = 1.0 / 0.03
+    allowed_stretch: float = 1.2
+    corner_tolerance: float = 0.15
+    controller: dict[str, Any] = field(default_factory=lambda: {"rotation": "discard"})
+    phase_time: float = 4.5
+    user_speed: float = 0.15
+    gif: bool = True
+    frame_period: float = 0.1
+    gui: bool = False
+
+    def __post_init__(self) -> None:
+        if int(self.nodes) != self.nodes or self.nodes < 5 or self.nodes % 2 == 0:
+            raise dr_qp.InvalidInputError("nodes", "an odd integer >= 5 (a node column on the plane)", repr(self.nodes))
+        for name in ("side", "dt", "control_period", "gain", "phase_time", "user_speed", "frame_period"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise dr_qp.InvalidInputError(name, "a positive number", repr(value))
+        if not (isinstance(self.noise, (int, float)) and math.isfinite(self.noise) and self.noise >= 0):
+            raise dr_qp.InvalidInputError("noise", "a standard deviation >= 0 (m)", repr(self.noise))
+        ratio = self.control_period / self.dt
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise dr_qp.InvalidInputError("control_period", f"a multiple of dt = {self.dt}", repr(self.control_period))
+        if self.mode not in dr_qp.MODES:
+            raise dr_qp.InvalidInputError("mode", "'pinv' or 'qp'", repr(self.mode))
+        if self.formulation not in dr_qp.FORMULATIONS:
+            raise dr_qp.InvalidInputError("formulation", "'paper' or 'constrained'", repr(self.formulation))
+
+    @classmethod
+    def from_mode(cls, mode: str, **kwargs: Any) -> FoldConfig:
+        """Config from a command-line mode name (:data:`MODE_CHOICES`)."""
+        if mode not in MODE_CHOICES:
+            raise dr_qp.InvalidInputError("mode", "one of " + ", ".join(MODE_CHOICES), repr(mode))
+        if mode == "pinv":
+            return cls(mode="pinv", **kwargs)
+        return cls(mode="qp", formulation=mode.split("-", 1)[1], **kwargs)
+
+    @property
+    def label(self) -> str:
+        """``pinv``, ``qp-paper`` or ``qp-constrained``."""
+        return "pinv" if self.mode == "pinv" else f"qp-{self.formulation}"
+
+
+@dataclass
+class FoldResult:
+    """What a run measured (``metrics`` is what ``metrics.json`` holds)."""
+
+    metrics: dict[str, Any]
+    frames: list[dict[str, Any]]
+    out: Path | None = None
+
+    @property
+    def success(self) -> bool:
+        return bool(self.metrics.get("success"))
+
+
+def default_obstacle(side: float, top: float) -> dr_qp.Obstacle:
+    """A sphere on the autonomous grippers' path to the plane (phase ``to_plane``).
+
+    The grippers travel along the top edge from ``x = side/2`` to the plane; the sphere hangs
+    over that path a quarter of the side from the plane, low enough that a gripper going
+    straight would hit it (its bottom 5 mm below the gripper's top face).
+    """
+    return dr_qp.Sphere(position=(0.25 * side, 0.0, top + 0.03), radius=0.02)
+
+
+class _Recorder:
+    """Time series and frames of a run."""
+
+    def __init__(self) -> None:
+        self.error: list[list[float]] = []
+        self.stretch: list[list[float]] = []
+        self.gamma: list[list[float]] = []
+        self.obstacle: list[list[float]] = []
+        self.tick_s: list[float] = []
+        self.step_s: list[float] = []
+        self.phases: list[dict[str, Any]] = []
+        self.frames: list[dict[str, Any]] = []
+        self.fallbacks = 0
+        self.damped_ticks = 0
+        self.events: list[dict[str, Any]] = []
+
+
+def run_fold(config: FoldConfig | None = None, out: str | Path | None = None, *, progress: bool = True) -> FoldResult:
+    """Run the collaborative fold once.
+
+    Args:
+        config: the run's :class:`FoldConfig` (default: ``FoldConfig()``).
+        out: folder for ``metrics.json``, ``fold.png``, ``symmetry.png`` and ``fold.gif``
+            (created); None writes nothing.
+        progress: show a progress bar on the terminal.
+
+    Returns:
+        A :class:`FoldResult`.  A blow-up or a controller error is recorded in the metrics
+        (``error``), written to ``out``, and then raised.
+    """
+    cfg = config or FoldConfig()
+    rec = _Recorder()
+    wall0 = time.perf_counter()
+    spec = ClothSpec(side=cfg.side, n=cfg.nodes)
+    substeps = required_substeps(spec, cfg.dt)
+    client = make_world(cfg.dt, substeps, gui=cfg.gui)
+    error: BaseException | None = None
+    state: dict[str, Any] = {"t": 0.0}
+    try:
+        _run(cfg, client, spec, rec, state, progress)
+    except BaseException as exc:  # record, write, then raise
+        error = exc
+    finally:
+        close_world(client)
+    metrics = _metrics(cfg, rec, state, substeps, time.perf_counter() - wall0, error)
+    result = FoldResult(metrics, rec.frames, Path(out) if out is not None else None)
+    if out is not None:
+        write_outputs(result, Path(out), gif=cfg.gif)
+    if error is not None:
+        raise error
+    return result
+
+
+def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: dict[str, Any], progress: bool) -> None:
+    cloth = make_cloth(client, spec)
+    L, top = spec.side, spec.top
+    corners = cloth.corner_nodes
+    rest = cloth.rest_points
+    radius = default_grasp_radius(spec)
+    user = {
+        "A": Gripper(client, rest[corners["top_left"]], role="user", cloth=cloth, name="A"),
+        "B": Gripper(client, rest[corners["bottom_left"]], role="user", cloth=cloth, name="B"),
+    }
+    robot = [
+        Gripper(client, rest[corners["top_right"]], role="autonomous", cloth=cloth, name="R0"),
+        Gripper(client, rest[corners["bottom_right"]], role="autonomous", cloth=cloth, name="R1"),
+    ]
+    for g in (*user.values(), *robot):
+        g.grasp(cloth, radius)
+    obstacles: tuple[dr_qp.Obstacle, ...] = (default_obstacle(L, top),) if cfg.obstacle else ()
+    for ob in obstacles:
+        create_obstacle(client, ob, cloth=cloth)
+    plane = SymmetryPlane.between([g.position for g in user.values()], [g.position for g in robot])
+    task = SymmetryTask(rest, plane, gain=cfg.gain)
+    overrides = dict(cfg.controller)
+    # The paper's Pdot_s = 0.5 (r - l)(x_j - x_i) has units of m^2; scaled by gain / spacing it
+    # closes an over-stretch at the same rate (1/s) as the symmetry gain closes a position error.
+    overrides.setdefault("stretching_gain", cfg.gain / spec.spacing)
+    controller = Controller(
+        rest,
+        [g.grasped_nodes for g in robot],
+        mode=cfg.mode,
+        formulation=cfg.formulation,
+        solver=cfg.solver,
+        pairs=cloth.grid_pairs,
+        gripper_shapes=dr_qp.GripperShape(tuple(robot[0].half_extents)),
+        **overrides,
+    )
+    state["controller_config"] = controller.config.to_dict()
+    state["solver"] = controller.solver
+    fcl_objects = [s.fcl_object() for s in controller.gripper_shapes]
+    obstacle_set = dr_qp.ObstacleSet(obstacles)
+    rng = np.random.default_rng(cfg.seed)
+    user_side = np.flatnonzero(plane.signed_distance(rest) < -1e-9)
+    script = UserScript(L, top, phase_time=cfg.phase_time, speed=cfg.user_speed)
+    phases = script.phases()
+    steps_per_tick = int(round(cfg.control_period / cfg.dt))
+    total = sum(ph.duration for ph in phases)
+    bar = _progress(total, progress, cfg.label)
+    x_prev = cloth.positions()
+    t = 0.0
+    controlled = True
+    leave_targets: list[np.ndarray] | None = None
+    next_frame = 0.0
+    twists = np.zeros((2, 6))
+    for phase in phases:
+        start = t
+        script.plan_dynamic(phase, cloth.positions, user_side, {k: g.position for k, g in user.items()})
+        events = list(phase.events)
+        n_ticks = int(round(phase.duration / cfg.control_period))
+        for tick in range(n_ticks):
+            tau = tick * cfg.control_period
+            while events and events[0].time <= tau + 1e-9:
+                ev = events.pop(0)
+                controlled, leave_targets = _apply_event(ev, user, robot, cloth, controlled, leave_targets, rec, t)
+            x_true = cloth.positions()
+            if controlled and phase.control:
+                sensed = add_sensing_noise(x_true, cfg.noise, rng)
+                velocity, weights = task.command(sensed)
+                t0 = time.perf_counter()
+                cmd = controller.step(sensed, np.stack([g.pose for g in robot]), velocity, weights, obstacle_set)
+                rec.tick_s.append(time.perf_counter() - t0)
+                twists = cmd.twists
+                rec.gamma.append([t, *cmd.gamma.tolist()])
+                rec.fallbacks += int(cmd.fallback_used)
+                rec.damped_ticks += int(cmd.damped)
+            else:
+                twists = np.zeros((2, 6))
+            if obstacles:
+                rec.obstacle.append([t, _min_distance(robot, fcl_objects, obstacle_set)])
+            rec.error.append([t, task.error(x_true)])
+            rec.stretch.append([t, float(cloth.stretch(x_true).max())])
+            if t + 1e-9 >= next_frame:
+                rec.frames.append(_frame(t, phase.name, x_true, user, robot, task))
+                next_frame += cfg.frame_period
+            for _ in range(steps_per_tick):
+                if controlled and phase.control:
+                    for g, tw in zip(robot, twists):
+                        g.apply_twist(tw, cfg.dt)
+                elif leave_targets is not None:
+                    for g, target in zip(robot, leave_targets):
+                        move_towards(g, target, 0.2, cfg.dt)
+                for name, g in user.items():
+                    motion = phase.motions.get(name)
+                    if motion is not None:
+                        move_towards(g, motion.position(tau + cfg.dt), 2.0 * cfg.user_speed, cfg.dt)
+                t1 = time.perf_counter()
+                p.stepSimulation(physicsClientId=client)
+                rec.step_s.append(time.perf_counter() - t1)
+                tau += cfg.dt
+                t += cfg.dt
+            x_now = cloth.positions()
+            speed = float(np.max(np.linalg.norm(x_now - x_prev, axis=1))) / cfg.control_period
+            if not math.isfinite(speed) or speed > 20.0:
+                state["t"] = t
+                raise SimulationBlowUp(t, speed)
+            x_prev = x_now
+            state["t"] = t
+            bar.update(cfg.control_period)
+            if tick % 20 == 0 and rec.error:
+                bar.set_postfix(phase=phase.name, err=f"{100 * rec.error[-1][1] / L:.1f}%")
+        rec.phases.append({"name": phase.name, "start": start, "end": t})
+        if phase.name == "regrasp_2":
+            state["final_grasp"] = {k: g.grasped_nodes.tolist() for k, g in user.items()}
+    bar.close()
+    x_end = cloth.positions()
+    rec.frames.append(_frame(t, "display", x_end, user, robot, task))
+    state["corner_positions"] = {k: x_end[v].tolist() for k, v in corners.items()}
+
+
+def _apply_event(ev, user, robot, cloth, controlled, leave_targets, rec, t):  # type: ignore[no-untyped-def]
+    """Carry out one storyboard event."""
+    if ev.kind == "grasp":
+        nodes = user[ev.who].grasp(cloth, ev.radius)
+        rec.events.append({"t": t, "event": f"{ev.who} grasps", "nodes": len(nodes)})
+    elif ev.kind == "release" and ev.who == "robot":
+        for g in robot:
+            g.release()
+        rec.events.append({"t": t, "event": "autonomous grippers release"})
+        controlled = False
+    elif ev.kind == "release":
+        user[ev.who].release()
+        rec.events.append({"t": t, "event": f"{ev.who} releases"})
+    elif ev.kind == "leave":
+        leave_targets = [g.position + np.array([0.15, 0.0, 0.05]) for g in robot]
+        controlled = False
+    return controlled, leave_targets
+
+
+def _min_distance(robot, fcl_objects, obstacle_set) -> float:  # type: ignore[no-untyped-def]
+    """Smallest signed distance between an autonomous gripper and an obstacle, m (exact FCL)."""
+    best = math.inf
+    for g, obj in zip(robot, fcl_objects):
+        obj.setTransform(_fcl_transform(g.pose[:3], g.pose[3:]))
+        for k, ob in enumerate(obstacle_set.obstacles):
+            best = min(best, dr_qp.proximity(obj, ob, g.pose[:3], k).distance)
+    return best
+
+
+def _frame(t, phase, x, user, robot, task) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+    return {
+        "t": t,
+        "phase": phase,
+        "points": x.astype(np.float32),
+        "errors": task.errors(x).astype(np.float32),
+        "user": np.stack([g.position for g in user.values()]),
+        "robot": np.stack([g.position for g in robot]),
+    }
+
+
+class _NoBar:
+    def update(self, _: float) -> None: ...
+    def set_postfix(self, **_: Any) -> None: ...
+    def close(self) -> None: ...
+
+
+def _progress(total: float, enabled: bool, label: str) -> Any:
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(
+        total=round(total, 3),
+        unit="sim s",
+        desc=f"fold {label}",
+        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]{postfix}",
+    )
+
+
+def _metrics(
+    cfg: FoldConfig, rec: _Recorder, state: dict[str, Any], substeps: int, wall: float, error: BaseException | None
+) -> dict[str, Any]:
+    L = cfg.side
+    err = rec.error
+    phase_end = {ph["name"]: _value_at(err, ph["end"]) for ph in rec.phases}
+    controlled_end = next((ph["end"] for ph in rec.phases if ph["name"] == "to_plane"), None)
+    final_error = _value_at(err, controlled_end) if controlled_end is not None else (err[-1][1] if err else None)
+    max_stretch = max((s for _, s in rec.stretch), default=None)
+    corners = state.get("corner_positions")
+    spread = None
+    if corners:
+        c = np.array(list(corners.values()))
+        spread = float(max(np.linalg.norm(a - b) for a in c for b in c))
+    complete = error is None and len(rec.phases) == len(PHASE_NAMES)
+    stretch_ok = max_stretch is not None and max_stretch <= cfg.allowed_stretch
+    corners_ok = spread is not None and spread <= cfg.corner_tolerance * L
+    min_obstacle = min((d for _, d in rec.obstacle), default=None) if cfg.obstacle else None
+    return {
+        "success": bool(complete and stretch_ok and corners_ok),
+        "success_checks": {"completed": complete, "stretch_within_limit": stretch_ok, "corners_together": corners_ok},
+        "error": None if error is None else f"{type(error).__name__}: {error}",
+        "mode": cfg.label,
+        "solver": state.get("solver"),
+        "cloth_side": L,
+        "nodes": cfg.nodes,
+        "noise": cfg.noise,
+        "seed": cfg.seed,
+        "final_symmetry_error": final_error,
+        "final_symmetry_error_fraction": None if final_error is None else final_error / L,
+        "phase_end_symmetry_error": phase_end,
+        "phase1_symmetry_error_fraction": None if phase_end.get("fold") is None else phase_end["fold"] / L,
+        "symmetry_error": [[round(t, 4), e] for t, e in err],
+        "max_stretch_ratio": max_stretch,
+        "allowed_stretch": cfg.allowed_stretch,
+        "stretch_ratio": [[round(t, 4), s] for t, s in rec.stretch[::5]],
+        "min_obstacle_distance": min_obstacle,
+        "max_gamma": max((max(g[1:]) for g in rec.gamma), default=0.0),
+        "gamma": [[round(g[0], 4), *g[1:]] for g in rec.gamma[::5]],
+        "corner_spread": spread,
+        "corner_spread_fraction": None if spread is None else spread / L,
+        "corner_positions": corners,
+        "final_grasp_sizes": {k: len(v) for k, v in state.get("final_grasp", {}).items()},
+        "phases": rec.phases,
+        "events": rec.events,
+        "controller_tick_ms": 1e3 * float(np.median(rec.tick_s)) if rec.tick_s else None,
+        "sim_step_ms": 1e3 * float(np.median(rec.step_s)) if rec.step_s else None,
+        "controller_ticks": len(rec.tick_s),
+        "damped_ticks": rec.damped_ticks,
+        "fallback_ticks": rec.fallbacks,
+        "sim_time_s": state.get("t", 0.0),
+        "wall_time_s": wall,
+        "substeps": substeps,
+        "config": {**asdict(cfg), "controller_config": state.get("controller_config")},
+        "versions": {"dr_qp": dr_qp.__version__, "pybullet": _pybullet_version(), "numpy": np.__version__},
+    }
+
+
+def _value_at(series: list[list[float]], t: float | None) -> float | None:
+    if not series or t is None:
+        return None
+    times = np.array([s[0] for s in series])
+    k = int(np.clip(np.searchsorted(times, t - 1e-9) - 1, 0, len(series) - 1))
+    return float(series[k][1])
+
+
+def _pybullet_version() -> str:
+    from importlib.metadata import version
+
+    try:
+        return version("pybullet")
+    except Exception:  # pragma: no cover
+        return "unknown"
+
+
+def write_outputs(result: FoldResult, out: Path, *, gif: bool = True) -> None:
+    """Write ``metrics.json`` (always) and the figures (when frames were recorded)."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "metrics.json", "w", encoding="utf-8") as f:
+        json.dump(result.metrics, f, indent=1, default=_json_default)
+    if result.frames:
+        from .figures import animation, fold_strip, symmetry_plot
+
+        fold_strip(result, out / "fold.png")
+        symmetry_plot(result.metrics, out / "symmetry.png")
+        if gif:
+            animation(result, out / "fold.gif")
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return str(value)
+
+
+__all__ += ["write_outputs", "Phase"]
