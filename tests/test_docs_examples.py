@@ -13,7 +13,9 @@ Every other page must run with the core dependencies.
 from __future__ import annotations
 
 import re
+import sys
 import textwrap
+import types
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +63,10 @@ def test_page_examples_run(page: Path, tmp_path: Path, monkeypatch: pytest.Monke
     monkeypatch.syspath_prepend(str(ROOT))
     monkeypatch.chdir(tmp_path)  # examples that write files write them here
     name = str(page.relative_to(ROOT))
-    namespace: dict[str, object] = {"__name__": "__docs_example__"}
+    # a real module, so that classes and dataclasses defined by an example behave normally
+    module = types.ModuleType("docs_example")
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    namespace = module.__dict__
     with np.printoptions():  # a page's np.set_printoptions must not leak into the next page
         for line, code in python_blocks(text):
             # pad with blank lines so that tracebacks give the line number in the Markdown file
