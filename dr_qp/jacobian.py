@@ -34,8 +34,16 @@ def skew(r: Any) -> FloatArray:
 
 
 def rigidity_weights(distances: FloatArray, k: float) -> FloatArray:
-    """``exp(-k d)`` elementwise: (N, G) distances in m, k in 1/m."""
-    return np.exp(-k * distances)
+    """``exp(-k d)`` elementwise: (N, G) distances in m, k in 1/m.
+
+    An infinite distance (a node not connected to the gripper's nodes, geodesic distances)
+    has weight 0 for every k, including k = 0 where ``exp(-0 * inf)`` would be NaN.
+    """
+    distances = np.asarray(distances, dtype=np.float64)
+    out = np.zeros_like(distances)
+    finite = np.isfinite(distances)
+    out[finite] = np.exp(-k * distances[finite])
+    return out
 
 
 def fill_jacobian(
@@ -80,9 +88,12 @@ def diminishing_rigidity_jacobian(
     """
     x = as_points("points", points)
     o = as_points("gripper_positions", gripper_positions)
-    d = as_array("distances", distances, (len(x), len(o)))
+    # +inf is what rest_distances gives a node not connected to a gripper (zero influence)
+    d = as_array("distances", distances, (len(x), len(o)), finite=False)
+    if np.any(np.isnan(d)):
+        raise InvalidInputError("distances", "non-negative distances (m), +inf allowed", "NaN entries")
     if np.any(d < 0):
-        raise InvalidInputError("distances", "non-negative distances (m)", f"minimum {d.min()}")
+        raise InvalidInputError("distances", "non-negative distances (m), +inf allowed", f"minimum {d.min()}")
     k_trans = as_scalar("k_trans", k_trans, minimum=0.0)
     k_rot = as_scalar("k_rot", k_rot, minimum=0.0)
     out = np.empty((3 * len(x), 6 * len(o)))
