@@ -41,7 +41,8 @@ def as_array(name: str, value: Any, shape: tuple[int | None, ...], *, finite: bo
         InvalidInputError: wrong number of dimensions or length, non-numeric, or (with
             ``finite``) NaN or infinite entries.
     """
-    expected = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+    dims = ["*" if s is None else str(s) for s in shape]
+    expected = "(" + ", ".join(dims) + ("," if len(dims) == 1 else "") + ")"  # (N,) as numpy writes it
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
