@@ -1,0 +1,83 @@
+"""``dr-qp bench --quick`` runs end to end and writes the JSON the docs tables come from.
+
+Not a timed test: nothing here checks a speed.  It checks that the command runs at a tiny size
+in a few seconds, that the JSON has the expected keys, and that the straightforward NumPy
+implementation gives the same twists as pinv mode.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import dr_qp
+from bench.naive import NaiveController
+from bench.run import render_tables
+from bench.scenes import STRETCH, make_scene
+from sim.cli import main
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "results.json"
+    assert main(["bench", "--quick", "--out", str(out)]) == 0
+    with open(out, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def test_json_has_the_expected_keys(results):
+    for key in ("machine", "settings", "sizes", "memory", "targets", "per_node_cost_ratio"):
+        assert key in results
+    assert results["settings"]["quick"] is True
+    solvers = dr_qp.available_solvers()
+    assert results["settings"]["solvers"] == solvers
+    assert len(results["sizes"]) >= 1
+    for entry in results["sizes"]:
+        for key in ("n", "nodes", "pairs", "controller", "naive", "sim", "derived"):
+            assert key in entry
+        labels = {"pinv"} | {f"qp-{f}/{s}" for f in ("paper", "constrained") for s in solvers}
+        assert set(entry["controller"]) == labels
+        for rec in entry["controller"].values():
+            assert rec["ticks"] + rec["failures"] == results["settings"]["ticks"]
+            assert rec["tick_ms"] > 0
+            for part in ("jacobian", "stretching", "collision", "build", "solve", "total"):
+                assert part in rec["median_ms"]
+        assert entry["overstretched_pairs"] == 6
+        assert entry["naive"]["ticks"] >= 3 and entry["naive"]["tick_ms"] > 0
+        # the scene has an obstacle close enough to the top gripper for gamma > 0 and a row
+        last = entry["controller"]["pinv"]["last_command"]
+        assert last["gamma"][0] > 0.01 and not last["damped"]
+        assert entry["controller"][f"qp-constrained/{solvers[0]}"]["last_command"]["n_rows"] >= 1
+    names = {t["target"] for t in results["targets"]}
+    assert {"pinv tick", "constrained QP tick", "linear scaling", "peak memory"} <= names
+    assert all(t["status"].split()[0] in ("PASS", "FAIL", "SKIP") for t in results["targets"])
+    assert "maxrss_mb" in results["memory"]
+
+
+def test_naive_agrees_with_pinv_in_the_run(results):
+    for entry in results["sizes"]:
+        assert entry["naive"]["max_twist_diff_to_pinv"] <= 1e-9
+        # the paper QP reproduces pinv mode to solver tolerance
+        for s in results["settings"]["solvers"]:
+            assert entry["controller"][f"qp-paper/{s}"]["max_twist_diff_to_pinv"] < 1e-5
+
+
+def test_tables_render(results):
+    tables = render_tables(results)
+    assert "| pinv |" in tables["bench"] and "straightforward" in tables["bench"]
+    assert all(s in tables["solvers"] for s in results["settings"]["solvers"])
+
+
+@pytest.mark.parametrize("n", [7, 12])
+def test_naive_matches_pinv_mode(n):
+    scene = make_scene(n)
+    ctrl = dr_qp.Controller(scene.rest, scene.gripper_nodes)
+    cmd = ctrl.step(scene.points, scene.poses, scene.velocity, scene.weights, scene.obstacles)
+    naive = NaiveController(scene.rest, scene.gripper_nodes, ctrl.pairs)
+    twists = naive.step(scene.points, scene.poses, scene.velocity, scene.weights, scene.obstacles)
+    assert np.abs(twists - cmd.twists).max() <= 1e-9
+    assert set(naive.timings) == {"stretching", "jacobian", "solve", "collision", "total"}
+    ratio = np.linalg.norm(scene.points[ctrl.pairs[:, 1]] - scene.points[ctrl.pairs[:, 0]], axis=1) / ctrl.rest_lengths
+    assert np.isclose(ratio.max(), STRETCH)
