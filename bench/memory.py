@@ -8,8 +8,13 @@ peak of all of them together).  It prints one JSON object:
 * ``traced_peak_mb``: tracemalloc's peak over the controller builds and ticks (NumPy's arrays
   are traced; the solvers' own C allocations are not);
 * ``maxrss_mb``: ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` at the end, the whole process
-  (interpreter, libraries, solvers) at its largest;
-* ``maxrss_after_imports_mb``: the same right after the imports, for comparison;
+  (interpreter, libraries, solvers) at its largest.  On Linux this value survives ``execve``: a
+  child starts with its parent's peak, so ``dr-qp bench`` starts this process first, while it
+  is itself still small (``parent_peak_rss_mb`` in its JSON says how small);
+* ``peak_rss_mb``: the kernel's ``VmHWM`` of this process (``/proc/self/status``), its own peak
+  resident set, which ``execve`` resets (None where there is no ``/proc``);
+* ``maxrss_after_imports_mb`` and ``peak_rss_after_imports_mb``: the same right after the
+  imports, for comparison;
 * ``n_by_n_float64_mb``: what a single N x N float64 array would take, for comparison.
 """
 
@@ -28,6 +33,18 @@ def _maxrss_mb() -> float:
     return rss / 1024.0 if sys.platform != "darwin" else rss / 2**20  # KiB on Linux, bytes on macOS
 
 
+def peak_rss_mb() -> float | None:
+    """``VmHWM`` of this process from ``/proc/self/status``, MB (None without ``/proc``)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0  # kB
+    except OSError:
+        pass
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=100, help="nodes per cloth side")
@@ -40,6 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     from .scenes import make_scene
 
     after_imports = _maxrss_mb()
+    hwm_after_imports = peak_rss_mb()
     solvers = [s for s in args.solvers.split(",") if s] or dr_qp.available_solvers()
     scene = make_scene(args.n)
     configs = [("pinv", None, "paper")]
@@ -71,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
                 "traced_peak_mb": peak / 2**20,
                 "maxrss_mb": _maxrss_mb(),
                 "maxrss_after_imports_mb": after_imports,
+                "peak_rss_mb": peak_rss_mb(),
+                "peak_rss_after_imports_mb": hwm_after_imports,
                 "n_by_n_float64_mb": 8.0 * n_points * n_points / 2**20,
             }
         )

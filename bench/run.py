@@ -346,13 +346,18 @@ def _measure_sim(n: int, budget: float, max_steps: int) -> dict[str, Any]:
 
 
 def _measure_memory(n: int, ticks: int, solvers: list[str]) -> dict[str, Any]:
+    from .memory import peak_rss_mb
+
+    parent = peak_rss_mb()
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     cmd = [sys.executable, "-m", "bench.memory", "--n", str(n), "--ticks", str(ticks), "--solvers", ",".join(solvers)]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
     if proc.returncode != 0:
         return {"error": proc.stderr.strip()[-2000:] or f"exit status {proc.returncode}"}
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out["parent_peak_rss_mb"] = parent
+    return out
 
 
 def _machine() -> dict[str, Any]:
@@ -442,6 +447,13 @@ def run_benchmark(
         "sizes": [],
     }
     wall0 = time.perf_counter()
+    # first, while this process is small: a child inherits its parent's ru_maxrss (bench.memory)
+    if memory_n is not None:
+        if progress:
+            print(f"memory: a controller-only process at {memory_n} x {memory_n} ...", flush=True)
+        results["memory"] = _measure_memory(memory_n, 5 if quick else 20, solvers)
+    else:
+        results["memory"] = {"skipped": "--no-memory"}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # solver status warnings: failures are counted instead
         for n in sizes:
@@ -471,12 +483,6 @@ def run_benchmark(
             results["sizes"].append(entry)
             if progress:
                 print(_progress_line(entry), flush=True)
-        if memory_n is not None:
-            if progress:
-                print(f"memory: a controller-only process at {memory_n} x {memory_n} ...", flush=True)
-            results["memory"] = _measure_memory(memory_n, 5 if quick else 20, solvers)
-        else:
-            results["memory"] = {"skipped": "--no-memory"}
     results["load_average_end"] = _load()
     results["seconds"] = time.perf_counter() - wall0
     _derive(results)
@@ -667,22 +673,26 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
     if "maxrss_mb" not in mem:
         out.append(_target("peak memory", "SKIP", None, MEMORY_LIMIT_MB, str(mem.get("skipped") or mem.get("error"))))
     else:
-        peak = max(mem["maxrss_mb"], mem["traced_peak_mb"])
+        peak = max(v for v in (mem["maxrss_mb"], mem.get("peak_rss_mb"), mem["traced_peak_mb"]) if v is not None)
         n_by_n_bool = mem["n_by_n_float64_mb"] / 8.0
         # at small sizes an N x N array is too small to show; from 50 MB on it must not be there
         ok = peak < MEMORY_LIMIT_MB and (n_by_n_bool < 50.0 or mem["traced_peak_mb"] < n_by_n_bool)
         where = "" if mem["n"] == MEMORY_N else f" (at {mem['n']} x {mem['n']}, not {MEMORY_N} x {MEMORY_N})"
+        hwm = mem.get("peak_rss_mb")
+        hwm0 = mem.get("peak_rss_after_imports_mb")
+        parent = mem.get("parent_peak_rss_mb")
         out.append(
             _target(
                 "peak memory",
                 status(ok) + where,
-                {"maxrss_mb": mem["maxrss_mb"], "traced_peak_mb": mem["traced_peak_mb"]},
+                {"maxrss_mb": mem["maxrss_mb"], "peak_rss_mb": hwm, "traced_peak_mb": mem["traced_peak_mb"]},
                 MEMORY_LIMIT_MB,
                 f"controller-only process at {mem['n']} x {mem['n']} ({mem['controllers']} controllers, "
-                f"{mem['ticks_per_controller']} ticks each): maxrss {mem['maxrss_mb']:.0f} MB "
-                f"({mem['maxrss_after_imports_mb']:.0f} MB after the imports), traced peak of builds and ticks "
+                f"{mem['ticks_per_controller']} ticks each): ru_maxrss {mem['maxrss_mb']:.0f} MB, own peak RSS "
+                f"(VmHWM) {_fmt(hwm, 0)} MB ({_fmt(hwm0, 0)} MB after the imports; the parent was at "
+                f"{_fmt(parent, 0)} MB when it started the process), tracemalloc peak of the builds and ticks "
                 f"{mem['traced_peak_mb']:.1f} MB; one N x N float64 array would be {mem['n_by_n_float64_mb']:.0f} MB, "
-                f"an N x N bool {n_by_n_bool:.0f} MB (limit {MEMORY_LIMIT_MB:.0f} MB for both, and the traced peak "
+                f"an N x N bool {n_by_n_bool:.0f} MB (limit {MEMORY_LIMIT_MB:.0f} MB for each, and the traced peak "
                 "below one N x N bool array)",
             )
         )
