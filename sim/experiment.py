@@ -74,10 +74,22 @@ class FoldConfig:
         corner_tolerance: the fold succeeds when the four original corners end within this
             fraction of the side of one another.
         controller: overrides of :class:`dr_qp.ControllerConfig`.  Default
-            ``rotation="discard"``: the grippers apply the translation part of the paper's
-            answer (DESIGN.md: full twists stretched the cloth by up to 60 % in a prototype).
+            ``rotation="none"``: the grippers translate only (translation-only least squares).
+            Measured on the default scene (25 x 25, pinv, no noise): with the paper's full
+            twists the first fold ended 12 % of the side from symmetric and stretched 24 %;
+            applying only the translation part of the full answer ("discard") folded to 0.8 %
+            but then left one gripper behind on the way to the plane (36 %); translation-only
+            folded to 1.0 % and reached the plane.  DESIGN.md's prototype saw the same kind of
+            trouble with full twists (60 % stretch).
         phase_time: duration of a moving phase, s (the paper's 4.5 s).
         user_speed: the scripted user's speed limit, m/s.
+        weighting: row weights of the symmetry task: ``"error"`` (the reference: each row by
+            ``|target - x|``) or ``"uniform"``.
+        grasp_radius: radius of the user's first re-grasps, m.
+        final_grasp_radius: radius of the user's last re-grasp at the plane, m: it takes only
+            the layers the autonomous grippers have brought that close.  5 cm: the autonomous
+            grippers end 3 to 5 cm past the user's (measured), because the fold on their side,
+            which no gripper holds, pulls the least-squares answer on towards the user.
         gif: write fold.gif; frame_period: time between recorded frames, s.
         gui: open the Bullet window.
     """
@@ -95,9 +107,12 @@ class FoldConfig:
     gain: float = 1.0 / 0.03
     allowed_stretch: float = 1.2
     corner_tolerance: float = 0.15
-    controller: dict[str, Any] = field(default_factory=lambda: {"rotation": "discard"})
+    controller: dict[str, Any] = field(default_factory=lambda: {"rotation": "none"})
     phase_time: float = 4.5
     user_speed: float = 0.15
+    weighting: str = "error"
+    grasp_radius: float = 0.035
+    final_grasp_radius: float = 0.05
     gif: bool = True
     frame_period: float = 0.1
     gui: bool = False
@@ -230,7 +245,7 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
     for ob in obstacles:
         create_obstacle(client, ob, cloth=cloth)
     plane = SymmetryPlane.between([g.position for g in user.values()], [g.position for g in robot])
-    task = SymmetryTask(rest, plane, gain=cfg.gain)
+    task = SymmetryTask(rest, plane, gain=cfg.gain, weighting=cfg.weighting)
     overrides = dict(cfg.controller)
     # The paper's Pdot_s = 0.5 (r - l)(x_j - x_i) has units of m^2; scaled by gain / spacing it
     # closes an over-stretch at the same rate (1/s) as the symmetry gain closes a position error.
@@ -251,7 +266,14 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
     obstacle_set = dr_qp.ObstacleSet(obstacles)
     rng = np.random.default_rng(cfg.seed)
     user_side = np.flatnonzero(plane.signed_distance(rest) < -1e-9)
-    script = UserScript(L, top, phase_time=cfg.phase_time, speed=cfg.user_speed)
+    script = UserScript(
+        L,
+        top,
+        phase_time=cfg.phase_time,
+        speed=cfg.user_speed,
+        grasp_radius=cfg.grasp_radius,
+        final_grasp_radius=cfg.final_grasp_radius,
+    )
     phases = script.phases()
     steps_per_tick = int(round(cfg.control_period / cfg.dt))
     total = sum(ph.duration for ph in phases)

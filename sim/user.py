@@ -169,6 +169,7 @@ class UserScript:
             boxes are 1 cm thick along y).
         plane_gap: distance from the plane at which the user grippers stop, m.
         grasp_radius: radius of the user's re-grasps, m.
+        final_grasp_radius: radius of the last re-grasp at the plane, m.
         lift: how far the user lifts the cloth in the display phase, m.
     """
 
@@ -182,6 +183,7 @@ class UserScript:
         layer_offset: float = 0.012,
         plane_gap: float = 0.01,
         grasp_radius: float = 0.035,
+        final_grasp_radius: float = 0.035,
         regrasp_time: float = 2.0,
         lift: float = 0.1,
     ) -> None:
@@ -189,6 +191,7 @@ class UserScript:
         self.phase_time, self.speed = float(phase_time), float(speed)
         self.layer_offset, self.plane_gap = float(layer_offset), float(plane_gap)
         self.grasp_radius, self.regrasp_time, self.lift = float(grasp_radius), float(regrasp_time), float(lift)
+        self.final_grasp_radius = float(final_grasp_radius)
         self.start_positions = {
             "A": np.array([-side / 2, 0.0, top]),
             "B": np.array([-side / 2, 0.0, top - side]),
@@ -238,8 +241,8 @@ class UserScript:
             "regrasp_2",
             self.regrasp_time,
             events=[
-                Event(0.2, "grasp", "A", r),
-                Event(0.3, "grasp", "B", r),
+                Event(0.2, "grasp", "A", self.final_grasp_radius),
+                Event(0.3, "grasp", "B", self.final_grasp_radius),
                 Event(0.5, "release", "robot"),
                 Event(0.6, "leave", "robot"),
             ],
