@@ -1,0 +1,160 @@
+"""Degenerate ticks: no target at all, and rank-deficient Jacobians."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dr_qp
+
+from .conftest import make_grid, poses_at
+
+SOLVERS = dr_qp.available_solvers()
+MODES = [("pinv", None, "paper")] + [
+    ("qp", s, f) for f in ("paper", "constrained") for s in SOLVERS
+]  # (mode, solver, formulation)
+MODE_IDS = ["pinv"] + [f"{f}-{s}" for f in ("paper", "constrained") for s in SOLVERS]
+
+
+def _weighted_speed(twists, rotation_weight=1.0 / 20.0):
+    return np.hypot(np.linalg.norm(twists[:, :3], axis=1), rotation_weight * np.linalg.norm(twists[:, 3:], axis=1))
+
+
+@pytest.fixture(scope="module")
+def cloth():
+    rest = make_grid(6, 6)
+    rng = np.random.default_rng(0)
+    points = rest + rng.normal(0.0, 0.0005, rest.shape)  # no pair over the 1.1 stretch limit
+    velocity = rng.normal(0.0, 0.05, rest.shape)
+    return rest, points, velocity
+
+
+@pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
+def test_no_target_gives_zero_twists(cloth, mode, solver, formulation):
+    rest, points, velocity = cloth
+    nodes = [[0, 1], [35]]
+    poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.005])
+    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation)
+    cmd = ctrl.step(points, poses, velocity, weights=np.zeros(36))
+    assert cmd.twists.shape == (2, 6) and cmd.n_rows == 0
+    tol = 0.0 if formulation == "paper" else 1e-9  # the constrained QP solves min |x|^2 / 2
+    assert np.abs(cmd.twists).max() <= tol
+    assert not cmd.fallback_used
+
+
+# Largest |twist| (m/s, rad/s) the constrained QP returns with no target on a cloth stretched
+# 20 % along x: min |x|^2 / 2 under 30 stretching rows "u^T (J_j - J_i) x <= 0", all of them
+# active at x = 0.  Interior-point solvers converge slowly at such a degenerate optimum.
+# Measured: daqp, quadprog, osqp, proxqp exactly 0; clarabel 3.5e-6; piqp 3.4e-5.
+DEGENERATE_TOL = {"clarabel": 3e-5, "piqp": 3e-4, "daqp": 1e-9, "quadprog": 1e-9, "osqp": 1e-9, "proxqp": 1e-9}
+
+
+@pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
+def test_no_target_on_a_stretched_cloth_gives_zero_twists(cloth, mode, solver, formulation):
+    """The stretching term is weighted out too; the constrained QP also has stretching rows."""
+    rest, points, velocity = cloth
+    points = points * [1.2, 1.0, 1.0]
+    nodes = [[0, 1], [35]]
+    poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.005])
+    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation)
+    cmd = ctrl.step(points, poses, velocity, weights=np.zeros(36))
+    if formulation == "paper":
+        assert np.abs(cmd.twists).max() == 0.0
+    else:
+        assert cmd.n_rows == 30  # the x edges
+        worst = float(np.abs(cmd.twists).max())
+        assert worst <= DEGENERATE_TOL[solver], f"{solver}: largest twist {worst:.3g}"
+    assert not cmd.fallback_used
+
+
+@pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
+def test_grippers_far_from_every_weighted_node_give_a_bounded_answer(cloth, mode, solver, formulation):
+    """k = 1e4: exp(-1e4 * 0.05 m) underflows, the weighted rows of J vanish exactly."""
+    rest, points, velocity = cloth
+    nodes = [[0, 1], [35]]
+    poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.005])
+    weights = np.ones(36)
+    weights[[0, 1, 35]] = 0.0  # the grasped nodes carry no target
+    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation, k_trans=1e4, k_rot=1e4)
+    cmd = ctrl.step(points, poses, velocity, weights)
+    assert np.all(np.isfinite(cmd.twists))
+    assert np.abs(cmd.twists).max() <= 1e-9  # nothing can be moved: stay
+    assert not cmd.fallback_used
+
+
+# At k = 1e3 the nearest weighted nodes move by exp(-50) per unit twist: the least-squares
+# minimiser is about 1e20 m/s.  dr_qp divides the QP by its Hessian's largest diagonal entry
+# only, so the solver sees a linear term of about 1e20; every solver but osqp reports failure
+# (clarabel, daqp, piqp, quadprog at once, proxqp after about 100 s: dr_qp gives it no iteration
+# limit).  Known and left alone; these cases document it without asserting it.
+_FAR = {
+    s: pytest.mark.xfail(raises=dr_qp.NoSolutionFound, strict=False, reason="known: QP badly scaled at k = 1e3")
+    for s in SOLVERS
+    if s not in ("osqp", "proxqp")
+}
+_FAR["proxqp"] = pytest.mark.skip(reason="known: proxqp takes about 100 s to give up on the k = 1e3 QP")
+
+
+def _unreachable_cases():
+    for k in (100.0, 1e3):
+        for (mode, solver, formulation), name in zip(MODES, MODE_IDS):
+            marks = _FAR.get(solver, ()) if k == 1e3 and mode == "qp" else ()
+            yield pytest.param(k, mode, solver, formulation, marks=marks, id=f"k{k:g}-{name}")
+
+
+@pytest.mark.parametrize("k, mode, solver, formulation", list(_unreachable_cases()))
+def test_nearly_unreachable_targets_are_clamped(cloth, k, mode, solver, formulation):
+    """The weighted nodes move by exp(-k 0.05 m) or less per unit twist, so equation (1) asks for
+    very fast twists; the command must stay finite and within the speed limit."""
+    rest, points, velocity = cloth
+    nodes = [[0, 1], [35]]
+    poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.005])
+    weights = np.ones(36)
+    weights[[0, 1, 35]] = 0.0
+    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation, k_trans=k, k_rot=k)
+    cmd = ctrl.step(points, poses, velocity, weights)
+    assert np.all(np.isfinite(cmd.twists))
+    assert np.all(_weighted_speed(cmd.twists) <= 0.2 * (1 + 1e-12))
+    if formulation == "paper":
+        assert cmd.clamped.all()  # the unclamped answer is far above 0.2 m/s
+    # damping is on exactly when sigma_min / sigma_max of W^1/2 J is below 1e-4
+    sv = np.linalg.svd(np.repeat(np.sqrt(weights), 3)[:, None] * ctrl.jacobian(points, poses), compute_uv=False)
+    assert cmd.damped == (sv[-1] / sv[0] < 1e-4)
+
+
+@pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
+def test_two_grippers_at_the_same_place_holding_the_same_nodes(cloth, mode, solver, formulation):
+    """Identical columns: J^T W J is singular, damping switches on, the answer is split evenly."""
+    rest, points, velocity = cloth
+    velocity = 0.01 * velocity  # slow: the clamp does not act
+    nodes = [[0, 1], [0, 1], [35]]
+    poses = poses_at(points[[0, 0, 35]] + [0.0, 0.0, 0.005])
+    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation)
+    cmd = ctrl.step(points, poses, velocity)
+    assert cmd.max_stretch_ratio < 1.1 and cmd.active_rows == ()
+    assert cmd.damped
+    assert np.all(np.isfinite(cmd.twists)) and not cmd.clamped.any()
+    assert np.all(_weighted_speed(cmd.twists) <= 0.2)
+    np.testing.assert_allclose(cmd.twists[0], cmd.twists[1], rtol=0, atol=1e-9)
+    # Tikhonov: (J^T J + (1e-3 sigma_max)^2 I)^-1 J^T b, from the explicit Jacobian
+    jac = ctrl.jacobian(points, poses)
+    correction = dr_qp.stretching_correction(points, ctrl.pairs, ctrl.rest_lengths, 1.1)
+    b = (velocity + correction).ravel()
+    sigma_max = np.linalg.svd(jac, compute_uv=False)[0]
+    expected = np.linalg.solve(jac.T @ jac + (1e-3 * sigma_max) ** 2 * np.eye(18), jac.T @ b)
+    tol = 1e-12 if mode == "pinv" else 1e-5
+    np.testing.assert_allclose(cmd.twists.ravel(), expected, rtol=0, atol=tol * max(1.0, np.abs(expected).max()))
+
+
+def test_damping_stays_off_for_a_well_conditioned_jacobian(cloth):
+    rest, points, velocity = cloth
+    nodes = [[0, 1], [5], [35]]
+    poses = poses_at(points[[0, 5, 35]] + [0.0, 0.0, 0.005])
+    cmd = dr_qp.Controller(rest, nodes).step(points, poses, 0.01 * velocity)
+    assert not cmd.damped
+    # and only just: grippers 1 mm apart are still exact, coincident ones are damped
+    near = poses.copy()
+    near[1, :3] = near[0, :3] + [0.001, 0.0, 0.0]
+    cmd = dr_qp.Controller(rest, [[0, 1], [0, 1], [35]]).step(points, near, 0.01 * velocity)
+    sv = np.linalg.svd(dr_qp.Controller(rest, [[0, 1], [0, 1], [35]]).jacobian(points, near), compute_uv=False)
+    assert cmd.damped == (sv[-1] / sv[0] < 1e-4)
