@@ -136,7 +136,8 @@ class LocalBackend:
                     proc.start()
                     child.close()
                     running[parent] = (proc, task)
-                for conn in wait_readable(list(running)):
+                ready: list[Any] = wait_readable(list(running))
+                for conn in ready:
                     proc, task = running.pop(conn)
                     try:
                         record = conn.recv()

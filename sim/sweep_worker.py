@@ -50,8 +50,9 @@ def init_worker(quiet: bool = True) -> None:
 
     Pins the numeric libraries to one thread, ignores SIGINT (the parent decides what a Ctrl-C
     stops and terminates its workers itself) and, with ``quiet``, sends the process's C-level
-    stdout (pybullet prints its build time on import) to ``/dev/null`` so the parent's progress
-    bar stays readable.  stderr is kept.
+    stdout to ``/dev/null`` and imports pybullet with stderr muted (it prints its build time on
+    import), so that the parent's progress bar stays readable.  stderr is otherwise kept: a
+    crashing worker still says why.
     """
     for name in THREAD_VARIABLES:
         os.environ.setdefault(name, "1")
@@ -62,7 +63,16 @@ def init_worker(quiet: bool = True) -> None:
     if quiet:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 1)
-        os.close(devnull)
+        saved = os.dup(2)
+        os.dup2(devnull, 2)
+        try:
+            import pybullet  # noqa: F401 - imported once here, muted
+        except ImportError:  # the run will report it
+            pass
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            os.close(devnull)
 
 
 def run_fold_runner(config: Any, out: Path) -> dict[str, Any]:
