@@ -13,11 +13,12 @@ and ``-[r]x w = w x r``: a grasped point (d = 0) moves exactly like a point of t
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
-from ._validation import FloatArray, as_array, as_points, as_scalar
+from ._validation import FloatArray, IntArray, as_array, as_points, as_scalar
 from .errors import InvalidInputError
 
 __all__ = ["diminishing_rigidity_jacobian", "point_jacobian", "rigidity_weights", "skew"]
@@ -133,29 +134,88 @@ def normal_equations(
     * rotation-rotation: ``tr(M_gh) I3 - M_gh^T`` with ``M_gh = sum_i w_i b_ig b_ih r_ig r_ih^T``;
     * gradient: ``sum_i w_i a_ig b_i`` and ``sum_i w_i b_ig r_ig x b_i``,
 
-    where ``a = exp(-k_trans d)``, ``b = exp(-k_rot d)`` and ``r_ig = x_i - o_g``.  Each is one
-    (N x small) matrix product: O(N G^2) work and O(N G) memory.
+    where ``a = exp(-k_trans d)``, ``b = exp(-k_rot d)`` and ``r_ig = x_i - o_g``.  All of them
+    are entries of one matrix product ``(A W) [A | b]^T`` with the 4G rows ``a_g`` and
+    ``b_g r_g`` of A (N columns, one per point), picked and signed by a precomputed index map
+    (:func:`_assembly_maps`): O(N G^2) work and O(N G) memory, one pass over the points.
     """
     n, g = w_trans.shape
-    r = points[:, None, :] - gripper_positions[None, :, :]  # (N, G, 3)
-    br = (w_rot[:, :, None] * r).reshape(n, 3 * g)  # b_ig r_ig, (N, 3G)
-    wa = weights[:, None] * w_trans  # (N, G)
-    wbr = weights[:, None] * br
-    s0 = w_trans.T @ wa  # (G, G)
-    s1 = (wa.T @ br).reshape(g, g, 3)  # sum w a_g b_h r_h
-    m = (br.T @ wbr).reshape(g, 3, g, 3).transpose(0, 2, 1, 3)  # (G, G, 3, 3) M_gh
-    hess = np.zeros((g, 6, g, 6))
-    eye = np.eye(3)
-    hess[:, :3, :, :3] = s0[:, None, :, None] * eye[None, :, None, :]
-    tr = -skew(s1)  # (G, G, 3, 3) block (g, h)
-    hess[:, :3, :, 3:] = tr.transpose(0, 2, 1, 3)
-    hess[:, 3:, :, :3] = tr.transpose(1, 3, 0, 2)
-    rr = np.trace(m, axis1=2, axis2=3)[:, :, None, None] * eye - m.transpose(0, 1, 3, 2)
-    hess[:, 3:, :, 3:] = rr.transpose(0, 2, 1, 3)
-    grad = np.zeros((g, 6))
-    grad[:, :3] = wa.T @ target
-    c = (wbr.T @ target).reshape(g, 3, 3)  # C_g[k, l] = sum w b_g r_gk b_l
-    grad[:, 3] = c[:, 1, 2] - c[:, 2, 1]
-    grad[:, 4] = c[:, 2, 0] - c[:, 0, 2]
-    grad[:, 5] = c[:, 0, 1] - c[:, 1, 0]
-    return hess.reshape(6 * g, 6 * g), grad.reshape(6 * g)
+    m4 = 4 * g
+    rows = np.empty((m4 + 3, n))  # a_g, b_g r_g (g-major), then the three rows of b
+    rows[:g] = w_trans.T
+    br = rows[g:m4].reshape(g, 3, n)
+    np.subtract(np.ascontiguousarray(points.T)[None, :, :], gripper_positions[:, :, None], out=br)
+    br *= w_rot.T[:, None, :]
+    rows[m4:] = target.T
+    flat = np.empty(m4 * (m4 + 3) + 1)  # the product, then a 0 that unused map slots point at
+    flat[-1] = 0.0
+    np.matmul(rows[:m4] * weights, rows.T, out=flat[:-1].reshape(m4, m4 + 3))
+    h_idx, h_sign, g_idx, g_sign = _assembly_maps(g)
+    hess = flat[h_idx[0]] * h_sign[0] + flat[h_idx[1]] * h_sign[1]
+    grad = flat[g_idx[0]] * g_sign[0] + flat[g_idx[1]] * g_sign[1]
+    return hess.reshape(6 * g, 6 * g), grad
+
+
+@lru_cache(maxsize=16)
+def _assembly_maps(g: int) -> tuple[IntArray, FloatArray, IntArray, FloatArray]:
+    """Where each entry of ``J^T W J`` and ``J^T W b`` sits in :func:`normal_equations`' product.
+
+    The product P (4G, 4G + 3) has rows and columns ``A(g) = g`` (``a_g``), ``R(g, k) = G + 3g + k``
+    (``b_g r_gk``) and, for columns only, ``4G + l`` (component l of ``b``).  Every entry of the Hessian and
+    of the gradient is a sum of at most two signed entries of P:
+
+    * ``H[(g, k), (h, k)] = P[A(g), A(h)]`` (translation-translation, ``s0 I3``);
+    * ``H[(g, k), (h, 3 + l)] = H[(h, 3 + l), (g, k)] = (-[s]x)[k, l]``, ``s_j = P[A(g), R(h, j)]``;
+    * ``H[(g, 3 + k), (h, 3 + l)] = delta_kl tr(M) - M[l, k]`` with ``M[j, i] = P[R(g, j), R(h, i)]``
+      (the diagonal written as the sum of the two other diagonal entries of M);
+    * ``grad[(g, k)] = P[A(g), 4G + k]``, ``grad[(g, 3 + k)] = (sum_j b_g r_gj x b_j)_k``.
+
+    Below the diagonal the map repeats the entry above it (P is symmetric only to round-off).
+    Returns ``(h_idx (2, 36 G^2), h_sign, g_idx (2, 6G), g_sign)``: indices into the flattened
+    product followed by one zero (index ``4G (4G + 3)``), and the signs.
+    """
+    width = 4 * g + 3
+    zero = 4 * g * width
+    size = 6 * g
+    h_idx = np.full((2, size, size), zero, dtype=np.intp)
+    h_sign = np.zeros((2, size, size))
+
+    def put(term: int, row: int, col: int, p_row: int, p_col: int, sign: float) -> None:
+        h_idx[term, row, col] = p_row * width + p_col
+        h_sign[term, row, col] = sign
+
+    # -[s]x = [[0, s2, -s1], [-s2, 0, s0], [s1, -s0, 0]]: (row, col, component of s, sign)
+    minus_skew = ((0, 1, 2, 1.0), (0, 2, 1, -1.0), (1, 0, 2, -1.0), (1, 2, 0, 1.0), (2, 0, 1, 1.0), (2, 1, 0, -1.0))
+    for a in range(g):
+        for b in range(g):
+            for k in range(3):
+                put(0, 6 * a + k, 6 * b + k, a, b, 1.0)
+            for k, c, j, sign in minus_skew:
+                put(0, 6 * a + k, 6 * b + 3 + c, a, g + 3 * b + j, sign)
+                put(0, 6 * b + 3 + c, 6 * a + k, a, g + 3 * b + j, sign)
+            for k in range(3):
+                for c in range(3):
+                    if k == c:
+                        j1, j2 = (j for j in range(3) if j != k)
+                        put(0, 6 * a + 3 + k, 6 * b + 3 + k, g + 3 * a + j1, g + 3 * b + j1, 1.0)
+                        put(1, 6 * a + 3 + k, 6 * b + 3 + k, g + 3 * a + j2, g + 3 * b + j2, 1.0)
+                    else:
+                        put(0, 6 * a + 3 + k, 6 * b + 3 + c, g + 3 * a + c, g + 3 * b + k, -1.0)
+    # the lower triangle repeats the upper one: the Hessian is exactly symmetric, so that solvers
+    # reading either triangle (eigh the lower, osqp the upper) see the same matrix
+    lower = np.tril_indices(size, -1)
+    for term in range(2):
+        h_idx[term][lower] = h_idx[term].T[lower]
+        h_sign[term][lower] = h_sign[term].T[lower]
+    g_idx = np.full((2, size), zero, dtype=np.intp)
+    g_sign = np.zeros((2, size))
+    for a in range(g):
+        for k in range(3):
+            g_idx[0, 6 * a + k] = a * width + 4 * g + k
+            g_sign[0, 6 * a + k] = 1.0
+        for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):  # (r x b)_k = r_i b_j - r_j b_i
+            g_idx[:, 6 * a + 3 + k] = ((g + 3 * a + i) * width + 4 * g + j, (g + 3 * a + j) * width + 4 * g + i)
+            g_sign[:, 6 * a + 3 + k] = (1.0, -1.0)
+    for arr in (h_idx, h_sign, g_idx, g_sign):
+        arr.flags.writeable = False
+    return h_idx.reshape(2, -1), h_sign.reshape(2, -1), g_idx, g_sign
