@@ -540,6 +540,11 @@ def make_cloth(client: int, spec: ClothSpec | None = None, *, check_stability: b
     if body < 0:
         raise RuntimeError("pybullet failed to load the cloth OBJ")
     p.changeVisualShape(body, -1, rgbaColor=list(spec.rgba), flags=0, physicsClientId=client)
+    # Bullet puts a soft body to sleep once it has been nearly still for a while, and moving the
+    # kinematic grippers it is anchored to does not wake it: measured in a fold where the
+    # autonomous grippers waited at an obstacle, the whole cloth froze in mid-air and later
+    # stretched 3.8 times as the user lifted the anchored nodes alone.
+    p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client)
     _, verts = p.getMeshData(body, -1, flags=p.MESH_DATA_SIMULATION_MESH, physicsClientId=client)
     index_map = _index_map(np.asarray(verts, dtype=np.float64), rest, tol=1e-6)
     return Cloth(client, body, spec, index_map)

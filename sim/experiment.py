@@ -109,7 +109,7 @@ class FoldConfig:
     corner_tolerance: float = 0.15
     controller: dict[str, Any] = field(default_factory=lambda: {"rotation": "none"})
     phase_time: float = 4.5
-    user_speed: float = 0.15
+    user_speed: float = 0.18
     weighting: str = "error"
     grasp_radius: float = 0.035
     final_grasp_radius: float = 0.05
@@ -163,13 +163,16 @@ class FoldResult:
 
 
 def default_obstacle(side: float, top: float) -> dr_qp.Obstacle:
-    """A sphere on the autonomous grippers' path to the plane (phase ``to_plane``).
+    """A ball over the autonomous grippers' path to the plane (phase ``to_plane``).
 
-    The grippers travel along the top edge from ``x = side/2`` to the plane; the sphere hangs
-    over that path a quarter of the side from the plane, low enough that a gripper going
-    straight would hit it (its bottom 5 mm below the gripper's top face).
+    The autonomous grippers, mirroring the user's top gripper, travel along the top edge from
+    ``x = side/2`` towards the plane, drifting 2 to 4 cm towards +y.  The ball (radius 2.5 cm)
+    sits halfway, 3 cm in front of the cloth and 2 cm above the top edge: its lowest point is
+    5 mm below the top edge, so a gripper going straight (half-height 15 mm) would run 2 cm into
+    it.  Its centre is above the path, so the push of equation (2) points down and back and the
+    grippers slide under it.  The cloth does not collide with it.
     """
-    return dr_qp.Sphere(position=(0.25 * side, 0.0, top + 0.03), radius=0.02)
+    return dr_qp.Sphere(position=(0.25 * side, 0.03, top + 0.02), radius=0.025)
 
 
 class _Recorder:
@@ -363,7 +366,7 @@ def _apply_event(ev, user, robot, cloth, controlled, leave_targets, rec, t):  # 
         user[ev.who].release()
         rec.events.append({"t": t, "event": f"{ev.who} releases"})
     elif ev.kind == "leave":
-        leave_targets = [g.position + np.array([0.15, 0.0, 0.05]) for g in robot]
+        leave_targets = [g.position + np.array([0.0, -0.15, 0.0]) for g in robot]  # back, away from the cloth
         controlled = False
     return controlled, leave_targets
 

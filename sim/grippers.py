@@ -288,6 +288,10 @@ class Gripper:
                 raise ValueError(f"nodes: expected {expected}, got {nodes!r}")
         self.ignore_collisions_with(cloth.body_id)
         sim_nodes = chosen if cloth.index_map is None else cloth.index_map[chosen]
+        # a node is held by one gripper at a time: taking it releases it from any other gripper
+        # (a node anchored to two bodies and then released by one of them ended up pinned in
+        # place in pybullet 3.2.7, measured at the fold's last re-grasp)
+        _remove_anchors(cloth, None, sim_nodes)
         self.anchor_ids = [_anchor(cloth, int(k), self) for k in sim_nodes]
         self._nodes = chosen.astype(np.intp)
         self._cloth = cloth
@@ -308,6 +312,17 @@ class Gripper:
         self._nodes = np.zeros(0, dtype=np.intp)
         self._cloth = None
         return released
+
+    def _drop_nodes(self, sim_nodes: set[int]) -> None:
+        """Forget nodes another gripper has taken (their anchors are already gone)."""
+        cloth = self._cloth
+        if cloth is None:
+            return
+        sim = self._nodes if cloth.index_map is None else cloth.index_map[self._nodes]
+        keep = np.array([k not in sim_nodes for k in sim.tolist()], dtype=bool)
+        self._nodes = self._nodes[keep] if len(self._nodes) else self._nodes
+        if len(self._nodes) == 0:
+            self._cloth = None
 
     def remove(self) -> None:
         """Release and delete the body from the world."""
@@ -339,19 +354,34 @@ def _anchor(cloth: Cloth, sim_node: int, gripper: Gripper) -> int:
     return anchor
 
 
-def _remove_anchors(cloth: Cloth, gripper: Gripper) -> None:
-    """Remove ``gripper``'s anchors on ``cloth`` without disturbing any other gripper's."""
+def _remove_anchors(cloth: Cloth, gripper: Gripper | None, nodes: Any = ()) -> None:
+    """Remove ``gripper``'s anchors and every anchor on ``nodes``, keeping all others.
+
+    Removes the anchors from the first one concerned to the last, last-first, and creates the
+    ones to keep again (see the comment above).  Afterwards every gripper's ``anchor_ids`` and
+    grasped nodes match what pybullet holds.
+    """
     registry: list[tuple[int, int, Gripper]] = cloth.__dict__.setdefault("_anchors", [])
-    first = next((k for k, entry in enumerate(registry) if entry[2] is gripper), len(registry))
+    taken = set(int(k) for k in np.asarray(nodes, dtype=np.intp).ravel())
+
+    def drop(node: int, owner: Gripper) -> bool:
+        return owner is gripper or node in taken
+
+    first = next((k for k, (_, node, owner) in enumerate(registry) if drop(node, owner)), len(registry))
     tail = registry[first:]
     for anchor, _, _ in reversed(tail):
-        p.removeConstraint(anchor, physicsClientId=gripper.client)
+        p.removeConstraint(anchor, physicsClientId=cloth.client)
     del registry[first:]
-    keep = [(node, other) for _, node, other in tail if other is not gripper]
-    for other in {id(o): o for _, o in keep}.values():
-        other.anchor_ids = []
-    for node, other in keep:
-        other.anchor_ids.append(_anchor(cloth, node, other))
+    keep = [(node, owner) for _, node, owner in tail if not drop(node, owner)]
+    removed = {anchor for anchor, _, _ in tail}
+    for owner in {id(o): o for _, _, o in tail}.values():
+        if owner is not gripper:
+            owner.anchor_ids = [a for a in owner.anchor_ids if a not in removed]
+    for node, owner in keep:
+        owner.anchor_ids.append(_anchor(cloth, node, owner))
+    for owner in {id(o): o for _, _, o in tail}.values():
+        if owner is not gripper and taken:
+            owner._drop_nodes(taken)
 
 
 def move_towards(

@@ -6,7 +6,7 @@ the user holds the two left corners (x < 0) with grippers ``A`` (top-left) and `
 Fig. 1 (DESIGN.md section 2):
 
 1. ``fold``: B carries the bottom-left corner up onto the top-left corner along a half ellipse
-   that bulges towards +y (the cloth folds towards the viewer), then holds.
+   that bulges a quarter of the side towards +y (the cloth folds towards the viewer), then holds.
 2. ``regrasp_1``: A re-grasps the top (both corners, now together); B lets go, travels to the
    bottom-most part of the user's side of the cloth and grasps it there.
 3. ``to_plane``: both user grippers travel to the plane of symmetry (x = 0).
@@ -164,7 +164,8 @@ class UserScript:
         top: height of the cloth's top edge, m.
         phase_time: duration of the moving phases, s (the paper's 4.5 s).
         speed: largest user gripper speed, m/s (below the autonomous grippers' 0.2 m/s so that
-            mirroring them is possible).
+            mirroring them is possible; the fold's half ellipse, 0.61 m long for a 0.5 m cloth,
+            peaks at 0.164 m/s in 4.2 s).
         layer_offset: y offset between the two user grippers when their corners meet, m (the
             boxes are 1 cm thick along y).
         plane_gap: distance from the plane at which the user grippers stop, m.
@@ -179,7 +180,7 @@ class UserScript:
         top: float = 1.0,
         *,
         phase_time: float = 4.5,
-        speed: float = 0.15,
+        speed: float = 0.18,
         layer_offset: float = 0.012,
         plane_gap: float = 0.01,
         grasp_radius: float = 0.035,
@@ -215,13 +216,13 @@ class UserScript:
         arc = centre + np.stack(
             [
                 np.zeros_like(theta),
-                0.5 * L * np.sin(theta) + self.layer_offset * theta / np.pi,
+                0.25 * L * np.sin(theta) + self.layer_offset * theta / np.pi,
                 -0.5 * L * np.cos(theta),
             ],
             axis=1,
         )
-        fold_time = self.phase_time - 0.5  # then hold, so the error is measured at rest
-        fold = Phase("fold", self.phase_time, {"B": PathMotion(arc, 0.0, fold_time, 0.6)})
+        fold_time = self.phase_time - 0.3  # then hold, so the error is measured at rest
+        fold = Phase("fold", self.phase_time, {"B": PathMotion(arc, 0.0, fold_time, 0.5)})
         b_top = arc[-1]
         # 2. A takes both corners, B travels to the bottom-most part (planned when the phase starts)
         regrasp = Phase(

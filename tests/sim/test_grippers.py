@@ -279,3 +279,29 @@ def test_release_keeps_a_node_another_gripper_also_holds(client: int, cloth: Clo
     assert np.linalg.norm(cloth.positions()[0] - g3.position) < 1e-3
     assert cloth.positions()[n - 1][2] < cloth.rest_points[n - 1][2] - 0.05  # g2's corner fell
     assert len(g3.anchor_ids) == 1 and g3.is_grasping
+
+
+def test_settled_cloth_does_not_fall_asleep(client: int, cloth: Cloth) -> None:
+    """A cloth left still for seconds must still follow when a gripper moves again."""
+    grippers = _hang(client, cloth)
+    _step(client, int(4.0 / DT))  # settle long enough for Bullet's sleeping to kick in
+    x0 = cloth.positions()
+    bl = grippers["bottom_left"]
+    target = bl.position + np.array([0.1, 0.0, 0.1])
+    while not move_towards(bl, target, 0.2, DT):
+        _step(client)
+    _step(client, int(0.2 / DT))
+    moved = np.linalg.norm(cloth.positions() - x0, axis=1)
+    held = np.concatenate([g.grasped_nodes for g in grippers.values()])
+    free = np.setdiff1d(np.arange(cloth.num_nodes), held)
+    assert np.mean(moved[free] > 1e-4) > 0.5  # most free nodes moved with the cloth
+
+
+def test_grasping_a_held_node_takes_it_from_the_other_gripper(client: int, cloth: Cloth) -> None:
+    a = Gripper(client, cloth.rest_points[0], cloth=cloth)
+    b = Gripper(client, cloth.rest_points[0], cloth=cloth)
+    a.grasp(cloth, nodes=[0, 1])
+    b.grasp(cloth, nodes=[1])
+    assert a.grasped_nodes.tolist() == [0] and len(a.anchor_ids) == 1
+    assert b.grasped_nodes.tolist() == [1] and len(b.anchor_ids) == 1
+    assert len(_constraint_ids(client)) == 2

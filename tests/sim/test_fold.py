@@ -1,0 +1,139 @@
+"""The collaborative fold end to end: a small scripted run, its files, failure handling, the user."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+import dr_qp
+from sim import experiment
+from sim.experiment import FoldConfig, SimulationBlowUp, run_fold
+from sim.user import (
+    KEY_IS_DOWN,
+    KEY_WAS_TRIGGERED,
+    MOUSE_BUTTON_EVENT,
+    MOUSE_MOVE_EVENT,
+    PHASE_NAMES,
+    UserScript,
+    interactive_input,
+    smooth_profile,
+)
+
+SMALL = {"nodes": 15, "gif": True, "frame_period": 0.25}
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[experiment.FoldResult, Path]:
+    out = tmp_path_factory.mktemp("fold")
+    return run_fold(FoldConfig(**SMALL), out, progress=False), out
+
+
+def test_small_fold_succeeds_and_writes_metrics(small_run: tuple[experiment.FoldResult, Path]) -> None:
+    result, out = small_run
+    m = json.loads((out / "metrics.json").read_text())
+    for key in (
+        "success",
+        "cloth_side",
+        "final_symmetry_error",
+        "symmetry_error",
+        "max_stretch_ratio",
+        "min_obstacle_distance",
+        "max_gamma",
+        "phases",
+        "controller_tick_ms",
+        "sim_step_ms",
+        "config",
+    ):
+        assert key in m, key
+    assert m["success"] is True, m["success_checks"]
+    assert m["cloth_side"] == pytest.approx(0.5)
+    assert [ph["name"] for ph in m["phases"]] == list(PHASE_NAMES)
+    assert all(ph["end"] > ph["start"] for ph in m["phases"])
+    assert m["min_obstacle_distance"] is None  # no obstacle in this run
+    assert m["max_stretch_ratio"] <= m["allowed_stretch"]
+    assert m["phase1_symmetry_error_fraction"] < 0.02
+    times = np.array(m["symmetry_error"])[:, 0]
+    assert np.all(np.diff(times) > 0) and times[-1] == pytest.approx(m["sim_time_s"], abs=0.05)
+    assert m["config"]["controller_config"]["rotation"] == "none"  # the experiment's recorded choice
+    assert m["corner_spread_fraction"] <= 0.15
+    assert result.success
+
+
+def test_small_fold_writes_valid_images(small_run: tuple[experiment.FoldResult, Path]) -> None:
+    _, out = small_run
+    for name in ("fold.png", "symmetry.png"):
+        image = imageio.imread(out / name)
+        assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 200, name
+        assert image.std() > 5, f"{name} is blank"
+    frames = imageio.mimread(out / "fold.gif")
+    assert len(frames) > 20
+    assert not np.array_equal(frames[0], frames[-1])
+
+
+def test_blow_up_stops_the_run_and_still_writes_what_was_recorded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sim.cloth import Cloth
+
+    real = Cloth.positions
+    calls = {"n": 0}
+
+    def exploding(self: Cloth) -> np.ndarray:
+        calls["n"] += 1
+        x = real(self)
+        return x * np.nan if calls["n"] > 60 else x
+
+    monkeypatch.setattr(Cloth, "positions", exploding)
+    with pytest.raises(SimulationBlowUp) as info:
+        run_fold(FoldConfig(nodes=9, gif=False), tmp_path, progress=False)
+    assert isinstance(info.value, dr_qp.DrQPError)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["success"] is False
+    assert "SimulationBlowUp" in m["error"]
+    assert 0 < len(m["symmetry_error"]) < 100  # what was recorded up to the blow-up
+
+
+def test_bad_fold_config_names_the_argument() -> None:
+    with pytest.raises(dr_qp.InvalidInputError, match="nodes"):
+        FoldConfig(nodes=10)
+    with pytest.raises(dr_qp.InvalidInputError, match="noise"):
+        FoldConfig(noise=-1.0)
+    with pytest.raises(dr_qp.InvalidInputError, match="control_period"):
+        FoldConfig(dt=0.004, control_period=0.01)
+    with pytest.raises(dr_qp.InvalidInputError, match="mode"):
+        FoldConfig.from_mode("qp-fancy")
+
+
+def test_scripted_user_is_smooth_and_speed_limited() -> None:
+    script = UserScript(0.5, 1.0)
+    phases = script.phases()
+    assert [ph.name for ph in phases] == list(PHASE_NAMES)
+    fold = phases[0].motions["B"]
+    dt = 0.005
+    ts = np.arange(0.0, phases[0].duration, dt)
+    xs = np.array([fold.position(t) for t in ts])
+    speed = np.linalg.norm(np.diff(xs, axis=0), axis=1) / dt
+    assert speed.max() <= fold.peak_speed * 1.01
+    assert fold.peak_speed <= script.speed < 0.2  # the autonomous grippers' limit: mirroring is possible
+    accel = np.abs(np.diff(speed)) / dt
+    assert accel.max() < 2.0  # no jumps: cosine ramps
+    assert np.allclose(xs[0], [-0.25, 0.0, 0.5]) and np.linalg.norm(xs[-1] - [-0.25, 0.012, 1.0]) < 1e-6
+    s = smooth_profile(1.0, 4.0, 0.5)
+    assert s(0.0) == 0.0 and s(4.0) == pytest.approx(1.0) and s(2.0) == pytest.approx(0.5)
+
+
+def test_interactive_mapping_is_a_pure_function_of_the_events() -> None:
+    keys = {ord("2"): KEY_WAS_TRIGGERED, ord("a"): KEY_IS_DOWN, ord("g"): KEY_WAS_TRIGGERED}
+    mouse = [(MOUSE_BUTTON_EVENT, 100.0, 200.0, 0, KEY_IS_DOWN), (MOUSE_MOVE_EVENT, 110.0, 190.0, 0, 0)]
+    out = interactive_input(keys, mouse, dragging_from=None, dt=0.01, metres_per_pixel=0.001, angular_speed=1.0)
+    assert out.select == 1 and out.toggle_grasp and not out.quit
+    assert np.allclose(out.linear, [1.0, 0.0, 1.0])  # 10 px right and 10 px up in 0.01 s
+    assert np.allclose(out.angular, [0.0, 0.0, 1.0])
+    assert out.drag_position == (110.0, 190.0)
+    released = interactive_input({}, [(MOUSE_BUTTON_EVENT, 110.0, 190.0, 0, 4)], dragging_from=(110.0, 190.0), dt=0.01)
+    assert released.drag_position is None and np.allclose(released.linear, 0.0)
+    assert interactive_input({27: KEY_WAS_TRIGGERED}, [], dragging_from=None, dt=0.01).quit
