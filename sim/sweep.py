@@ -809,8 +809,8 @@ class SweepResult:
     interrupted: bool = False
 
 
-def _task(spec: RunSpec, runner: str | None) -> dict[str, Any]:
-    return {"run_id": spec.run_id, "config": asdict(spec.config), "runner": runner}
+def _task(spec: RunSpec, runner: str | None, scratch: Path) -> dict[str, Any]:
+    return {"run_id": spec.run_id, "config": asdict(spec.config), "runner": runner, "scratch": str(scratch)}
 
 
 class _Progress:
@@ -898,10 +898,13 @@ def run_sweep(
         if todo:
             engine = make_backend(backend, workers, address)
             by_id = {s.run_id: s for s in todo}
+            scratch = (out / ".scratch").resolve()  # workers' temporary folders: gone even if a worker is killed
+            shutil.rmtree(scratch, ignore_errors=True)
+            scratch.mkdir()
             results = _ResultsFile(out / "results.csv")
             bar = _Progress(len(specs), [rows[r] for r in skipped], progress, f"sweep ({engine.name})")
             try:
-                for record in engine.run(_task(s, runner) for s in todo):
+                for record in engine.run(_task(s, runner, scratch) for s in todo):
                     spec = by_id[record["run_id"]]
                     _write_run_folder(out / "runs", record)
                     row = _row(spec, record)
@@ -917,6 +920,7 @@ def run_sweep(
             finally:
                 bar.close()
                 results.close()
+                shutil.rmtree(scratch, ignore_errors=True)
         result.summary = write_reports(grid, out, rows)
         return result
     finally:

@@ -7,7 +7,8 @@ workers, which get ``OMP_NUM_THREADS=1`` from Ray).
 
 A task is a plain dict (picklable by any backend)::
 
-    {"run_id": str, "config": {FoldConfig field: value}, "runner": "module:function" | None}
+    {"run_id": str, "config": {FoldConfig field: value}, "runner": "module:function" | None,
+     "scratch": folder for the run's temporary files | None}
 
 :func:`execute` returns a record dict::
 
@@ -15,7 +16,9 @@ A task is a plain dict (picklable by any backend)::
      "metrics": dict | None, "files": {file name: bytes}, "warnings": ["count x Category: text"],
      "worker": "host:pid", "wall_s": float}
 
-The fold writes its outputs to a private temporary folder; their bytes travel back in the record
+The fold writes its outputs to a private temporary folder (inside the task's ``scratch`` folder
+when that exists on the worker's machine, so that the parent can remove what a killed worker
+left; else in the system's temporary folder); their bytes travel back in the record
 and the parent writes them to ``DIR/runs/<run_id>/``.  So a Ray worker on another machine needs
 no shared file system, and a run folder is only ever written by one process.
 """
@@ -122,7 +125,7 @@ def execute(task: dict[str, Any]) -> dict[str, Any]:
     and recording it would make a resumed sweep skip the run.
     """
     wall0 = time.perf_counter()
-    tmp = Path(tempfile.mkdtemp(prefix="dr_qp_sweep_"))
+    tmp = _scratch(task.get("scratch"))
     record: dict[str, Any] = failure_record(task.get("run_id", "?"), "not run", worker=_worker_name())
     try:
         with warnings.catch_warnings(record=True) as caught:  # kept with the run, off the terminal
@@ -149,6 +152,16 @@ def execute(task: dict[str, Any]) -> dict[str, Any]:
         shutil.rmtree(tmp, ignore_errors=True)
         record["wall_s"] = time.perf_counter() - wall0
     return record
+
+
+def _scratch(folder: str | None) -> Path:
+    """A fresh temporary folder, in ``folder`` if it exists here (a Ray node elsewhere: no)."""
+    if folder and os.path.isdir(folder):
+        try:
+            return Path(tempfile.mkdtemp(prefix="run_", dir=folder))
+        except OSError:
+            pass
+    return Path(tempfile.mkdtemp(prefix="dr_qp_sweep_"))
 
 
 def _read_metrics(folder: Path) -> dict[str, Any] | None:

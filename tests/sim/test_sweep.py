@@ -299,3 +299,4 @@ def test_a_dying_worker_or_a_raising_run_does_not_stop_the_sweep(tmp_path: Path)
     (cell,) = result.summary["cells"]
     assert cell["runs"] == 5 and cell["successes"] == 3 and cell["failures"] == 2
     assert cell["final_symmetry_error_pct"]["median"] == pytest.approx(4.0)
+    assert not (tmp_path / "die" / ".scratch").exists()  # the dead worker's temporary folder is removed
