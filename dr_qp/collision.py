@@ -412,6 +412,42 @@ def _avoid(q: FloatArray, jp: FloatArray, xp: FloatArray, gamma: float) -> Float
     return gamma * projected + (1.0 - gamma) * q
 
 
+def _rigid_point_jacobian(r: FloatArray) -> FloatArray:
+    """Unchecked ``[I3 | -[r]x]`` (3, 6) for the lever arm ``r = p - o`` (3,)."""
+    rx, ry, rz = r.tolist()
+    return np.array([[1.0, 0.0, 0.0, 0.0, rz, -ry], [0.0, 1.0, 0.0, -rz, 0.0, rx], [0.0, 0.0, 1.0, ry, -rx, 0.0]])
+
+
+def _avoid_rigid(q: FloatArray, r: FloatArray, xp: FloatArray) -> FloatArray:
+    """Unchecked projection of equation (2) for ``J_p = [I3 | -[r]x]``, in closed form (no blend).
+
+    ``J_p^+ xp + (I - J_p^+ J_p) q = q + J_p^T (J_p J_p^T)^-1 (xp - J_p q)`` with
+    ``J_p q = v + w x r``, ``J_p J_p^T = (1 + |r|^2) I - r r^T`` whose inverse is
+    ``(I + r r^T) / (1 + |r|^2)``, and ``J_p^T y = [y, r x y]``: what :func:`_avoid` computes
+    with gamma 1, in a few float operations instead of an inverse and four products.
+
+    Args:
+        q: (6,) twist ``[v, w]``, or (3,) a translation-only twist (then ``J_p = I3`` and the
+            answer is ``xp``).
+        r: (3,) lever arm from the gripper origin to the point, m.
+        xp: (3,) desired velocity of the point, m/s.
+    """
+    if len(q) == 3:
+        return np.array(xp, dtype=np.float64)
+    vx, vy, vz, wx, wy, wz = q.tolist()
+    rx, ry, rz = r.tolist()
+    px, py, pz = xp.tolist()
+    ex = px - (vx + wy * rz - wz * ry)  # e = xp - J_p q
+    ey = py - (vy + wz * rx - wx * rz)
+    ez = pz - (vz + wx * ry - wy * rx)
+    k = 1.0 / (1.0 + rx * rx + ry * ry + rz * rz)
+    s = rx * ex + ry * ey + rz * ez
+    yx, yy, yz = (ex + rx * s) * k, (ey + ry * s) * k, (ez + rz * s) * k
+    return np.array(
+        [vx + yx, vy + yy, vz + yz, wx + (ry * yz - rz * yy), wy + (rz * yx - rx * yz), wz + (rx * yy - ry * yx)]
+    )
+
+
 def gripper_point_jacobian(proximity_result: Proximity, gripper_position: FloatArray) -> FloatArray:
     """(3, 6) ``J_p`` of the gripper's nearest point for a proximity result."""
     return point_jacobian(proximity_result.point_on_gripper, gripper_position)

@@ -19,11 +19,19 @@ import qpsolvers
 
 from . import qp as qpmod
 from ._validation import FloatArray, IntArray, as_array, as_index_sets, as_pairs, as_points, check_choice
-from .collision import GripperShape, Obstacle, ObstacleSet, Proximity, _avoid, _fcl_transform
+from .collision import (
+    GripperShape,
+    Obstacle,
+    ObstacleSet,
+    Proximity,
+    _avoid_rigid,
+    _fcl_transform,
+    _rigid_point_jacobian,
+)
 from .config import ControllerConfig
 from .errors import InvalidInputError, NoSolutionFound
 from .geometry import neighbour_pairs, rest_distances
-from .jacobian import fill_jacobian, normal_equations, rigidity_weights, skew
+from .jacobian import fill_jacobian, normal_equations, rigidity_weights
 
 __all__ = ["Controller", "Command", "MODES", "FORMULATIONS"]
 
@@ -389,14 +397,15 @@ class Controller:
         for gi, prox in enumerate(nearest):  # one iteration per gripper, not per node
             if prox is None or gamma[gi] <= 0.0:
                 continue
-            jp = np.hstack([np.eye(3), -skew(prox.point_on_gripper - origins[gi])])
-            jp = jp[:, :per]  # translation-only rotation modes: J_p = I3
+            lever = prox.point_on_gripper - origins[gi]
             qg = x[gi * per : (gi + 1) * per]
             push = cfg.push_speed * prox.normal
             # equation (2)'s projection J_p^+ xdot_p + (I - J_p^+ J_p) qdot, in closed form
-            exact = _avoid(qg, jp, push, 1.0)
+            # (translation-only rotation modes: J_p = I3)
+            exact = _avoid_rigid(qg, lever, push)
             if use_qp:
                 t0 = time.perf_counter()
+                jp = _rigid_point_jacobian(lever)[:, :per]
                 label = f"projection[{gi}]"
                 problem = qpmod.build_projection_problem(qg, jp, push, self.solver)  # type: ignore[arg-type]
                 state.timings["build"] = state.timings.get("build", 0.0) + time.perf_counter() - t0
@@ -447,8 +456,10 @@ class Controller:
         for gi, found in enumerate(prox):  # per gripper and nearby obstacle
             for p in found:
                 row = np.zeros(ncols)
-                jp = np.hstack([np.eye(3), -skew(p.point_on_gripper - origins[gi])])
-                row[6 * gi : 6 * gi + 6] = -(p.normal @ jp)
+                # -(n^T J_p) = [-n, n x r] for J_p = [I3 | -[r]x], r = p - o
+                nx, ny, nz = p.normal.tolist()
+                rx, ry, rz = (p.point_on_gripper - origins[gi]).tolist()
+                row[6 * gi : 6 * gi + 6] = (-nx, -ny, -nz, ny * rz - nz * ry, nz * rx - nx * rz, nx * ry - ny * rx)
                 rows.append(row)
                 rhs.append((p.distance - cfg.min_distance) / cfg.collision_horizon)
                 labels.append(f"collision[{gi},{p.obstacle}]")
