@@ -465,17 +465,21 @@ class Controller:
                 labels.append(f"collision[{gi},{p.obstacle}]")
         hit = np.flatnonzero(ratio > cfg.stretch_limit)
         if hit.size:
-            i, j = self.pairs[hit, 0], self.pairs[hit, 1]
-            nodes, inverse = np.unique(np.concatenate([i, j]), return_inverse=True)
-            # Jacobian rows of the involved nodes only: (3K, 6G), never the full (3N, 6G)
+            i, j = self._pair_i[hit], self._pair_j[hit]
+            ends = np.concatenate([i, j])
+            # Jacobian rows of the pairs' ends only: (6H, 6G), never the full (3N, 6G)
             j3 = fill_jacobian(
-                np.empty((3 * len(nodes), ncols)), x[nodes], origins, self._w_trans[nodes], self._w_rot[nodes]
-            ).reshape(len(nodes), 3, ncols)
+                np.empty((3 * len(ends), ncols)),
+                x.take(ends, axis=0),
+                origins,
+                self._w_trans.take(ends, axis=0),
+                self._w_rot.take(ends, axis=0),
+            ).reshape(len(ends), 3, ncols)
             u = diff[hit] / length[hit, None]
-            srows = np.einsum("pk,pkc->pc", u, j3[inverse[hit.size :]] - j3[inverse[: hit.size]])
+            srows = np.einsum("pk,pkc->pc", u, j3[hit.size :] - j3[: hit.size])
             rows.extend(srows)
             rhs.extend([0.0] * hit.size)
-            labels.extend(f"stretch[{a},{b}]" for a, b in zip(i, j))
+            labels.extend(f"stretch[{a},{b}]" for a, b in zip(i.tolist(), j.tolist()))
         if not rows:
             return np.zeros((0, len(self._sel))), np.zeros(0), []
         g_mat = np.array(rows)[:, self._sel]
