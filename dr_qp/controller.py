@@ -15,7 +15,6 @@ from functools import partial
 from typing import Any
 
 import numpy as np
-import qpsolvers
 
 from . import qp as qpmod
 from ._validation import FloatArray, IntArray, as_array, as_index_sets, as_pairs, as_points, check_choice
@@ -344,34 +343,29 @@ class Controller:
         return self._equation_two(x_solved, origins, nearest, gamma, state, use_qp=True)
 
     def _constrained_tick(self, x, hess, grad, origins, prox, diff, length, ratio, state):  # type: ignore[no-untyped-def]
+        """One QP: ``min 1/2 (q - q_ref)^T H (q - q_ref)`` with speed bounds and hard rows.
+
+        ``q_ref`` is pinv mode's answer of equation (1) after its speed clamp, and ``H`` the
+        least-squares Hessian, so the objective is equation (1)'s weighted least squares
+        measured from the speed-limited answer: with no row active the QP returns exactly what
+        pinv mode returns without obstacles, also when the clamp acts.  (Centring on the
+        unclamped answer and clipping each component at the bounds turned the twist away from
+        the least-squares direction whenever the clamp acted: the first fold lagged at 2.3 %
+        of the side instead of 0.7 %.)
+        """
         cfg = self.config
         t0 = time.perf_counter()
         h, g = self._least_squares_matrices(hess, grad)
+        reference = self._clamped(self._reduce(self._exact_solve(h, g, state)[0]))
         if cfg.rotation == "discard":
-            reference = self._reduce(self._exact_solve(h, g, state)[0])
             h = h[np.ix_(self._trans, self._trans)]
-            h_eff = self._qp_hessian(h, state)
-            linear_ref = reference
-        else:
-            h_eff = self._qp_hessian(h, state)
-            linear_ref = None
+        h_eff = self._qp_hessian(h, state)
         if not np.any(h_eff):  # no point has a target: keep the grippers still unless a row says otherwise
             h_eff = np.eye(len(h_eff))
         rows, rhs, labels = self._constraint_rows(x, origins, prox, diff, length, ratio)
         lb, ub = self._bounds()
         scale = _scale(h_eff) or 1.0
-        if linear_ref is None:
-            # 1/2 x^T H x - g^T x is (x - x_ref)^T H (x - x_ref) / 2 up to a constant, x_ref = H^-1 g
-            problem = qpsolvers.Problem(
-                qpmod._matrix(h_eff / scale, self.solver),  # type: ignore[arg-type]
-                -g / scale,
-                G=qpmod._matrix(rows, self.solver) if len(rhs) else None,  # type: ignore[arg-type]
-                h=rhs if len(rhs) else None,
-                lb=lb,
-                ub=ub,
-            )
-        else:
-            problem = qpmod.build_constrained_problem(h_eff / scale, linear_ref, rows, rhs, lb, ub, self.solver)  # type: ignore[arg-type]
+        problem = qpmod.build_constrained_problem(h_eff / scale, reference, rows, rhs, lb, ub, self.solver)  # type: ignore[arg-type]
         state.timings["build"] = time.perf_counter() - t0
         state.n_rows = len(rhs)
 
@@ -505,6 +499,13 @@ class Controller:
     def _reduce(self, x: FloatArray) -> FloatArray:
         """The applied columns of a least-squares answer: its translation part for ``"discard"``."""
         return x[self._trans] if self.config.rotation == "discard" else x
+
+    def _clamped(self, x: FloatArray) -> FloatArray:
+        """The speed clamp of :meth:`_clamp` applied to an answer over the solved columns."""
+        twists = np.zeros((self.n_grippers, 6))
+        twists.reshape(-1)[self._sel] = x
+        self._clamp(twists)
+        return twists.reshape(-1)[self._sel]
 
     def _clamp(self, twists: FloatArray) -> FloatArray:
         """Scale each twist so that ``|[v, rotation_speed_weight w]| <= max_speed`` (in place)."""

@@ -253,6 +253,13 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
     # The paper's Pdot_s = 0.5 (r - l)(x_j - x_i) has units of m^2; scaled by gain / spacing it
     # closes an over-stretch at the same rate (1/s) as the symmetry gain closes a position error.
     overrides.setdefault("stretching_gain", cfg.gain / spec.spacing)
+    # A neighbour pair's sensed length has a noise std of sqrt(2) * noise: with the paper's noise
+    # (1.25 mm on a 2.1 cm spacing) that is 8.5 % of its length, so a 1.1 trigger fired on most
+    # pairs at random and the constrained QP froze on spurious stretching rows (measured: first
+    # fold 23 % off, 57 % stretch).  The trigger sits 3 sigma above 1.1.
+    margin = 3.0 * math.sqrt(2.0) * cfg.noise / spec.spacing
+    overrides.setdefault("stretching_threshold", 1.1 + margin)
+    overrides.setdefault("stretch_limit", 1.15 + margin)  # hard rows between the trigger and the allowed 1.2
     controller = Controller(
         rest,
         [g.grasped_nodes for g in robot],

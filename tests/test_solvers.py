@@ -184,21 +184,19 @@ def test_constrained_stretch_rows_hold(solver):
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
-def test_constrained_speed_bounds_hold(solver):
-    """Desired point speeds of about 1 m/s: the QP's twist bounds bind.
+def test_constrained_speed_limit_equals_pinv_clamp(solver):
+    """Desired point speeds of about 1 m/s: the speed limit acts, and acts as in pinv mode.
 
-    The returned twist t_g is the QP's answer x_g scaled by the speed clamp (|[v, w/20]| <=
-    max_speed, in every mode), so t_g and x_g are parallel.  A label ``speed[g].c`` says that
-    x_gc is at its bound b_c (within dr_qp's 1e-6 labelling tolerance); with every |x_gc'| <=
-    b_c', component c must then be the one nearest to its bound: |t_gc| / b_c is the largest
-    ratio of the gripper.
+    The constrained QP is centred on pinv mode's speed-limited answer, so with no collision or
+    stretching row it returns that answer (the bounds, a box around the speed ball, then never
+    bind); every twist respects both the norm limit and the bounds.
     """
-    names = ("vx", "vy", "vz", "wx", "wy", "wz")
     bound = np.array([MAX_SPEED] * 3 + [MAX_ANGULAR] * 3)
-    n_active = 0
+    clamped = 0
     for seed in SEEDS:
         inst = random_instance(seed, noise=0.0005, speed=0.05)
         velocity = inst.velocity + [1.0, -0.5, 0.3]
+        _, ref = _step(inst, velocity=velocity, mode="pinv")
         _, cmd = _step(inst, velocity=velocity, mode="qp", solver=solver, formulation="constrained")
         problem = cmd.problems["constrained"]
         np.testing.assert_array_equal(problem.ub, np.tile(bound, len(inst.nodes)))
@@ -206,10 +204,7 @@ def test_constrained_speed_bounds_hold(solver):
         speed = np.hypot(np.linalg.norm(cmd.twists[:, :3], axis=1), np.linalg.norm(cmd.twists[:, 3:], axis=1) / 20)
         assert speed.max() <= MAX_SPEED * (1 + 1e-12)
         assert np.all(np.abs(cmd.twists) <= bound)
-        for label in cmd.active_rows:
-            assert label.startswith("speed[")  # no collision or stretching row here
-            g, c = int(label[6 : label.index("]")]), names.index(label.split(".")[1])
-            ratio = np.abs(cmd.twists[g]) / bound
-            assert ratio[c] >= ratio.max() * (1 - 2e-6 * (1 + bound[c]))
-            n_active += 1
-    assert n_active >= len(SEEDS)
+        assert all(not label.startswith(("collision", "stretch")) for label in cmd.active_rows)
+        np.testing.assert_allclose(cmd.twists, ref.twists, rtol=0, atol=TWIST_TOL[solver])
+        clamped += int(np.any(ref.clamped))
+    assert clamped >= len(SEEDS) // 2  # the limit really acted
