@@ -43,6 +43,7 @@ import numpy as np
 
 import dr_qp
 
+from .blas import blas_threads, set_blas_threads
 from .naive import NaiveController
 from .scenes import STRETCH, Scene, make_scene
 
@@ -114,6 +115,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="tiny sizes and few ticks (a smoke test, used by the tests)")
     p.add_argument("--out", type=Path, default=Path("bench/results.json"), help="JSON output (default %(default)s)")
     p.add_argument("--docs", action="store_true", help="also write docs/generated/bench_table.md and solver_table.md")
+    p.add_argument(
+        "--blas-threads",
+        type=int,
+        default=1,
+        help="OpenBLAS threads during the run (default 1: stable numbers on a shared machine; 0 keeps what is set)",
+    )
     p.add_argument("--no-sim", action="store_true", help="skip the pybullet step")
     p.add_argument("--no-memory", action="store_true", help="skip the peak-memory subprocess")
     p.add_argument(
@@ -144,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         memory_n=memory_n,
         quick=quick,
         progress=True,
+        threads=args.blas_threads or None,
     )
     tables = render_tables(results)
     print()
@@ -420,8 +428,12 @@ def run_benchmark(
     memory_n: int | None = MEMORY_N,
     quick: bool = False,
     progress: bool = False,
+    threads: int | None = 1,
 ) -> dict[str, Any]:
-    """Measure everything and evaluate the targets; returns the JSON-ready results."""
+    """Measure everything and evaluate the targets; returns the JSON-ready results.
+
+    ``threads``: OpenBLAS thread count during the run (restored afterwards; None leaves it).
+    """
     installed = dr_qp.available_solvers()
     solvers = list(installed if solvers is None else solvers)
     missing = [s for s in solvers if dr_qp.qp.resolve_solver(s) not in installed]
@@ -446,6 +458,33 @@ def run_benchmark(
         },
         "sizes": [],
     }
+    found_threads = blas_threads()
+    if threads is not None:
+        set_blas_threads(threads)
+    results["settings"]["blas_threads_found"] = found_threads
+    results["settings"]["blas_threads"] = blas_threads()
+    try:
+        _measure_all(results, sizes, solvers, ticks, warmup, budget, sim, memory_n, quick, progress)
+    finally:
+        if threads is not None:
+            set_blas_threads(found_threads)
+    _derive(results)
+    results["targets"] = evaluate_targets(results)
+    return results
+
+
+def _measure_all(
+    results: dict[str, Any],
+    sizes: list[int],
+    solvers: list[str],
+    ticks: int,
+    warmup: int,
+    budget: float,
+    sim: bool,
+    memory_n: int | None,
+    quick: bool,
+    progress: bool,
+) -> None:
     wall0 = time.perf_counter()
     # first, while this process is small: a child inherits its parent's ru_maxrss (bench.memory)
     if memory_n is not None:
@@ -485,9 +524,6 @@ def run_benchmark(
                 print(_progress_line(entry), flush=True)
     results["load_average_end"] = _load()
     results["seconds"] = time.perf_counter() - wall0
-    _derive(results)
-    results["targets"] = evaluate_targets(results)
-    return results
 
 
 def _ratios(scene: Scene, ctrl: dr_qp.Controller) -> np.ndarray:
@@ -688,8 +724,8 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
                 {"maxrss_mb": mem["maxrss_mb"], "peak_rss_mb": hwm, "traced_peak_mb": mem["traced_peak_mb"]},
                 MEMORY_LIMIT_MB,
                 f"controller-only process at {mem['n']} x {mem['n']} ({mem['controllers']} controllers, "
-                f"{mem['ticks_per_controller']} ticks each): ru_maxrss {mem['maxrss_mb']:.0f} MB, own peak RSS "
-                f"(VmHWM) {_fmt(hwm, 0)} MB ({_fmt(hwm0, 0)} MB after the imports; the parent was at "
+                f"{mem['ticks_per_controller']} ticks each): `ru_maxrss` {mem['maxrss_mb']:.0f} MB, own peak RSS "
+                f"(`VmHWM`) {_fmt(hwm, 0)} MB ({_fmt(hwm0, 0)} MB after the imports; the parent was at "
                 f"{_fmt(parent, 0)} MB when it started the process), tracemalloc peak of the builds and ticks "
                 f"{mem['traced_peak_mb']:.1f} MB; one N x N float64 array would be {mem['n_by_n_float64_mb']:.0f} MB, "
                 f"an N x N bool {n_by_n_bool:.0f} MB (limit {MEMORY_LIMIT_MB:.0f} MB for each, and the traced peak "
@@ -723,12 +759,21 @@ def _header(results: dict[str, Any]) -> str:
         f"Measured by `dr-qp bench` on {results['created'][:10]}{quick}: {m['cpu']}, {m['cpu_count']} cores, "
         f"Python {m['python']}, NumPy {v['numpy']}, pybullet {v['pybullet']}; load average "
         f"{_load_text(results.get('load_average_start'))} at the start and {_load_text(results.get('load_average_end'))} "
-        f"at the end (the machine is shared). Times in ms. Controller ticks: medians over {s['ticks']} ticks after {s['warmup']} "
+        f"at the end (the machine is shared); OpenBLAS threads {_threads_text(s)}. Times in ms. Controller ticks: medians over {s['ticks']} ticks after {s['warmup']} "
         f"warm-up ticks, every configuration on the same input (`bench/scenes.py`: the cloth hanging in front of "
         f"three obstacles, two autonomous grippers, six pairs over-stretched to {STRETCH:.2f} times their rest "
         f'length, desired velocities from `SymmetryTask`, the library\'s default configuration). "tick" is the wall '
         f"time of the `Controller.step` call; the parts are `Command.timings`.\n"
     )
+
+
+def _threads_text(settings: dict[str, Any]) -> str:
+    used = sorted(set(settings.get("blas_threads", {}).values()))
+    found = sorted(set(settings.get("blas_threads_found", {}).values()))
+    if not used:
+        return "unknown"
+    text = "/".join(str(v) for v in used)
+    return text if used == found else f"{text} (`--blas-threads`; {'/'.join(str(v) for v in found)} by default)"
 
 
 def _load_text(load: list[float] | None) -> str:

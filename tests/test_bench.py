@@ -31,6 +31,7 @@ def test_json_has_the_expected_keys(results):
     for key in ("machine", "settings", "sizes", "memory", "targets", "per_node_cost_ratio"):
         assert key in results
     assert results["settings"]["quick"] is True
+    assert "blas_threads" in results["settings"] and "blas_threads_found" in results["settings"]
     solvers = dr_qp.available_solvers()
     assert results["settings"]["solvers"] == solvers
     assert len(results["sizes"]) >= 1
