@@ -28,7 +28,7 @@ __all__ = [
 ]
 
 
-def rest_distances(rest_points: Any, gripper_nodes: Sequence[Sequence[int]], edges: Any = None) -> FloatArray:
+def rest_distances(rest_points: Any, gripper_nodes: Sequence[Any], edges: Any = None) -> FloatArray:
     """Distance from every point to every gripper's grasped nodes, on the rest configuration.
 
     ``d_ig = min over a in A_g of dist_rest(a, i)``.
