@@ -41,20 +41,28 @@ def as_array(name: str, value: Any, shape: tuple[int | None, ...], *, finite: bo
         InvalidInputError: wrong number of dimensions or length, non-numeric, or (with
             ``finite``) NaN or infinite entries.
     """
-    dims = ["*" if s is None else str(s) for s in shape]
-    expected = "(" + ", ".join(dims) + ("," if len(dims) == 1 else "") + ")"  # (N,) as numpy writes it
+    # called several times per control tick: the fast path is one asarray, one shape comparison
+    # and one isfinite; the messages are only formatted on failure
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise InvalidInputError(name, f"a numeric array of shape {expected}", describe(value)) from None
-    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
-        raise InvalidInputError(name, f"an array of shape {expected}", describe(arr))
-    if finite and not np.all(np.isfinite(arr)):
+        raise InvalidInputError(name, f"a numeric array of shape {_shape_text(shape)}", describe(value)) from None
+    if arr.shape != shape and (
+        arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape))
+    ):
+        raise InvalidInputError(name, f"an array of shape {_shape_text(shape)}", describe(arr))
+    if finite and not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))
         raise InvalidInputError(
             name, "finite values", f"{len(bad)} NaN or infinite entries, first at index {tuple(bad[0])}"
         )
     return arr
+
+
+def _shape_text(shape: tuple[int | None, ...]) -> str:
+    """``(3, *)`` for ``(3, None)``; a 1-D shape as numpy writes it, ``(N,)``."""
+    dims = ["*" if s is None else str(s) for s in shape]
+    return "(" + ", ".join(dims) + ("," if len(dims) == 1 else "") + ")"
 
 
 def as_points(name: str, value: Any, n: int | None = None) -> FloatArray:

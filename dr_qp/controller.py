@@ -510,9 +510,8 @@ class Controller:
     def _clamp(self, twists: FloatArray) -> FloatArray:
         """Scale each twist so that ``|[v, rotation_speed_weight w]| <= max_speed`` (in place)."""
         cfg = self.config
-        norm = np.sqrt(
-            np.sum(twists[:, :3] ** 2, axis=1) + (cfg.rotation_speed_weight**2) * np.sum(twists[:, 3:] ** 2, axis=1)
-        )
+        c2 = cfg.rotation_speed_weight**2
+        norm = np.sqrt((twists * twists) @ np.array([1.0, 1.0, 1.0, c2, c2, c2]))  # one product, no reductions
         factor = np.minimum(1.0, cfg.max_speed / np.maximum(norm, 1e-300))
         twists *= factor[:, None]
         return factor < 1.0
@@ -545,7 +544,7 @@ class Controller:
     def _poses(self, gripper_poses: Any) -> FloatArray:
         poses = as_array("gripper_poses", gripper_poses, (self.n_grippers, 7))
         qn = np.linalg.norm(poses[:, 3:], axis=1)
-        if np.any(qn < 1e-9):
+        if qn.min() < 1e-9:
             raise InvalidInputError(
                 "gripper_poses",
                 "rows [x, y, z, qx, qy, qz, qw] with a non-zero quaternion",
@@ -559,7 +558,7 @@ class Controller:
         if weights is None:
             return np.ones(self.n_points)
         w = as_array("weights", weights, (self.n_points,))
-        if np.any(w < 0):
+        if w.min() < 0:
             raise InvalidInputError("weights", "non-negative weights (N,)", f"minimum {w.min()}")
         return w
 
