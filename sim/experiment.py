@@ -30,10 +30,19 @@ from dr_qp.collision import _fcl_transform
 from .cloth import ClothSpec, default_grasp_radius, make_cloth, required_substeps
 from .grippers import Gripper, move_towards
 from .obstacles import create_obstacle
-from .user import PHASE_NAMES, Phase, UserScript
+from .user import PHASE_NAMES, UserScript
 from .world import close_world, make_world
 
-__all__ = ["FoldConfig", "FoldResult", "SimulationBlowUp", "run_fold", "default_obstacle", "MODE_CHOICES"]
+__all__ = [
+    "FoldConfig",
+    "FoldResult",
+    "SimulationBlowUp",
+    "run_fold",
+    "build_controller",
+    "default_obstacle",
+    "write_outputs",
+    "MODE_CHOICES",
+]
 
 #: Modes as the command line names them: pinv, or QP with one of the two formulations.
 MODE_CHOICES = ("pinv", "qp-paper", "qp-constrained")
@@ -249,27 +258,7 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
         create_obstacle(client, ob, cloth=cloth)
     plane = SymmetryPlane.between([g.position for g in user.values()], [g.position for g in robot])
     task = SymmetryTask(rest, plane, gain=cfg.gain, weighting=cfg.weighting)
-    overrides = dict(cfg.controller)
-    # The paper's Pdot_s = 0.5 (r - l)(x_j - x_i) has units of m^2; scaled by gain / spacing it
-    # closes an over-stretch at the same rate (1/s) as the symmetry gain closes a position error.
-    overrides.setdefault("stretching_gain", cfg.gain / spec.spacing)
-    # A neighbour pair's sensed length has a noise std of sqrt(2) * noise: with the paper's noise
-    # (1.25 mm on a 2.1 cm spacing) that is 8.5 % of its length, so a 1.1 trigger fired on most
-    # pairs at random and the constrained QP froze on spurious stretching rows (measured: first
-    # fold 23 % off, 57 % stretch).  The trigger sits 3 sigma above 1.1.
-    margin = 3.0 * math.sqrt(2.0) * cfg.noise / spec.spacing
-    overrides.setdefault("stretching_threshold", 1.1 + margin)
-    overrides.setdefault("stretch_limit", 1.15 + margin)  # hard rows between the trigger and the allowed 1.2
-    controller = Controller(
-        rest,
-        [g.grasped_nodes for g in robot],
-        mode=cfg.mode,
-        formulation=cfg.formulation,
-        solver=cfg.solver,
-        pairs=cloth.grid_pairs,
-        gripper_shapes=dr_qp.GripperShape(tuple(robot[0].half_extents)),
-        **overrides,
-    )
+    controller = build_controller(cfg, cloth, robot)
     state["controller_config"] = controller.config.to_dict()
     state["solver"] = controller.solver
     fcl_objects = [s.fcl_object() for s in controller.gripper_shapes]
@@ -357,6 +346,37 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
     x_end = cloth.positions()
     rec.frames.append(_frame(t, "display", x_end, user, robot, task))
     state["corner_positions"] = {k: x_end[v].tolist() for k, v in corners.items()}
+
+
+def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper]) -> Controller:
+    """The fold's controller for the autonomous grippers ``robot`` on ``cloth``.
+
+    The configuration is ``cfg.controller`` over two scene-dependent defaults:
+
+    * ``stretching_gain = gain / spacing``: the paper's ``Pdot_s = 0.5 (r - l)(x_j - x_i)`` has
+      units of m^2; so scaled it closes an over-stretch at the symmetry gain's rate (1/s).
+    * the stretching trigger 1.1 and the constrained rows' limit 1.15 (between the trigger and
+      the allowed 1.2), each plus ``3 sqrt(2) noise / spacing``: a neighbour pair's sensed
+      length has a noise std of ``sqrt(2) noise``, with the paper's noise (1.25 mm on a 2.1 cm
+      spacing) 8.5 % of its length, and a plain 1.1 trigger fired on most pairs at random
+      (measured: the constrained QP froze on spurious rows, first fold 23 % off).
+    """
+    spacing = cloth.spec.spacing
+    margin = 3.0 * math.sqrt(2.0) * cfg.noise / spacing
+    overrides = dict(cfg.controller)
+    overrides.setdefault("stretching_gain", cfg.gain / spacing)
+    overrides.setdefault("stretching_threshold", 1.1 + margin)
+    overrides.setdefault("stretch_limit", 1.15 + margin)
+    return Controller(
+        cloth.rest_points,
+        [g.grasped_nodes for g in robot],
+        mode=cfg.mode,
+        formulation=cfg.formulation,
+        solver=cfg.solver,
+        pairs=cloth.grid_pairs,
+        gripper_shapes=dr_qp.GripperShape(tuple(robot[0].half_extents)),
+        **overrides,
+    )
 
 
 def _apply_event(ev, user, robot, cloth, controlled, leave_targets, rec, t):  # type: ignore[no-untyped-def]
@@ -515,6 +535,3 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return str(value)
-
-
-__all__ += ["write_outputs", "Phase"]

@@ -19,7 +19,7 @@ import pybullet as p
 import dr_qp
 
 from .cloth import ClothSpec, default_grasp_radius, make_cloth, required_substeps
-from .experiment import FoldConfig, _json_default
+from .experiment import FoldConfig, _json_default, build_controller
 from .grippers import Gripper
 from .user import HELP_LINE, interactive_input
 from .world import close_world, make_world
@@ -51,17 +51,7 @@ def run_interactive(cfg: FoldConfig, out: Path) -> int:
         g.grasp(cloth, radius)
     plane = dr_qp.SymmetryPlane.between([g.position for g in user], [g.position for g in robot])
     task = dr_qp.SymmetryTask(rest, plane, gain=cfg.gain, weighting=cfg.weighting)
-    overrides = dict(cfg.controller)
-    overrides.setdefault("stretching_gain", cfg.gain / spec.spacing)
-    controller = dr_qp.Controller(
-        rest,
-        [g.grasped_nodes for g in robot],
-        mode=cfg.mode,
-        formulation=cfg.formulation,
-        solver=cfg.solver,
-        pairs=cloth.grid_pairs,
-        **overrides,
-    )
+    controller = build_controller(cfg, cloth, robot)
     p.addUserDebugText(HELP_LINE, [-0.6, 0.0, spec.top + 0.15], textSize=1.0, physicsClientId=client)
     rng = np.random.default_rng(cfg.seed)
     steps = int(round(cfg.control_period / cfg.dt))
