@@ -139,13 +139,18 @@ def build_projection_problem(
     Its solution is ``J_p^+ xdot_p + (I - J_p^+ J_p) qdot`` (``J_p`` (3, 6) has full row rank).
 
     Args:
-        qdot: (6,) the gripper's twist from equation (1).
-        point_jac: (3, 6) ``J_p`` of the gripper's point nearest to the obstacle.
+        qdot: (6,) the gripper's twist from equation (1), or (3,) its translation when the
+            controller solves translation only (``rotation="discard"`` or ``"none"``).
+        point_jac: (3, 6) ``J_p`` of the gripper's point nearest to the obstacle ((3, 3), the
+            identity, for translation only).
         push_velocity: (3,) ``xdot_p``, m/s.
         solver: the solver it is meant for.
     """
     return qpsolvers.Problem(
-        _matrix(np.eye(6), solver), -qdot, A=_matrix(point_jac, solver), b=np.asarray(push_velocity, dtype=float)
+        _matrix(np.eye(len(qdot)), solver),
+        -qdot,
+        A=_matrix(point_jac, solver),
+        b=np.asarray(push_velocity, dtype=float),
     )
 
 
