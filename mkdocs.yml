@@ -40,6 +40,7 @@ nav:
   - Your own pipeline: pipeline.md
   - The folding experiment: folding.md
   - Benchmarks: benchmarks.md
+  - Sweeps: sweeps.md
   - API reference:
       - api/index.md
       - Controller: api/controller.md
