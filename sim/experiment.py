@@ -338,7 +338,7 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
             state["t"] = t
             bar.update(cfg.control_period)
             if tick % 20 == 0 and rec.error:
-                bar.set_postfix(phase=phase.name, err=f"{100 * rec.error[-1][1] / L:.1f}%")
+                bar.set_postfix(phase=phase.name, err=f"{100 * rec.error[-1][1] / L:.1f}%", refresh=False)
         rec.phases.append({"name": phase.name, "start": start, "end": t})
         if phase.name == "regrasp_2":
             state["final_grasp"] = {k: g.grasped_nodes.tolist() for k, g in user.items()}
@@ -434,6 +434,7 @@ def _progress(total: float, enabled: bool, label: str) -> Any:
         total=round(total, 3),
         unit="sim s",
         desc=f"fold {label}",
+        mininterval=0.5,
         bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]{postfix}",
     )
 
