@@ -44,7 +44,7 @@ SOLVER_TOLERANCES: dict[str, dict[str, Any]] = {
     # rho 1: with its default rho 0.1 osqp stalled at 1e-9 on a constrained tick whose stretching
     # rows were all active at q = 0 (the fold with an obstacle).  No polishing: osqp prints a line
     # for every polished solve, whatever its verbose setting.
-    "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 50000, "rho": 1.0},
+    "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 50000, "rho": 1.0, "raise_error": False},
     "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
     "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
     "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
