@@ -125,8 +125,8 @@ class Sphere(Obstacle):
 
 
 @dataclass(frozen=True, eq=False)
-class Cylinder(Obstacle):
-    """Cylinder of ``radius`` m and total ``length`` m along its local z axis."""
+class _Round(Obstacle):
+    """Shared fields of the shapes with a ``radius`` and a ``length`` (m) along local z."""
 
     radius: float = 0.05
     length: float = 0.1
@@ -134,6 +134,11 @@ class Cylinder(Obstacle):
     def _check(self) -> None:
         object.__setattr__(self, "radius", as_scalar("radius", self.radius, minimum=0.0, strict=True))
         object.__setattr__(self, "length", as_scalar("length", self.length, minimum=0.0, strict=True))
+
+
+@dataclass(frozen=True, eq=False)
+class Cylinder(_Round):
+    """Cylinder of ``radius`` m and total ``length`` m along its local z axis."""
 
     def fcl_geometry(self) -> Any:
         return fcl.Cylinder(self.radius, self.length)
@@ -143,15 +148,8 @@ class Cylinder(Obstacle):
 
 
 @dataclass(frozen=True, eq=False)
-class Capsule(Obstacle):
+class Capsule(_Round):
     """Capsule: a segment of ``length`` m along local z swept by a sphere of ``radius`` m."""
-
-    radius: float = 0.05
-    length: float = 0.1
-
-    def _check(self) -> None:
-        object.__setattr__(self, "radius", as_scalar("radius", self.radius, minimum=0.0, strict=True))
-        object.__setattr__(self, "length", as_scalar("length", self.length, minimum=0.0, strict=True))
 
     def fcl_geometry(self) -> Any:
         return fcl.Capsule(self.radius, self.length)
