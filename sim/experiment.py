@@ -89,7 +89,11 @@ class FoldConfig:
             applying only the translation part of the full answer ("discard") folded to 0.8 %
             but then left one gripper behind on the way to the plane (36 %); translation-only
             folded to 1.0 % and reached the plane.  DESIGN.md's prototype saw the same kind of
-            trouble with full twists (60 % stretch).
+            trouble with full twists (60 % stretch).  And ``k_trans = k_rot = 20`` /m instead of
+            the reference cloth's 14: with 14 the fold on the autonomous side, which no gripper
+            holds, pulled the grippers 3 to 5 cm past the plane and, with the paper's noise,
+            6 of 8 seeds ended with the corners together; with 20 (its pull weighs
+            exp(-20 d) instead of exp(-14 d)) 8 of 8 did, the first fold ending at 0.7 to 2.3 %.
         phase_time: duration of a moving phase, s (the paper's 4.5 s).
         user_speed: the scripted user's speed limit, m/s.
         weighting: row weights of the symmetry task: ``"error"`` (the reference: each row by
@@ -116,7 +120,7 @@ class FoldConfig:
     gain: float = 1.0 / 0.03
     allowed_stretch: float = 1.2
     corner_tolerance: float = 0.15
-    controller: dict[str, Any] = field(default_factory=lambda: {"rotation": "none"})
+    controller: dict[str, Any] = field(default_factory=lambda: {"rotation": "none", "k_trans": 20.0, "k_rot": 20.0})
     phase_time: float = 4.5
     user_speed: float = 0.18
     weighting: str = "error"
