@@ -297,7 +297,7 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
             while events and events[0].time <= tau + 1e-9:
                 ev = events.pop(0)
                 controlled, leave_targets = _apply_event(ev, user, robot, cloth, controlled, leave_targets, rec, t)
-            x_true = cloth.positions()
+            x_true = x_prev  # read at the end of the last tick; events do not move nodes
             if controlled and phase.control:
                 sensed = add_sensing_noise(x_true, cfg.noise, rng)
                 velocity, weights = task.command(sensed)
