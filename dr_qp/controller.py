@@ -263,7 +263,7 @@ class Controller:
         elif self.formulation == "paper":
             q = self._paper_qp_tick(hess, grad, origins, nearest, gamma, state)
         else:
-            q = self._constrained_tick(x, hess, grad, origins, prox, diff, length, ratio, state)
+            q = self._constrained_tick(x, hess, grad, origins, prox, nearest, gamma, diff, length, ratio, state)
 
         twists = np.zeros((self.n_grippers, 6))
         twists.reshape(-1)[self._sel] = q
@@ -296,8 +296,8 @@ class Controller:
         Over all 6G columns, or over the 3G translation columns when ``rotation="none"``.
         """
         cfg = self.config
-        hess = hess.copy()
         if cfg.rotation_damping > 0:
+            hess = hess.copy()
             lam_max = float(np.linalg.eigvalsh(hess)[-1])
             hess[self._rot_cols, self._rot_cols] += cfg.rotation_damping * max(lam_max, 0.0)
         if cfg.rotation == "none":
@@ -305,26 +305,34 @@ class Controller:
             grad = grad[self._trans]
         return hess, grad
 
-    def _exact_solve(self, hess: FloatArray, grad: FloatArray, state: _Tick) -> tuple[FloatArray, FloatArray]:
-        """Pseudo-inverse answer ``(J^T W J)^+ J^T W b`` (damped when ill-conditioned).
+    def _conditioning(self, hess: FloatArray) -> tuple[FloatArray, FloatArray, float, float | None]:
+        """Eigen-decomposition of ``hess`` and the Tikhonov term when it is ill-conditioned.
 
-        Returns the answer and the Hessian that was effectively inverted.
+        Returns ``(lam, vec, lam_max, delta)``: ``delta = (damping sigma_max)^2`` when
+        ``sigma_min / sigma_max`` is below ``damping_threshold``, else None.
         """
         cfg = self.config
         lam, vec = np.linalg.eigh(hess)
         lam_max = float(lam[-1]) if lam.size else 0.0
-        if lam_max <= 1e-300:
-            return np.zeros(len(grad)), hess + np.eye(len(grad))
-        if np.sqrt(max(float(lam[0]), 0.0) / lam_max) < cfg.damping_threshold:
+        delta = None
+        if lam_max > 1e-300 and np.sqrt(max(float(lam[0]), 0.0) / lam_max) < cfg.damping_threshold:
             delta = (cfg.damping**2) * lam_max
+        return lam, vec, lam_max, delta
+
+    def _exact_solve(self, hess: FloatArray, grad: FloatArray, state: _Tick, cond: Any = None) -> FloatArray:
+        """Pseudo-inverse answer ``(J^T W J)^+ J^T W b``, damped when ill-conditioned."""
+        lam, vec, lam_max, delta = self._conditioning(hess) if cond is None else cond
+        if lam_max <= 1e-300:
+            return np.zeros(len(grad))
+        if delta is not None:
             state.damped = True
-            return vec @ ((vec.T @ grad) / (np.maximum(lam, 0.0) + delta)), hess + delta * np.eye(len(grad))
-        return vec @ ((vec.T @ grad) / lam), hess
+            return vec @ ((vec.T @ grad) / (np.maximum(lam, 0.0) + delta))
+        return vec @ ((vec.T @ grad) / lam)
 
     def _pinv_tick(self, hess, grad, origins, nearest, gamma, state):  # type: ignore[no-untyped-def]
         t0 = time.perf_counter()
         h, g = self._least_squares_matrices(hess, grad)
-        x = self._reduce(self._exact_solve(h, g, state)[0])
+        x = self._reduce(self._exact_solve(h, g, state))
         x = self._equation_two(x, origins, nearest, gamma, state, use_qp=False)
         state.timings["solve"] = time.perf_counter() - t0
         return x
@@ -339,10 +347,10 @@ class Controller:
             return self._equation_two(np.zeros(len(self._sel)), origins, nearest, gamma, state, use_qp=True)
         problem = qpmod.build_least_squares_problem(h_eff / scale, g / scale, self.solver, bound=qpmod.LOOSE_BOUND)  # type: ignore[arg-type]
         state.timings["build"] = time.perf_counter() - t0
-        x_solved = self._reduce(self._solve(problem, "least_squares", state, lambda: self._exact_solve(h, g, state)[0]))
+        x_solved = self._reduce(self._solve(problem, "least_squares", state, lambda: self._exact_solve(h, g, state)))
         return self._equation_two(x_solved, origins, nearest, gamma, state, use_qp=True)
 
-    def _constrained_tick(self, x, hess, grad, origins, prox, diff, length, ratio, state):  # type: ignore[no-untyped-def]
+    def _constrained_tick(self, x, hess, grad, origins, prox, nearest, gamma, diff, length, ratio, state):  # type: ignore[no-untyped-def]
         """One QP: ``min 1/2 (q - q_ref)^T H (q - q_ref)`` with speed bounds and hard rows.
 
         ``q_ref`` is pinv mode's answer of equation (1) after its speed clamp, and ``H`` the
@@ -356,10 +364,12 @@ class Controller:
         cfg = self.config
         t0 = time.perf_counter()
         h, g = self._least_squares_matrices(hess, grad)
-        reference = self._clamped(self._reduce(self._exact_solve(h, g, state)[0]))
-        if cfg.rotation == "discard":
-            h = h[np.ix_(self._trans, self._trans)]
-        h_eff = self._qp_hessian(h, state)
+        cond: Any = self._conditioning(h)
+        exact = self._reduce(self._exact_solve(h, g, state, cond))
+        reference = self._clamped(exact)
+        if cfg.rotation == "discard":  # the QP runs over the translation block
+            h, cond = h[np.ix_(self._trans, self._trans)], None
+        h_eff = self._qp_hessian(h, state, cond)
         if not np.any(h_eff):  # no point has a target: keep the grippers still unless a row says otherwise
             h_eff = np.eye(len(h_eff))
         rows, rhs, labels = self._constraint_rows(x, origins, prox, diff, length, ratio)
@@ -369,13 +379,8 @@ class Controller:
         state.timings["build"] = time.perf_counter() - t0
         state.n_rows = len(rhs)
 
-        def fallback() -> FloatArray:
-            hh, gg = self._least_squares_matrices(hess, grad)
-            xx = self._reduce(self._exact_solve(hh, gg, state)[0])
-            nearest = [p[0] if p else None for p in prox]
-            dist = np.array([np.inf if p is None else p.distance for p in nearest])
-            gam = np.minimum(1.0, np.exp(-cfg.beta * (dist - cfg.min_distance)))
-            return self._equation_two(xx, origins, nearest, gam, state, use_qp=False)
+        def fallback() -> FloatArray:  # pinv mode's answer: equations (1) and (2)
+            return self._equation_two(exact, origins, nearest, gamma, state, use_qp=False)
 
         x = self._solve(problem, "constrained", state, fallback)
         if state.fallback_reason is None:
@@ -428,17 +433,15 @@ class Controller:
         state.timings["solve"] = state.timings.get("solve", 0.0) + time.perf_counter() - t0
         return x
 
-    def _qp_hessian(self, hess: FloatArray, state: _Tick) -> FloatArray:
+    def _qp_hessian(self, hess: FloatArray, state: _Tick, cond: Any = None) -> FloatArray:
         """The Hessian a QP solver gets: damped exactly as pinv mode, else with ``eps I``."""
-        cfg = self.config
-        lam = np.linalg.eigvalsh(hess)
-        lam_max = float(lam[-1]) if lam.size else 0.0
+        _, _, lam_max, delta = self._conditioning(hess) if cond is None else cond
         if lam_max <= 1e-300:
             return np.zeros_like(hess)
-        if np.sqrt(max(float(lam[0]), 0.0) / lam_max) < cfg.damping_threshold:
+        if delta is not None:
             state.damped = True
-            return hess + (cfg.damping**2) * lam_max * np.eye(len(hess))
-        return hess + cfg.qp_regularization * lam_max * np.eye(len(hess))
+            return hess + delta * np.eye(len(hess))
+        return hess + self.config.qp_regularization * lam_max * np.eye(len(hess))
 
     def _constraint_rows(self, x, origins, prox, diff, length, ratio):  # type: ignore[no-untyped-def]
         """Collision velocity dampers and stretching rows ``G x <= h`` over the solved columns."""
