@@ -82,6 +82,8 @@ import numpy as np
 import pybullet as p
 from numpy.typing import NDArray
 
+from dr_qp.errors import InvalidInputError
+
 from .world import step_parameters
 
 __all__ = [
@@ -169,17 +171,17 @@ class ClothSpec:
 
     def __post_init__(self) -> None:
         if int(self.n) != self.n or self.n < 2:
-            raise ValueError(f"n: expected an integer >= 2 nodes per side, got {self.n!r}")
+            raise InvalidInputError("n", "an integer >= 2 nodes per side", f"{self.n!r}")
         for name in ("side", "mass", "elastic_stiffness", "damping_stiffness"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+                raise InvalidInputError(name, "a positive finite number", f"{value!r}")
         if self.diagonals not in ("mirrored", "uniform"):
-            raise ValueError(f"diagonals: expected 'mirrored' or 'uniform', got {self.diagonals!r}")
+            raise InvalidInputError("diagonals", "'mirrored' or 'uniform'", f"{self.diagonals!r}")
         for name in ("bending_stiffness", "friction", "collision_margin"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: expected a non-negative finite number, got {value!r}")
+                raise InvalidInputError(name, "a non-negative finite number", f"{value!r}")
 
     @property
     def spacing(self) -> float:
@@ -230,7 +232,7 @@ def grid_faces(n: int, diagonals: str = "mirrored") -> IntArray:
         every triangle).
     """
     if diagonals not in ("mirrored", "uniform"):
-        raise ValueError(f"diagonals: expected 'mirrored' or 'uniform', got {diagonals!r}")
+        raise InvalidInputError("diagonals", "'mirrored' or 'uniform'", f"{diagonals!r}")
     faces = []
     for r in range(n - 1):
         for c in range(n - 1):
@@ -507,15 +509,17 @@ def make_cloth(client: int, spec: ClothSpec | None = None, *, check_stability: b
     dt, substeps = step_parameters(client)
     if check_stability and stability_ratio(spec, dt, substeps) > 1.0:
         need = required_substeps(spec, dt)
-        raise ValueError(
-            f"substeps: {substeps} internal steps per dt = {dt:.6g} s make k h^2 / m_node = "
-            f"{stability_ratio(spec, dt, substeps):.2f} for this cloth (explicit springs explode above "
-            f"~1.2); "
-            f"use make_world(dt, substeps={need}) (sim.cloth.required_substeps)"
+        raise InvalidInputError(
+            "substeps",
+            f"at least {need} internal steps per dt = {dt:.6g} s for this cloth (make_world(dt, substeps={need}), "
+            "sim.cloth.required_substeps; explicit springs explode above k h^2 / m_node ~ 1.2)",
+            f"{substeps}, which make k h^2 / m_node = {stability_ratio(spec, dt, substeps):.2f}",
         )
     gz = p.getPhysicsEngineParameters(physicsClientId=client)["gravityAccelerationZ"]
     if gz == 0.0:
-        raise ValueError("gravity is 0: set it (sim.world.reset_world) before loading the cloth")
+        raise InvalidInputError(
+            "client", "a world with gravity set (sim.world.reset_world) before the cloth loads", "gravity 0"
+        )
     rest = grid_points(spec.n, spec.side, spec.top)
     faces = grid_faces(spec.n, spec.diagonals)
     with tempfile.TemporaryDirectory(prefix="dr_qp_cloth_") as folder:

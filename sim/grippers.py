@@ -29,6 +29,8 @@ import pybullet as p
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from dr_qp.errors import InvalidInputError
+
 if TYPE_CHECKING:
     from .cloth import Cloth
 
@@ -72,7 +74,7 @@ def _half_extents(shape: Any) -> FloatArray:
         he = shape
     arr = np.asarray(he, dtype=np.float64)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"shape: expected three positive half-extents (m), got {he!r}")
+        raise InvalidInputError("shape", "three positive half-extents (m)", f"{he!r}")
     return arr
 
 
@@ -81,10 +83,10 @@ def _as_pose(pose: Any, default_quaternion: Sequence[float] = (0.0, 0.0, 0.0, 1.
     if arr.shape == (3,):
         arr = np.concatenate([arr, np.asarray(default_quaternion, dtype=np.float64)])
     if arr.shape != (7,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"pose: expected [x, y, z, qx, qy, qz, qw] (7,) or a position (3,), got {pose!r}")
+        raise InvalidInputError("pose", "[x, y, z, qx, qy, qz, qw] (7,) or a position (3,)", f"{pose!r}")
     norm = np.linalg.norm(arr[3:])
     if norm < 1e-9:
-        raise ValueError(f"pose: quaternion of zero length in {pose!r}")
+        raise InvalidInputError("pose", "a non-zero quaternion", f"{pose!r}")
     arr[3:] /= norm
     return arr
 
@@ -132,7 +134,7 @@ class Gripper:
         name: str = "",
     ) -> None:
         if role not in _ROLE_RGBA:
-            raise ValueError(f"role: expected 'autonomous' or 'user', got {role!r}")
+            raise InvalidInputError("role", "'autonomous' or 'user'", f"{role!r}")
         self.client = client
         self.role = role
         self.name = name or role
@@ -216,7 +218,7 @@ class Gripper:
         """
         tw = np.asarray(twist, dtype=np.float64)
         if tw.shape != (6,) or not np.all(np.isfinite(tw)):
-            raise ValueError(f"twist: expected [vx, vy, vz, wx, wy, wz] (6,) finite, got {twist!r}")
+            raise InvalidInputError("twist", "[vx, vy, vz, wx, wy, wz] (6,) finite", f"{twist!r}")
         position = self._pose[:3] + tw[:3] * dt
         rotation = Rotation.from_rotvec(tw[3:] * dt) * self.rotation
         self.set_pose(np.concatenate([position, rotation.as_quat()]))
@@ -277,15 +279,16 @@ class Gripper:
             d = np.linalg.norm(x - self._pose[:3], axis=1)
             chosen = np.flatnonzero(d <= r)
             if len(chosen) == 0:
-                raise ValueError(
-                    f"radius: no cloth node within {r:.4f} m of the gripper at "
-                    f"{self._pose[:3].round(4).tolist()} (nearest {d.min():.4f} m)"
+                raise InvalidInputError(
+                    "radius",
+                    f"a radius that reaches a cloth node from the gripper at {self._pose[:3].round(4).tolist()}",
+                    f"{r:.4f} m (nearest node {d.min():.4f} m away)",
                 )
         else:
             chosen = np.unique(np.asarray(nodes, dtype=np.intp).ravel())
             if len(chosen) == 0 or chosen.min() < 0 or chosen.max() >= cloth.num_nodes:
                 expected = f"grid node indices in [0, {cloth.num_nodes})"
-                raise ValueError(f"nodes: expected {expected}, got {nodes!r}")
+                raise InvalidInputError("nodes", f"{expected}", f"{nodes!r}")
         self.ignore_collisions_with(cloth.body_id)
         sim_nodes = chosen if cloth.index_map is None else cloth.index_map[chosen]
         # a node is held by one gripper at a time: taking it releases it from any other gripper
@@ -418,9 +421,8 @@ def move_towards(
         Whether the gripper is at the target after this step.
     """
     if not (max_speed > 0 and dt > 0 and max_angular_speed > 0):
-        raise ValueError(
-            f"max_speed, dt, max_angular_speed: expected positive numbers, got {max_speed!r}, {dt!r}, "
-            f"{max_angular_speed!r}"
+        raise InvalidInputError(
+            "max_speed, dt, max_angular_speed", "positive numbers", f"{max_speed!r}, {dt!r}, {max_angular_speed!r}"
         )
     target = np.asarray(target_pose, dtype=np.float64)
     if target.shape == (3,):

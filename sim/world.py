@@ -35,6 +35,8 @@ from __future__ import annotations
 
 import pybullet as p
 
+from dr_qp.errors import InvalidInputError
+
 __all__ = [
     "DEFAULT_DT",
     "DEFAULT_SUBSTEPS",
@@ -103,9 +105,9 @@ def reset_world(
         Gravity along z, m/s^2.
     """
     if not dt > 0:
-        raise ValueError(f"dt: expected a positive time step (s), got {dt!r}")
+        raise InvalidInputError("dt", "a positive time step (s)", f"{dt!r}")
     if int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"substeps: expected an integer >= 1, got {substeps!r}")
+        raise InvalidInputError("substeps", "an integer >= 1", f"{substeps!r}")
     p.resetSimulation(p.RESET_USE_DEFORMABLE_WORLD, physicsClientId=client)
     p.setGravity(0.0, 0.0, float(gravity), physicsClientId=client)
     p.setTimeStep(float(dt), physicsClientId=client)
