@@ -10,8 +10,8 @@ It follows the paper and DESIGN.md section 1 line by line, with no attention to 
   querying python-fcl for every obstacle (no broad phase);
 * the same speed clamp as the library (``|[v, w / 20]| <= 0.2 m/s``).
 
-With the library's defaults it computes the same twists as ``Controller(mode="pinv")`` on any
-well-conditioned tick (the library damps ill-conditioned ones; this does not).  Obstacles beyond
+It computes the same twists as ``Controller(config=ControllerConfig.paper())`` in pinv mode
+(the library's preset of the paper's equations) on any well-conditioned tick (the library damps ill-conditioned ones; this does not).  Obstacles beyond
 the library's 5 cm influence distance are not skipped here: their gamma is below
 ``exp(-45) = 3e-20``, so the answers still agree far below 1e-9.
 """

@@ -516,7 +516,10 @@ def _measure_all(
                 "controller": {c.label: _config_record(c, pinv, constrained_ref) for c in configs},
             }
             if pinv is not None:
-                entry["naive"] = _measure_naive(scene, pinv_cfg.controller.pairs, pinv, budget, max(3, ticks))
+                # the naive code is the paper's equations: it must agree with the paper preset
+                paper = dr_qp.Controller(scene.rest, scene.gripper_nodes, config=dr_qp.ControllerConfig.paper())
+                paper_twists = paper.step(scene.points, scene.poses, scene.velocity, scene.weights, scene.obstacles)
+                entry["naive"] = _measure_naive(scene, paper.pairs, paper_twists.twists, budget, max(3, ticks))
             entry["sim"] = _measure_sim(n, budget, max(3, ticks)) if sim else {"skipped": "--no-sim"}
             entry["seconds"] = time.perf_counter() - t_size
             results["sizes"].append(entry)
@@ -664,7 +667,7 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
                 {"speedup": speedup, "max_twist_diff": agree},
                 {"speedup": NAIVE_SPEEDUP_LIMIT, "max_twist_diff": AGREEMENT_LIMIT},
                 f"pinv is {_fmt(speedup, 1)} x faster than the straightforward implementation "
-                f"({_fmt(naive.get('tick_ms'))} ms) at {REFERENCE_N} x {REFERENCE_N}, largest twist difference "
+                f"({_fmt(naive.get('tick_ms'))} ms) at {REFERENCE_N} x {REFERENCE_N}, largest twist difference to the paper preset "
                 f"{_sci(agree)} (limits: {NAIVE_SPEEDUP_LIMIT:g} x, {AGREEMENT_LIMIT:g})",
             )
         )
@@ -674,7 +677,7 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
     if diffs:
         out.append(
             _target(
-                "naive implementation agrees with pinv at every size",
+                "naive implementation agrees with pinv (paper preset) at every size",
                 status(max(diffs) <= AGREEMENT_LIMIT),
                 max(diffs),
                 AGREEMENT_LIMIT,

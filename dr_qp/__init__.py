@@ -29,9 +29,11 @@ from .collision import (
 )
 from .config import ControllerConfig
 from .controller import FORMULATIONS, MODES, Command, Controller
+from .diagnostics import prediction_error
 from .errors import DrQPError, InvalidInputError, NoSolutionFound, SolverNotAvailableError
 from .geometry import (
     all_pairs,
+    baseline_pairs,
     grid_edge_pairs,
     k_ring_pairs,
     mesh_edge_pairs,
@@ -49,12 +51,27 @@ from .qp import (
     build_least_squares_problem,
     build_projection_problem,
 )
-from .stretching import stretch_ratios, stretching_correction
+from .stretching import (
+    LengthFilter,
+    filter_factor,
+    noise_baseline,
+    separation_rows,
+    stretch_ratios,
+    stretching_correction,
+    stretching_rates,
+)
 from .symmetry import SymmetryPlane, SymmetryTask
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "LengthFilter",
+    "baseline_pairs",
+    "filter_factor",
+    "noise_baseline",
+    "prediction_error",
+    "separation_rows",
+    "stretching_rates",
     "Box",
     "Capsule",
     "Command",

@@ -1,8 +1,9 @@
 """Configuration of the controller: every parameter, with the reference values as defaults.
 
-``Controller(rest, nodes)`` with the defaults behaves like the reference cloth controller of
-the paper.  Each field's comment says where its default comes from (DESIGN.md section 1 is the
-summary of the reference implementation's numbers).
+``Controller(rest, nodes)`` uses the reference cloth controller's numbers, with a documented
+treatment of rotation, stretching and sensing noise that makes 6-DoF grippers work on a floppy,
+noisily sensed object; ``ControllerConfig.paper()`` is the paper's equations exactly.  Each
+field's description says where its default comes from.
 """
 
 from __future__ import annotations
@@ -14,30 +15,73 @@ import numpy as np
 
 from .errors import InvalidInputError
 
-__all__ = ["ControllerConfig", "ROTATION_CHOICES"]
+__all__ = ["ControllerConfig", "ROTATION_CHOICES", "STRETCHING_FORMS"]
 
-#: How rotation enters the answer: the paper's full twist, the translation part of the full
-#: answer (the prototype's best tracking), or a translation-only least squares.
+#: How rotation enters the answer: the full twist, the translation part of the full answer, or a
+#: translation-only least squares.
 ROTATION_CHOICES = ("full", "discard", "none")
+
+#: How the stretching term enters equation (1): rates along the over-stretched pairs in rows of
+#: their own (default), or the paper's ``Pdot_s`` added to the task's desired point velocities.
+STRETCHING_FORMS = ("rates", "paper")
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
     """All parameters of :class:`dr_qp.Controller`.  Units: m, s, rad.
 
+    The defaults are the reference cloth controller's numbers where it had one, and otherwise
+    the measured choice that makes 6-DoF grippers work on a floppy, noisily sensed object (the
+    docs' theory page, "Rotation needs care" and "Stretching", gives the measurements).
+    :meth:`paper` is the paper's equations (1) and (2) exactly.
+
     Attributes:
         k_trans: translational rigidity decay, 1/m.  Reference: 14 for cloth (10 for rope).
         k_rot: rotational rigidity decay, 1/m.  Reference: 14 for cloth (10 for rope).
-        stretching_threshold: trigger ratio lambda of the stretching term: a pair contributes
-            to ``Pdot_s`` once longer than this times its rest length.  Reference: 1.1 in its
+        rotation: ``"full"`` (6-DoF twists, default), ``"discard"`` (solve the full problem and
+            apply only the translation part) or ``"none"`` (translation-only least squares,
+            rotation columns dropped).
+        rotation_length: length scale of the Tikhonov weight on the angular velocities, m.
+            Equation (1)'s least squares gets ``+ s_g l^2 |w_g|^2`` per gripper, with ``s_g``
+            its translational stiffness (the translation diagonal of ``J^T W J``): a rotation of
+            1 rad/s costs as much as a translation error of ``l`` m/s at every tracked point.
+            It shrinks the model's rotation response by ``r^2 / (r^2 + l^2)`` (``r`` the
+            effective lever arm), which matches what a cloth without bending stiffness does with
+            a rotation of its grasp (measured gain 0.00-0.06; the rigid-body columns promise 1).
+            Default 0.5 m, about the size of the reference cloth.  0 is the paper.
+        stretching_avoidance: the stretching term and the constrained QP's stretching rows
+            (False switches both off, for ablations).
+        stretching_form: ``"rates"`` (default) or ``"paper"``.  ``"paper"`` adds the paper's
+            ``Pdot_s``, ``c = 0.5 (r - l)(x_j - x_i)`` per over-stretched pair, to the desired
+            point velocities, in the task's rows and weights (units m^2, times
+            ``stretching_gain`` in 1/(m s)).  ``"rates"`` asks, in rows of its own, that every
+            pair over the trigger shorten at ``stretching_gain (r - threshold l)`` (m/s): the
+            same pull along each pair, with units of a velocity, and with a weight that does not
+            vanish where the task's weights do (they are 0 wherever symmetry already holds).
+        stretching_threshold: trigger ratio lambda: a pair enters the term, and the constrained
+            QP's rows, once longer than this times its rest length.  Reference: 1.1 in its
             accuracy tests (1.1 to 1.17 for cloth).
-        stretching_gain: factor on ``Pdot_s`` before it is added to ``Pdot``.  1 is the paper's
-            equation (1) as written.
-        stretch_limit: the constrained QP adds a row "this pair may not separate further" for
-            every pair longer than ``stretch_limit`` times its rest length.  Default: the
-            trigger ratio, 1.1, so that the rows take over where the paper's term starts.
-        constrained_stretching_term: whether the constrained QP's objective keeps ``Pdot_s``
-            (DESIGN.md: "with or without"; default with, like equation (1)).
+        stretching_gain: ``"rates"``: rate at which an over-stretched pair is asked to return
+            to the trigger length, 1/s (default 1 / (3 control periods), the rule of the task
+            gain).  ``"paper"``: the factor on the paper's ``Pdot_s`` (1 is the paper).
+        stretching_weight: ``"rates"``: weight of each over-stretched pair's row relative to
+            the sum of the task's row weights (default 100: a pair over the trigger outweighs
+            the task, so the grippers give way).
+        stretch_limit: the constrained QP's rows: a pair over the trigger may lengthen at most
+            at ``stretching_gain (stretch_limit l - r)``, so above ``stretch_limit`` it must
+            shorten (a velocity damper like the collision rows).  Default 1.15, between the
+            trigger and the 1.2 that the fold allows.
+        constrained_stretching_term: whether the constrained QP's objective keeps the
+            stretching term (default True, like equation (1)).
+        sensing_noise: standard deviation of the sensing noise per coordinate, m (default 0).
+            When positive, sensed pair lengths are low-pass filtered (``stretch_filter_time``)
+            and the default pair set uses pairs long enough that noise does not trigger the
+            stretching term or rows (:func:`dr_qp.noise_baseline`).
+        stretch_filter_time: time constant of that filter, s (default 0.05 s, five ticks).
+        control_period: time between two calls of :meth:`Controller.step`, s (default 0.01,
+            the reference's 100 Hz).  Sets the filter's step and the default stretching gain.
+        collision_avoidance: equation (2) and the constrained QP's collision rows (False
+            forces gamma to 0 and drops the rows, for ablations).
         beta: collision blend decay of gamma, 1/m.  Reference: 1000 for cloth (200 for rope).
         min_distance: d_min, m: gamma is 1 at and below it; the constrained QP's collision
             rows keep the gap above it.  Reference: 5 mm.
@@ -57,12 +101,6 @@ class ControllerConfig:
             Above it the answer is the exact pseudo-inverse.
         damping: the Tikhonov term when switched on, as a fraction of the largest singular
             value: ``(J^T W J + (damping sigma_max)^2 I)^-1 J^T W b``.  Default 1e-3.
-        rotation_damping: extra Tikhonov weight on the angular velocities relative to the
-            largest eigenvalue of ``J^T W J`` (0, the default, is the paper's formula; DESIGN.md
-            "rotation needs care").
-        rotation: ``"full"`` (paper, default), ``"discard"`` (solve the full problem and apply
-            only the translation part, the prototype's best tracking) or ``"none"``
-            (translation-only least squares, rotation columns dropped).
         qp_regularization: ``eps`` of ``eps |q|^2`` added to the least-squares QP's Hessian,
             relative to its largest eigenvalue, so every solver sees a strictly convex problem
             and picks the minimum-norm answer.  1e-12: far below solver tolerances.
@@ -75,10 +113,19 @@ class ControllerConfig:
 
     k_trans: float = 14.0
     k_rot: float = 14.0
+    rotation: str = "full"
+    rotation_length: float = 0.5
+    stretching_avoidance: bool = True
+    stretching_form: str = "rates"
     stretching_threshold: float = 1.1
-    stretching_gain: float = 1.0
-    stretch_limit: float = 1.1
+    stretching_gain: float = 1.0 / 0.03
+    stretching_weight: float = 100.0
+    stretch_limit: float = 1.15
     constrained_stretching_term: bool = True
+    sensing_noise: float = 0.0
+    stretch_filter_time: float = 0.05
+    control_period: float = 0.01
+    collision_avoidance: bool = True
     beta: float = 1000.0
     min_distance: float = 0.005
     push_speed: float = 0.2
@@ -88,8 +135,6 @@ class ControllerConfig:
     collision_influence: float = 0.05
     damping_threshold: float = 1e-4
     damping: float = 1e-3
-    rotation_damping: float = 0.0
-    rotation: str = "full"
     qp_regularization: float = 1e-12
     solver_options: dict[str, Any] = field(default_factory=dict)
     fallback: str | None = None
@@ -98,36 +143,70 @@ class ControllerConfig:
     _NON_NEGATIVE = (
         "k_trans",
         "k_rot",
+        "rotation_length",
         "stretching_gain",
+        "stretching_weight",
+        "sensing_noise",
         "beta",
         "min_distance",
         "push_speed",
         "damping_threshold",
         "damping",
-        "rotation_damping",
         "qp_regularization",
     )
-    _POSITIVE = ("max_speed", "rotation_speed_weight", "collision_horizon", "collision_influence")
+    _POSITIVE = (
+        "max_speed",
+        "rotation_speed_weight",
+        "collision_horizon",
+        "collision_influence",
+        "stretch_filter_time",
+        "control_period",
+    )
+    _FLAGS = ("stretching_avoidance", "constrained_stretching_term", "collision_avoidance", "warm_start")
 
     def __post_init__(self) -> None:
         for name in self._NON_NEGATIVE + self._POSITIVE:
             value = getattr(self, name)
-            ok = isinstance(value, (int, float, np.floating, np.integer)) and np.isfinite(value)
-            if not ok or value < 0 or (name in self._POSITIVE and value == 0):
+            ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+            if not ok or not np.isfinite(value) or value < 0 or (name in self._POSITIVE and value == 0):
                 need = "a positive number" if name in self._POSITIVE else "a number >= 0"
                 raise InvalidInputError(name, need, repr(value))
         for name in ("stretching_threshold", "stretch_limit"):
             value = getattr(self, name)
             if not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) or value < 1.0:
                 raise InvalidInputError(name, "a ratio >= 1 (current over rest length)", repr(value))
+        for name in self._FLAGS:
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise InvalidInputError(name, "True or False", repr(getattr(self, name)))
         if self.rotation not in ROTATION_CHOICES:
             raise InvalidInputError("rotation", "one of " + ", ".join(map(repr, ROTATION_CHOICES)), repr(self.rotation))
+        if self.stretching_form not in STRETCHING_FORMS:
+            raise InvalidInputError(
+                "stretching_form", "one of " + ", ".join(map(repr, STRETCHING_FORMS)), repr(self.stretching_form)
+            )
         if self.fallback not in (None, "pinv"):
             raise InvalidInputError("fallback", "None or 'pinv'", repr(self.fallback))
         if not isinstance(self.solver_options, dict):
             raise InvalidInputError(
                 "solver_options", "a dict of solver keyword arguments", type(self.solver_options).__name__
             )
+
+    @classmethod
+    def paper(cls, **changes: Any) -> ControllerConfig:
+        """The paper's equations (1) and (2) exactly, with the reference's numbers.
+
+        Full 6-DoF twists without a weight on rotation (``rotation_length=0``), the paper's
+        stretching term ``Pdot_s`` added to the desired point velocities in the task's rows
+        (``stretching_form="paper"``, gain 1), no sensing-noise handling.  What stays from
+        the reference implementation: the speed clamp, and Tikhonov damping of a nearly
+        singular Jacobian (``damping_threshold``), which leaves the pseudo-inverse exact
+        wherever the Jacobian is well conditioned.
+
+        Args:
+            **changes: parameters to change on top of the preset.
+        """
+        preset = cls(rotation_length=0.0, stretching_form="paper", stretching_gain=1.0, sensing_noise=0.0)
+        return preset.replace(**changes) if changes else preset
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:

@@ -29,8 +29,9 @@ from .collision import (
 )
 from .config import ControllerConfig
 from .errors import InvalidInputError, NoSolutionFound
-from .geometry import neighbour_pairs, rest_distances
+from .geometry import baseline_pairs, neighbour_pairs, rest_distances
 from .jacobian import fill_jacobian, normal_equations, rigidity_weights
+from .stretching import LengthFilter, _correction, _separation_rows, filter_factor, noise_baseline
 
 __all__ = ["Controller", "Command", "MODES", "FORMULATIONS"]
 
@@ -56,7 +57,13 @@ class Command:
         clamped: (G,) bool, whether the speed clamp scaled that gripper's twist.
         fallback_used: the QP failed and the pinv answer was used (``config.fallback="pinv"``).
         fallback_reason: the solver's failure when ``fallback_used``.
-        max_stretch_ratio: largest current / rest length over the pair set (sensed points).
+        max_stretch_ratio: largest current / rest length over the pair set, as the controller
+            saw it (sensed points; low-pass filtered when ``sensing_noise > 0``).
+        stretched_pairs: number of pairs over the stretching trigger this tick (they enter the
+            stretching term and the constrained QP's stretching rows).
+        relaxed_rows: labels and violations (in the rows' units after normalisation, m/s) of the
+            constrained QP's rows that could not all hold together: the QP was infeasible and
+            was solved again with slack on its collision and stretching rows.
         timings: seconds spent in ``jacobian``, ``stretching``, ``collision``, ``build``,
             ``solve`` and ``total``.
         problems: the ``qpsolvers.Problem`` of each QP solved this tick, by label.
@@ -75,6 +82,8 @@ class Command:
     fallback_used: bool = False
     fallback_reason: str | None = None
     max_stretch_ratio: float = float("nan")
+    stretched_pairs: int = 0
+    relaxed_rows: dict[str, float] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     problems: dict[str, Any] = field(default_factory=dict)
 
@@ -107,8 +116,11 @@ class Controller:
             as a projection QP per gripper: equals pinv mode to solver tolerance) or
             ``"constrained"`` (one QP with speed bounds, collision and stretching rows).
         config: a :class:`ControllerConfig` (default: the reference values).
-        pairs: (P, 2) node pairs for stretching (default: ``edges`` if given, else neighbours
-            closer than 1.5 times the rest spacing, :func:`dr_qp.neighbour_pairs`).
+        pairs: (P, 2) node pairs for stretching.  Default: with ``sensing_noise`` long enough
+            that noise cannot trigger the term, pairs of :func:`dr_qp.baseline_pairs` at
+            :func:`dr_qp.noise_baseline` length (when that is longer than the rest spacing);
+            otherwise ``edges`` if given, else neighbours closer than 1.2 times the median
+            rest spacing (:func:`dr_qp.neighbour_pairs`, the 4-neighbours on a grid).
         edges: (E, 2) mesh edges, optional; with ``geodesic=True`` the rest distances are
             graph-geodesic over them.
         geodesic: use geodesic rest distances (needs ``edges``).
@@ -148,12 +160,19 @@ class Controller:
             raise InvalidInputError("edges", "mesh edges (E, 2) when geodesic=True", "None")
         self.edges = None if edges is None else as_pairs("edges", edges, n)
         self.distances = rest_distances(self.rest_points, self.gripper_nodes, self.edges if geodesic else None)
+        alpha, noise_factor = filter_factor(self.config.control_period, self.config.stretch_filter_time)
+        self.stretch_baseline = noise_baseline(
+            self.config.sensing_noise, self.config.stretching_threshold, noise_factor
+        )
+        self._length_filter = LengthFilter(alpha) if self.config.sensing_noise > 0 else None
         if pairs is not None:
             self.pairs = as_pairs("pairs", pairs, n)
-        elif self.edges is not None:
-            self.pairs = self.edges
         else:
-            self.pairs = neighbour_pairs(self.rest_points)
+            self.pairs = self.edges if self.edges is not None else neighbour_pairs(self.rest_points)
+            spacing = float(np.median(np.linalg.norm(np.diff(self.rest_points[self.pairs], axis=1)[:, 0], axis=1)))
+            if self.stretch_baseline > 1.2 * spacing:
+                seeds = [int(a[0]) for a in self.gripper_nodes]
+                self.pairs = baseline_pairs(self.rest_points, self.stretch_baseline, seeds)
         self.rest_lengths = np.linalg.norm(
             self.rest_points[self.pairs[:, 1]] - self.rest_points[self.pairs[:, 0]], axis=1
         )
@@ -201,8 +220,25 @@ class Controller:
         )
 
     def reset(self) -> None:
-        """Forget the warm starts (e.g. after a re-grasp)."""
+        """Forget the warm starts and the filtered pair lengths (e.g. after a re-grasp)."""
         self._warm.clear()
+        if self._length_filter is not None:
+            self._length_filter.reset()
+
+    def predict(self, points: Any, gripper_poses: Any, twists: Any) -> FloatArray:
+        """Point velocities (N, 3) that the model predicts for gripper twists, m/s.
+
+        ``J qdot`` with the diminishing-rigidity Jacobian at ``points`` (N, 3) and
+        ``gripper_poses`` (G, 7), for ``twists`` (G, 6) ``[v, w]`` (m/s, rad/s).  Compare it
+        with the sensed motion over a tick (:func:`dr_qp.prediction_error`) to see when the
+        model is wrong.  O(N G), without forming J.
+        """
+        x = as_points("points", points, self.n_points)
+        origins = self._poses(gripper_poses)[:, :3]
+        tw = as_array("twists", twists, (self.n_grippers, 6))
+        v, w = tw[:, :3], tw[:, 3:]
+        omega = self._w_rot @ w  # (N, 3): sum_g b_ig w_g
+        return self._w_trans @ v + np.cross(omega, x) - self._w_rot @ np.cross(w, origins)
 
     # -- the tick --------------------------------------------------------------------------
     def step(
@@ -238,16 +274,41 @@ class Controller:
         t0 = time.perf_counter()
         diff = x.take(self._pair_j, axis=0) - x.take(self._pair_i, axis=0)
         length = np.sqrt(np.einsum("ij,ij->i", diff, diff))  # 3x faster than norm(axis=1) on (P, 3)
+        if self._length_filter is not None:  # noisy sensing: low-pass the lengths (P,), not the points
+            length = self._length_filter.update(length)
         ratio = length / self.rest_lengths
+        hit = np.flatnonzero(ratio > cfg.stretching_threshold) if cfg.stretching_avoidance else np.zeros(0, np.intp)
+        term = cfg.stretching_avoidance and cfg.stretching_gain > 0 and hit.size > 0
+        term = term and (self.mode == "pinv" or self.formulation == "paper" or cfg.constrained_stretching_term)
+        srows = None
+        if hit.size and ((term and cfg.stretching_form == "rates") or self.formulation == "constrained"):
+            unit = diff[hit] / np.linalg.norm(diff[hit], axis=1)[:, None]
+            i, j = self._pair_i[hit], self._pair_j[hit]
+            srows = _separation_rows(x, origins, self._w_trans, self._w_rot, i, j, unit)  # (H, 6G)
+        stretch = _Stretch(hit, length, srows)
         target = vel
-        if cfg.stretching_gain > 0 and (
-            self.mode == "pinv" or self.formulation == "paper" or cfg.constrained_stretching_term
-        ):
-            target = vel + cfg.stretching_gain * self._stretching(diff, length, ratio)
+        if term and cfg.stretching_form == "paper":
+            target = vel.copy()
+            _correction(
+                self.n_points,
+                diff[hit],
+                cfg.stretching_gain * (length[hit] - self.rest_lengths[hit]),
+                self._pair_i[hit],
+                self._pair_j[hit],
+                out=target,
+            )
         timings["stretching"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
         hess, grad = normal_equations(x, origins, self._w_trans, self._w_rot, w, target)
+        if term and cfg.stretching_form == "rates" and srows is not None:
+            # each over-stretched pair's own row: u^T (J_j - J_i) q = -gain (r - threshold l)
+            rows = srows
+            rates = -cfg.stretching_gain * (length[hit] - cfg.stretching_threshold * self.rest_lengths[hit])
+            total = float(w.sum())
+            weight = cfg.stretching_weight * (total if total > 0 else 1.0)
+            hess = hess + weight * (rows.T @ rows)
+            grad = grad + weight * (rows.T @ rates)
         timings["jacobian"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -255,6 +316,10 @@ class Controller:
         nearest = [p[0] if p else None for p in prox]
         dist = np.array([np.inf if p is None else p.distance for p in nearest])
         gamma = np.minimum(1.0, np.exp(-cfg.beta * (dist - cfg.min_distance)))
+        if not cfg.collision_avoidance:  # ablation: distances are still measured and reported
+            gamma = np.zeros_like(gamma)
+            nearest = [None] * len(nearest)
+            prox = [[] for _ in prox]
         timings["collision"] = time.perf_counter() - t0
 
         state = _Tick(timings=timings, problems={})
@@ -263,7 +328,7 @@ class Controller:
         elif self.formulation == "paper":
             q = self._paper_qp_tick(hess, grad, origins, nearest, gamma, state)
         else:
-            q = self._constrained_tick(x, hess, grad, origins, prox, nearest, gamma, diff, length, ratio, state)
+            q = self._constrained_tick(hess, grad, origins, prox, nearest, gamma, stretch, state)
 
         twists = np.zeros((self.n_grippers, 6))
         twists.reshape(-1)[self._sel] = q
@@ -285,21 +350,25 @@ class Controller:
             fallback_used=state.fallback_reason is not None,
             fallback_reason=state.fallback_reason,
             max_stretch_ratio=float(ratio.max()) if len(ratio) else float("nan"),
+            stretched_pairs=int(hit.size),
+            relaxed_rows=state.relaxed,
             timings=timings,
             problems=state.problems,
         )
 
     # -- the three tick bodies -------------------------------------------------------------
     def _least_squares_matrices(self, hess: FloatArray, grad: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Hessian (with the optional rotation damping) and gradient of the least squares.
+        """Hessian (with the rotation weight of ``rotation_length``) and gradient of the least squares.
 
         Over all 6G columns, or over the 3G translation columns when ``rotation="none"``.
         """
         cfg = self.config
-        if cfg.rotation_damping > 0:
+        if cfg.rotation_length > 0 and cfg.rotation != "none":
+            # + s_g l^2 |w_g|^2 per gripper, s_g the mean of its translation diagonal
             hess = hess.copy()
-            lam_max = float(np.linalg.eigvalsh(hess)[-1])
-            hess[self._rot_cols, self._rot_cols] += cfg.rotation_damping * max(lam_max, 0.0)
+            diag = np.diagonal(hess)
+            s_g = diag[self._trans].reshape(self.n_grippers, 3).mean(axis=1)
+            hess[self._rot_cols, self._rot_cols] += cfg.rotation_length**2 * np.repeat(s_g, 3)
         if cfg.rotation == "none":
             hess = hess[np.ix_(self._trans, self._trans)]
             grad = grad[self._trans]
@@ -350,7 +419,17 @@ class Controller:
         x_solved = self._reduce(self._solve(problem, "least_squares", state, lambda: self._exact_solve(h, g, state)))
         return self._equation_two(x_solved, origins, nearest, gamma, state, use_qp=True)
 
-    def _constrained_tick(self, x, hess, grad, origins, prox, nearest, gamma, diff, length, ratio, state):  # type: ignore[no-untyped-def]
+    def _constrained_tick(
+        self,
+        hess: FloatArray,
+        grad: FloatArray,
+        origins: FloatArray,
+        prox: list[list[Proximity]],
+        nearest: list[Proximity | None],
+        gamma: FloatArray,
+        stretch: _Stretch,
+        state: _Tick,
+    ) -> FloatArray:
         """One QP: ``min 1/2 (q - q_ref)^T H (q - q_ref)`` with speed bounds and hard rows.
 
         ``q_ref`` is pinv mode's answer of equation (1) after its speed clamp, and ``H`` the
@@ -359,7 +438,10 @@ class Controller:
         pinv mode returns without obstacles, also when the clamp acts.  (Centring on the
         unclamped answer and clipping each component at the bounds turned the twist away from
         the least-squares direction whenever the clamp acted: the first fold lagged at 2.3 %
-        of the side instead of 0.7 %.)
+        of the side instead of 0.7 %.)  When the rows cannot all hold (a start inside
+        ``d_min``, a pair the user stretches faster than the grippers can give way), the QP is
+        solved again with slack on the collision and stretching rows (:data:`SLACK_WEIGHT`)
+        and ``Command.relaxed_rows`` says which rows gave way and by how much.
         """
         cfg = self.config
         t0 = time.perf_counter()
@@ -372,20 +454,55 @@ class Controller:
         h_eff = self._qp_hessian(h, state, cond)
         if not np.any(h_eff):  # no point has a target: keep the grippers still unless a row says otherwise
             h_eff = np.eye(len(h_eff))
-        rows, rhs, labels = self._constraint_rows(x, origins, prox, diff, length, ratio)
+        rows, rhs, labels = self._constraint_rows(origins, prox, stretch)
         lb, ub = self._bounds()
         scale = _scale(h_eff) or 1.0
-        problem = qpmod.build_constrained_problem(h_eff / scale, reference, rows, rhs, lb, ub, self.solver)  # type: ignore[arg-type]
         state.timings["build"] = time.perf_counter() - t0
         state.n_rows = len(rhs)
 
         def fallback() -> FloatArray:  # pinv mode's answer: equations (1) and (2)
             return self._equation_two(exact, origins, nearest, gamma, state, use_qp=False)
 
-        x = self._solve(problem, "constrained", state, fallback)
+        # The speed clamp after the QP scales a twist, which keeps every row's sign: a pair that
+        # must shorten still shortens, a gripper that must leave d_min still leaves (slower).
+        x = self._solve_rows(h_eff / scale, reference, rows, rhs, labels, lb, ub, state, fallback)
         if state.fallback_reason is None:
             state.active = _active_labels(x, rows, rhs, labels, lb, ub, self._bound_labels())
         return x
+
+    def _solve_rows(
+        self,
+        hess: FloatArray,
+        reference: FloatArray,
+        rows: FloatArray,
+        rhs: FloatArray,
+        labels: list[str],
+        lb: FloatArray,
+        ub: FloatArray,
+        state: _Tick,
+        fallback: Any,
+    ) -> FloatArray:
+        """The constrained QP with hard rows, or with slack on them when they cannot all hold."""
+        t0 = time.perf_counter()
+        problem = qpmod.build_constrained_problem(hess, reference, rows, rhs, lb, ub, self.solver or "osqp")
+        state.timings["build"] += time.perf_counter() - t0
+        if len(rhs) == 0:
+            return self._solve(problem, "constrained", state, fallback)
+        try:
+            x: FloatArray = self._solve(problem, "constrained", state, None)
+            state.relaxed = {}
+            return x
+        except NoSolutionFound:  # infeasible rows: solve again with slack on them
+            t0 = time.perf_counter()
+            relaxed = qpmod.build_constrained_problem(
+                hess, reference, rows, rhs, lb, ub, self.solver or "osqp", slack_weight=SLACK_WEIGHT
+            )
+            state.timings["build"] += time.perf_counter() - t0
+            x = self._solve(relaxed, "constrained_slack", state, fallback)[: len(reference)]
+            if state.fallback_reason is None:
+                over = rows @ x - rhs
+                state.relaxed = {lab: float(v) for lab, v in zip(labels, over) if v > 1e-9}
+            return x
 
     # -- pieces ----------------------------------------------------------------------------
     def _equation_two(self, x, origins, nearest, gamma, state, *, use_qp):  # type: ignore[no-untyped-def]
@@ -426,10 +543,11 @@ class Controller:
             x = np.asarray(solution.x, dtype=np.float64)
             self._warm[label] = x
         except NoSolutionFound as exc:
-            if cfg.fallback != "pinv":
+            state.timings["solve"] = state.timings.get("solve", 0.0) + time.perf_counter() - t0
+            if fallback is None or cfg.fallback != "pinv":  # None: the caller handles the failure
                 raise
             state.fallback_reason = f"{label}: {exc}"
-            x = fallback()
+            return fallback()
         state.timings["solve"] = state.timings.get("solve", 0.0) + time.perf_counter() - t0
         return x
 
@@ -443,8 +561,20 @@ class Controller:
             return hess + delta * np.eye(len(hess))
         return hess + self.config.qp_regularization * lam_max * np.eye(len(hess))
 
-    def _constraint_rows(self, x, origins, prox, diff, length, ratio):  # type: ignore[no-untyped-def]
-        """Collision velocity dampers and stretching rows ``G x <= h`` over the solved columns."""
+    def _constraint_rows(
+        self, origins: FloatArray, prox: list[list[Proximity]], stretch: _Stretch
+    ) -> tuple[FloatArray, FloatArray, list[str]]:
+        """Collision and stretching velocity dampers ``G x <= h`` over the solved columns.
+
+        * collision, per gripper and nearby obstacle: ``-n^T J_p q <= (d - d_min) / T``;
+        * stretching, per pair over the trigger: ``u^T (J_j - J_i) q <= gain (limit l - r)``,
+          so a pair may lengthen ever more slowly as it nears ``stretch_limit`` and must shorten
+          above it.
+
+        Each row is normalised to unit norm, and a right-hand side below ``-max_speed`` is raised
+        to it: the row then asks for the fastest retreat that the speed bounds allow, and one
+        row alone is always feasible.
+        """
         cfg = self.config
         ncols = 6 * self.n_grippers
         rows: list[FloatArray] = []
@@ -460,22 +590,12 @@ class Controller:
                 rows.append(row)
                 rhs.append((p.distance - cfg.min_distance) / cfg.collision_horizon)
                 labels.append(f"collision[{gi},{p.obstacle}]")
-        hit = np.flatnonzero(ratio > cfg.stretch_limit)
-        if hit.size:
+        hit = stretch.hit
+        if hit.size and stretch.rows is not None:
+            rows.extend(stretch.rows)
+            limit = cfg.stretch_limit * self.rest_lengths[hit]
+            rhs.extend((cfg.stretching_gain * (limit - stretch.length[hit])).tolist())
             i, j = self._pair_i[hit], self._pair_j[hit]
-            ends = np.concatenate([i, j])
-            # Jacobian rows of the pairs' ends only: (6H, 6G), never the full (3N, 6G)
-            j3 = fill_jacobian(
-                np.empty((3 * len(ends), ncols)),
-                x.take(ends, axis=0),
-                origins,
-                self._w_trans.take(ends, axis=0),
-                self._w_rot.take(ends, axis=0),
-            ).reshape(len(ends), 3, ncols)
-            u = diff[hit] / length[hit, None]
-            srows = np.einsum("pk,pkc->pc", u, j3[hit.size :] - j3[: hit.size])
-            rows.extend(srows)
-            rhs.extend([0.0] * hit.size)
             labels.extend(f"stretch[{a},{b}]" for a, b in zip(i.tolist(), j.tolist()))
         if not rows:
             return np.zeros((0, len(self._sel))), np.zeros(0), []
@@ -486,6 +606,9 @@ class Controller:
         keep |= h_vec < 0  # an all-zero row with negative rhs is infeasible: let the solver say so
         norms = np.where(norms > 1e-12, norms, 1.0)
         g_mat, h_vec = g_mat[keep] / norms[keep, None], h_vec[keep] / norms[keep]
+        # a unit row can always be met within the speed bounds at -max_speed: a damper that asks
+        # for more (a gripper deep inside d_min, a pair far over the limit) asks for that much
+        h_vec = np.maximum(h_vec, -cfg.max_speed)
         return g_mat, h_vec, [lab for lab, k in zip(labels, keep) if k]
 
     def _bounds(self) -> tuple[FloatArray, FloatArray]:
@@ -518,21 +641,6 @@ class Controller:
         factor = np.minimum(1.0, cfg.max_speed / np.maximum(norm, 1e-300))
         twists *= factor[:, None]
         return factor < 1.0
-
-    def _stretching(self, diff: FloatArray, length: FloatArray, ratio: FloatArray) -> FloatArray:
-        out = np.zeros((self.n_points, 3))
-        hit = np.flatnonzero(ratio > self.config.stretching_threshold)
-        if hit.size == 0:
-            return out
-        c = 0.5 * (length[hit] - self.rest_lengths[hit])[:, None] * diff[hit]
-        i, j = self._pair_i[hit], self._pair_j[hit]
-        if hit.size <= 64:  # a few pairs: np.add.at is cheap to call (and slow per element)
-            np.add.at(out, i, c)
-            np.subtract.at(out, j, c)
-            return out
-        for axis in range(3):
-            out[:, axis] = np.bincount(i, c[:, axis], self.n_points) - np.bincount(j, c[:, axis], self.n_points)
-        return out
 
     def _proximities(self, poses: FloatArray, obstacle_set: ObstacleSet) -> list[list[Proximity]]:
         if len(obstacle_set) == 0:
@@ -582,6 +690,16 @@ class Controller:
         return self._obstacle_set
 
 
+@dataclass(frozen=True)
+class _Stretch:
+    """The tick's over-stretched pairs: indices ``hit`` (H,), lengths of every pair (P,), m (as
+    the controller saw them), and their separation rows (H, 6G) when a part of the tick needs them."""
+
+    hit: IntArray
+    length: FloatArray
+    rows: FloatArray | None
+
+
 @dataclass
 class _Tick:
     """Mutable record of one tick, turned into the frozen Command at the end."""
@@ -592,6 +710,12 @@ class _Tick:
     n_rows: int = 0
     damped: bool = False
     fallback_reason: str | None = None
+    relaxed: dict[str, float] = field(default_factory=dict)
+
+
+#: Weight of the squared slack of a constrained row that cannot hold, relative to the QP's
+#: Hessian scaled to a largest diagonal entry of 1: a row gives way only as far as it must.
+SLACK_WEIGHT = 1e4
 
 
 def _scale(h: FloatArray) -> float:

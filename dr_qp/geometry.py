@@ -25,6 +25,7 @@ __all__ = [
     "k_ring_pairs",
     "all_pairs",
     "neighbour_pairs",
+    "baseline_pairs",
 ]
 
 
@@ -167,3 +168,45 @@ def _as_lengths(name: str, value: Any, p: int) -> FloatArray:
     if np.any(arr <= 0):
         raise InvalidInputError(name, "positive rest lengths (m)", f"minimum {arr.min()}")
     return arr
+
+
+def baseline_pairs(rest_points: Any, baseline: float, seeds: Any = None) -> IntArray:
+    """Pairs about ``baseline`` long that cover the object: the stretch pairs for noisy sensing.
+
+    A sensed pair length's relative noise falls as ``1 / length``, so under sensing noise the
+    stretching term watches pairs several spacings long instead of neighbours
+    (:func:`dr_qp.noise_baseline` gives the length).  Anchor points are picked by farthest-point
+    sampling on the rest configuration until every point is within ``baseline`` of an anchor,
+    starting from ``seeds`` (e.g. one grasped node per gripper, where tension concentrates);
+    anchors are then paired with every other anchor closer than ``2 baseline``.  Every pair is
+    at least ``baseline`` long at rest.
+
+    Args:
+        rest_points: (N, 3) rest positions, m.
+        baseline: shortest pair length, m (> 0).
+        seeds: optional node indices to start the sampling from (default: node 0).
+
+    Returns:
+        (P, 2) pairs, smaller index first, sorted.
+    """
+    x = as_points("rest_points", rest_points)
+    baseline = as_scalar("baseline", baseline, minimum=0.0, strict=True)
+    start = [0] if seeds is None else [int(s) for s in np.atleast_1d(np.asarray(seeds))]
+    if any(s < 0 or s >= len(x) for s in start):
+        raise InvalidInputError("seeds", f"node indices in [0, {len(x)})", repr(start))
+    chosen = list(dict.fromkeys(start))
+    gap = np.min(np.linalg.norm(x[:, None, :] - x[chosen][None, :, :], axis=2), axis=1)
+    while True:  # one iteration per anchor (a few dozen), each O(N)
+        far = int(np.argmax(gap))
+        if gap[far] < baseline:
+            break
+        chosen.append(far)
+        gap = np.minimum(gap, np.linalg.norm(x - x[far], axis=1))
+    anchors = np.array(sorted(chosen), dtype=np.intp)
+    local = cKDTree(x[anchors]).query_pairs(2.0 * baseline, output_type="ndarray")
+    if len(local) == 0:
+        return np.zeros((0, 2), dtype=np.intp)
+    pairs = np.sort(anchors[local], axis=1)
+    length = np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
+    pairs = pairs[length >= baseline * (1.0 - 1e-9)]
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))].astype(np.intp)

@@ -162,6 +162,7 @@ def build_constrained_problem(
     lb: FloatArray,
     ub: FloatArray,
     solver: str = "quadprog",
+    slack_weight: float | None = None,
 ) -> qpsolvers.Problem:
     """The constrained QP: ``min 1/2 (x - x_ref)^T H (x - x_ref)  s.t.  G x <= h, lb <= x <= ub``.
 
@@ -172,15 +173,35 @@ def build_constrained_problem(
         h: (m,) their right-hand sides.
         lb, ub: (n,) speed bounds.
         solver: the solver it is meant for.
+        slack_weight: ``None`` (hard rows) or ``mu``: the variables become ``[x, s]`` with
+            ``s >= 0`` (m,) and the rows ``G x - s <= h``, and the objective gains
+            ``mu / 2 |s|^2``: always feasible (``x = 0`` and ``s`` large enough satisfy every
+            row within the speed bounds), and a row gives way only as far as it must.  The
+            first n entries of the solution are ``x``.
     """
     has_rows = len(h) > 0
+    if slack_weight is None or not has_rows:
+        return qpsolvers.Problem(
+            _matrix(hessian, solver),
+            -hessian @ reference,
+            G=_matrix(G, solver) if has_rows else None,
+            h=h if has_rows else None,
+            lb=lb,
+            ub=ub,
+        )
+    n, m = len(reference), len(h)
+    big = np.zeros((n + m, n + m))
+    big[:n, :n] = hessian
+    big[n:, n:] = float(slack_weight) * np.eye(m)
+    linear = np.concatenate([-hessian @ reference, np.zeros(m)])
+    rows = np.hstack([G, -np.eye(m)])
     return qpsolvers.Problem(
-        _matrix(hessian, solver),
-        -hessian @ reference,
-        G=_matrix(G, solver) if has_rows else None,
-        h=h if has_rows else None,
-        lb=lb,
-        ub=ub,
+        _matrix(big, solver),
+        linear,
+        G=_matrix(rows, solver),
+        h=h,
+        lb=np.concatenate([lb, np.zeros(m)]),
+        ub=np.concatenate([ub, np.full(m, LOOSE_BOUND)]),
     )
 
 

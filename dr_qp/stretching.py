@@ -1,21 +1,46 @@
-"""The stretching term ``Pdot_s`` of equation (1) and the stretching rows of the constrained QP.
+"""Stretching: the paper's term ``Pdot_s``, its rate form, the constrained rows, noise handling.
 
-For every pair (i, j) with rest length ``l_ij`` and current length ``r_ij = |x_j - x_i|``, when
-``r_ij > threshold * l_ij`` the correction ``c = 0.5 (r_ij - l_ij)(x_j - x_i)`` is added to point
-i and subtracted from point j (DESIGN.md section 1; the reference used threshold 1.1 to 1.17 for
-cloth).  The accumulation uses ``np.bincount``: no Python loop over pairs or nodes.
+For every pair (i, j) of a pair set with rest length ``l_ij`` and current length
+``r_ij = |x_j - x_i|``, a pair is *over-stretched* once ``r_ij > threshold * l_ij``.
+
+* The paper's term (:func:`stretching_correction`): ``c = 0.5 (r_ij - l_ij)(x_j - x_i)`` is added
+  to the desired velocity of point i and subtracted from point j.  It has units of m^2; the
+  paper's equation (1) adds it to the task's desired point velocities, in the task's rows.
+* The rate form (:func:`separation_rows`, :func:`stretching_rates`): every over-stretched pair
+  gets a row of its own, ``u_ij^T (J_j - J_i) qdot = -gain (r_ij - threshold l_ij)``: the pair's
+  predicted rate of lengthening, asked to bring it back to the trigger length at ``gain`` (1/s).
+  The same pull along the pair as the paper's term, in m/s, with a weight of its own.
+* The constrained QP's rows use the same ``u_ij^T (J_j - J_i)``, as a velocity damper.
+
+Noise: a sensed pair length carries about ``sqrt(2) sigma`` of noise (``sigma`` per coordinate),
+``sqrt(2) sigma / l`` relative.  :class:`LengthFilter` low-passes the sensed lengths and
+:func:`noise_baseline` gives the shortest pair whose filtered length noise stays well inside the
+margin between rest length and trigger; :func:`dr_qp.baseline_pairs` builds such a pair set.
+No Python loop over pairs or nodes.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
-from ._validation import FloatArray, IntArray, as_pairs, as_points, as_scalar
+from ._validation import FloatArray, IntArray, as_array, as_pairs, as_points, as_scalar
+from .errors import InvalidInputError
 from .geometry import _as_lengths
+from .jacobian import fill_jacobian, rigidity_weights
 
-__all__ = ["stretching_correction", "stretch_ratios", "overstretched"]
+__all__ = [
+    "stretching_correction",
+    "stretch_ratios",
+    "overstretched",
+    "separation_rows",
+    "stretching_rates",
+    "noise_baseline",
+    "filter_factor",
+    "LengthFilter",
+]
 
 
 def stretch_ratios(points: FloatArray, pairs: IntArray, rest_lengths: FloatArray) -> FloatArray:
@@ -28,24 +53,26 @@ def overstretched(points: FloatArray, pairs: IntArray, rest_lengths: FloatArray,
     return np.flatnonzero(stretch_ratios(points, pairs, rest_lengths) > threshold)
 
 
-def _correction(points: FloatArray, pairs: IntArray, rest_lengths: FloatArray, threshold: float) -> FloatArray:
-    """Unchecked stretching correction (N, 3)."""
-    n = len(points)
-    diff = points[pairs[:, 1]] - points[pairs[:, 0]]
-    length = np.linalg.norm(diff, axis=1)
-    hit = np.flatnonzero(length > threshold * rest_lengths)
-    out = np.zeros((n, 3))
-    if hit.size == 0:
+def _correction(
+    n: int, diff: FloatArray, excess: FloatArray, i: IntArray, j: IntArray, out: FloatArray | None = None
+) -> FloatArray:
+    """``0.5 excess (x_j - x_i)`` added at i and subtracted at j (N, 3); unchecked.
+
+    ``diff`` (H, 3) and ``excess`` (H,) of the over-stretched pairs only, ends ``i``, ``j`` (H,).
+    """
+    out = np.zeros((n, 3)) if out is None else out
+    c = 0.5 * excess[:, None] * diff
+    if len(c) <= 64:  # a few pairs: np.add.at is cheap to call (and slow per element)
+        np.add.at(out, i, c)
+        np.subtract.at(out, j, c)
         return out
-    c = 0.5 * (length[hit] - rest_lengths[hit])[:, None] * diff[hit]
-    i, j = pairs[hit, 0], pairs[hit, 1]
     for axis in range(3):  # three coordinates, not a loop over nodes
-        out[:, axis] = np.bincount(i, c[:, axis], n) - np.bincount(j, c[:, axis], n)
+        out[:, axis] += np.bincount(i, c[:, axis], n) - np.bincount(j, c[:, axis], n)
     return out
 
 
 def stretching_correction(points: Any, pairs: Any, rest_lengths: Any, threshold: float = 1.1) -> FloatArray:
-    """Desired point motion that pulls over-stretched pairs together (the paper's ``Pdot_s``).
+    """The paper's ``Pdot_s``: desired point motion that pulls over-stretched pairs together.
 
     Args:
         points: (N, 3) current positions, m.
@@ -55,11 +82,162 @@ def stretching_correction(points: Any, pairs: Any, rest_lengths: Any, threshold:
             ``r_ij > threshold * l_ij`` (reference 1.1 in its accuracy tests).
 
     Returns:
-        (N, 3) correction; it sums to zero over the object and, to first order, shortens each
+        (N, 3) correction, m^2 (the paper's term; multiply by a gain in 1/(m s) for a
+        velocity).  It sums to zero over the object and, to first order, shortens each
         over-stretched pair.
     """
     x = as_points("points", points)
     p = as_pairs("pairs", pairs, len(x))
     lengths = _as_lengths("rest_lengths", rest_lengths, len(p))
     threshold = as_scalar("threshold", threshold, minimum=1.0)
-    return _correction(x, p, lengths, threshold)
+    diff = x[p[:, 1]] - x[p[:, 0]]
+    length = np.linalg.norm(diff, axis=1)
+    hit = np.flatnonzero(length > threshold * lengths)
+    return _correction(len(x), diff[hit], length[hit] - lengths[hit], p[hit, 0], p[hit, 1])
+
+
+def _separation_rows(
+    points: FloatArray,
+    origins: FloatArray,
+    w_trans: FloatArray,
+    w_rot: FloatArray,
+    i: IntArray,
+    j: IntArray,
+    unit: FloatArray,
+) -> FloatArray:
+    """``u^T (J_j - J_i)`` (H, 6G) for pairs (i, j) with unit vectors ``unit`` (H, 3); unchecked.
+
+    Only the Jacobian rows of the pairs' ends are formed: (6H, 6G), never the full (3N, 6G).
+    """
+    h, g = len(i), origins.shape[0]
+    ends = np.concatenate([i, j])
+    j3 = fill_jacobian(
+        np.empty((3 * len(ends), 6 * g)),
+        points.take(ends, axis=0),
+        origins,
+        w_trans.take(ends, axis=0),
+        w_rot.take(ends, axis=0),
+    ).reshape(len(ends), 3, 6 * g)
+    return np.einsum("pk,pkc->pc", unit, j3[h:] - j3[:h])
+
+
+def separation_rows(
+    points: Any,
+    gripper_positions: Any,
+    distances: Any,
+    pairs: Any,
+    k_trans: float = 14.0,
+    k_rot: float = 14.0,
+) -> FloatArray:
+    """Predicted rate of lengthening of each pair per unit gripper twist.
+
+    Row p is ``u_p^T (J_j - J_i)`` with ``u_p = (x_j - x_i) / |x_j - x_i|`` and ``J_i`` the
+    (3, 6G) rows of point i in the diminishing-rigidity Jacobian: ``rows @ qdot`` is
+    ``d|x_j - x_i|/dt`` as the model predicts it, m/s.
+
+    Args:
+        points: (N, 3) current positions, m.
+        gripper_positions: (G, 3) gripper origins, m.
+        distances: (N, G) rest distances (:func:`dr_qp.rest_distances`), m.
+        pairs: (P, 2) node index pairs (distinct points now).
+        k_trans, k_rot: rigidity decays, 1/m.
+
+    Returns:
+        (P, 6G) rows.
+    """
+    x = as_points("points", points)
+    o = as_points("gripper_positions", gripper_positions)
+    d = as_array("distances", distances, (len(x), len(o)), finite=False)
+    p = as_pairs("pairs", pairs, len(x))
+    k_trans = as_scalar("k_trans", k_trans, minimum=0.0)
+    k_rot = as_scalar("k_rot", k_rot, minimum=0.0)
+    diff = x[p[:, 1]] - x[p[:, 0]]
+    length = np.linalg.norm(diff, axis=1)
+    if np.any(length <= 0):
+        raise InvalidInputError("pairs", "pairs of points distinct now", "a pair of coincident points")
+    unit = diff / length[:, None]
+    return _separation_rows(
+        x, o, rigidity_weights(d, k_trans), rigidity_weights(d, k_rot), p[:, 0].copy(), p[:, 1].copy(), unit
+    )
+
+
+def stretching_rates(lengths: Any, rest_lengths: Any, threshold: float, gain: float) -> FloatArray:
+    """Desired rate of lengthening of each pair, m/s: ``-gain (r - threshold l)`` over the trigger, else 0.
+
+    Args:
+        lengths: (P,) current (or filtered) lengths, m.
+        rest_lengths: (P,) rest lengths, m.
+        threshold: trigger ratio (>= 1).
+        gain: 1/s.
+
+    Returns:
+        (P,) rates (<= 0), m/s.
+    """
+    r = as_array("lengths", lengths, (None,))
+    rest = _as_lengths("rest_lengths", rest_lengths, len(r))
+    threshold = as_scalar("threshold", threshold, minimum=1.0)
+    gain = as_scalar("gain", gain, minimum=0.0)
+    return -gain * np.maximum(r - threshold * rest, 0.0)
+
+
+def filter_factor(control_period: float, time_constant: float) -> tuple[float, float]:
+    """Step ``alpha`` of an exponential filter and the factor by which it shrinks white noise.
+
+    ``y <- y + alpha (x - y)`` with ``alpha = 1 - exp(-control_period / time_constant)``; the
+    standard deviation of filtered white noise is ``sqrt(alpha / (2 - alpha))`` times the input's.
+
+    Returns:
+        ``(alpha, noise_factor)``.
+    """
+    alpha = 1.0 - math.exp(-float(control_period) / float(time_constant))
+    return alpha, math.sqrt(alpha / (2.0 - alpha))
+
+
+def noise_baseline(sensing_noise: float, threshold: float = 1.1, noise_factor: float = 1.0) -> float:
+    """Shortest pair whose sensed length noise cannot trigger the stretching term, m.
+
+    A pair of rest length ``l`` has a sensed-length noise of ``sqrt(2) sigma_f / l`` relative to
+    its length (``sigma_f = noise_factor * sensing_noise`` after filtering).  The baseline makes
+    three standard deviations of it at most half the margin between rest length and trigger:
+    ``l >= 6 sqrt(2) sigma_f / (threshold - 1)``.  With the paper's noise on a 0.5 m cloth
+    (1.25 mm), the default filter (factor 0.31) and trigger 1.1: 3.3 cm.
+
+    Args:
+        sensing_noise: standard deviation per coordinate, m (>= 0).
+        threshold: trigger ratio (> 1).
+        noise_factor: how much the length filter shrinks the noise (:func:`filter_factor`).
+
+    Returns:
+        The baseline length, m (0 without noise).
+    """
+    sensing_noise = as_scalar("sensing_noise", sensing_noise, minimum=0.0)
+    threshold = as_scalar("threshold", threshold, minimum=1.0, strict=True)
+    noise_factor = as_scalar("noise_factor", noise_factor, minimum=0.0)
+    return 6.0 * math.sqrt(2.0) * noise_factor * sensing_noise / (threshold - 1.0)
+
+
+class LengthFilter:
+    """Exponential low-pass filter of sensed pair lengths, one value per pair.
+
+    Args:
+        alpha: step in (0, 1] (1: no filtering); :func:`filter_factor` gives it from a time
+            constant.
+
+    The first :meth:`update` after construction or :meth:`reset` returns its input.
+    """
+
+    def __init__(self, alpha: float) -> None:
+        self.alpha = as_scalar("alpha", alpha, minimum=0.0, strict=True)
+        self._state: FloatArray | None = None
+
+    def reset(self) -> None:
+        """Forget the filtered lengths (e.g. after a re-grasp or a jump in sensing)."""
+        self._state = None
+
+    def update(self, lengths: FloatArray) -> FloatArray:
+        """Filtered lengths (P,) after one more sample (P,), m."""
+        if self._state is None or self._state.shape != lengths.shape:
+            self._state = np.array(lengths, dtype=np.float64)
+        else:
+            self._state += self.alpha * (lengths - self._state)
+        return self._state

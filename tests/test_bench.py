@@ -74,7 +74,7 @@ def test_tables_render(results):
 @pytest.mark.parametrize("n", [7, 12])
 def test_naive_matches_pinv_mode(n):
     scene = make_scene(n)
-    ctrl = dr_qp.Controller(scene.rest, scene.gripper_nodes)
+    ctrl = dr_qp.Controller(scene.rest, scene.gripper_nodes, config=dr_qp.ControllerConfig.paper())
     cmd = ctrl.step(scene.points, scene.poses, scene.velocity, scene.weights, scene.obstacles)
     naive = NaiveController(scene.rest, scene.gripper_nodes, ctrl.pairs)
     twists = naive.step(scene.points, scene.poses, scene.velocity, scene.weights, scene.obstacles)

@@ -91,13 +91,26 @@ def test_symmetry_error_is_driven_down(mode, formulation, motion):
 
 @pytest.mark.parametrize("mode, formulation", LOOPS, ids=LOOP_IDS)
 def test_symmetry_error_with_the_papers_full_twists(mode, formulation):
-    """The default configuration (full twists, as the paper): the answers lean on rotations whose
-    effect the "true" cloth (k_rot = 20, not 14) does not follow, which leaves a steady residual.
-    Measured: 96.4 % below the peak for the two-phase motion (asserted), 93.0 % for the fold."""
-    errors, stretch, speeds, _ = _run(_two_phase, mode, formulation)
+    """The paper's equations (the preset, full twists without a weight on rotation): the answers
+    lean on rotations whose effect the "true" cloth (k_rot = 20, not 14) does not follow, which
+    leaves a steady residual.  Measured: 96.4 % below the peak for the two-phase motion."""
+    errors, stretch, speeds, _ = _run(_two_phase, mode, formulation, config=dr_qp.ControllerConfig.paper())
     peak = errors.max()
     assert peak > 1e-3
-    assert errors[-1] <= 0.05 * peak, f"final {errors[-1]:.3g} m, peak {peak:.3g} m"
+    assert 0.01 * peak < errors[-1] <= 0.05 * peak, f"final {errors[-1]:.3g} m, peak {peak:.3g} m"
     # it has settled: the last half second changes the error by less than 1 %
     assert np.ptp(errors[-25:]) < 0.01 * errors[-1]
+    assert stretch.max() < 1.1 and speeds.max() <= 0.2 * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("motion", list(MOTIONS))
+@pytest.mark.parametrize("mode, formulation", LOOPS, ids=LOOP_IDS)
+def test_default_six_dof_twists_remove_the_error(mode, formulation, motion):
+    """The defaults (6-DoF twists with the rotation weight of ``rotation_length``) do not lean on
+    the rotations the "true" cloth does not follow: the error ends 0.3 % (two-phase) and 0.6 %
+    (fold) of its peak, against 3.6 % and 7.0 % with the paper's equations (measured)."""
+    errors, stretch, speeds, _ = _run(MOTIONS[motion], mode, formulation)
+    paper, _, _, _ = _run(MOTIONS[motion], mode, formulation, config=dr_qp.ControllerConfig.paper())
+    assert errors[-1] <= 0.01 * errors.max(), f"final {errors[-1]:.3g} m, peak {errors.max():.3g} m"
+    assert errors[-1] < 0.2 * paper[-1]
     assert stretch.max() < 1.1 and speeds.max() <= 0.2 * (1 + 1e-12)

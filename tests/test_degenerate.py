@@ -50,13 +50,15 @@ DEGENERATE_TOL = {"clarabel": 3e-5, "piqp": 3e-4, "daqp": 1e-9, "quadprog": 1e-9
 
 
 @pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
-def test_no_target_on_a_stretched_cloth_gives_zero_twists(cloth, mode, solver, formulation):
-    """The stretching term is weighted out too; the constrained QP also has stretching rows."""
+def test_no_target_on_a_stretched_cloth_gives_zero_twists_with_the_papers_term(cloth, mode, solver, formulation):
+    """The paper's stretching term lives in the task's rows and is weighted out with them; the
+    constrained QP has stretching rows, which hold at q = 0 (the preset's rows ask for no more)."""
     rest, points, velocity = cloth
     points = points * [1.2, 1.0, 1.0]
     nodes = [[0, 1], [35]]
     poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.005])
-    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation)
+    config = dr_qp.ControllerConfig.paper(stretch_limit=1.3)
+    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation, config=config)
     cmd = ctrl.step(points, poses, velocity, weights=np.zeros(36))
     if formulation == "paper":
         assert np.abs(cmd.twists).max() == 0.0
@@ -65,6 +67,24 @@ def test_no_target_on_a_stretched_cloth_gives_zero_twists(cloth, mode, solver, f
         worst = float(np.abs(cmd.twists).max())
         assert worst <= DEGENERATE_TOL[solver], f"{solver}: largest twist {worst:.3g}"
     assert not cmd.fallback_used
+
+
+@pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
+def test_no_target_on_a_stretched_cloth_the_grippers_give_way(cloth, mode, solver, formulation):
+    """The defaults' stretching rows have a weight of their own: with every task weight 0 the
+    grippers still move so that the over-stretched pairs shorten (as the model predicts it)."""
+    rest, points, velocity = cloth
+    points = points * [1.2, 1.0, 1.0]
+    nodes = [[0, 1], [35]]
+    poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.005])
+    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation)
+    cmd = ctrl.step(points, poses, velocity, weights=np.zeros(36))
+    assert cmd.stretched_pairs == 30 and not cmd.fallback_used
+    ratio = dr_qp.stretch_ratios(points, ctrl.pairs, ctrl.rest_lengths)
+    hit = ctrl.pairs[ratio > 1.1]
+    rates = dr_qp.separation_rows(points, poses[:, :3], ctrl.distances, hit) @ cmd.twists.ravel()
+    assert np.abs(cmd.twists).max() > 1e-3
+    assert rates.sum() < -1e-3 and rates.max() <= 1e-6 * np.abs(rates).max()
 
 
 @pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
@@ -111,7 +131,8 @@ def test_nearly_unreachable_targets_are_clamped(cloth, k, mode, solver, formulat
     poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.005])
     weights = np.ones(36)
     weights[[0, 1, 35]] = 0.0
-    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation, k_trans=k, k_rot=k)
+    config = dr_qp.ControllerConfig.paper(k_trans=k, k_rot=k)
+    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation, config=config)
     cmd = ctrl.step(points, poses, velocity, weights)
     assert np.all(np.isfinite(cmd.twists))
     assert np.all(_weighted_speed(cmd.twists) <= 0.2 * (1 + 1e-12))
@@ -124,12 +145,14 @@ def test_nearly_unreachable_targets_are_clamped(cloth, k, mode, solver, formulat
 
 @pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
 def test_two_grippers_at_the_same_place_holding_the_same_nodes(cloth, mode, solver, formulation):
-    """Identical columns: J^T W J is singular, damping switches on, the answer is split evenly."""
+    """Identical columns: J^T W J is singular, damping switches on, the answer is split evenly
+    (the paper preset, whose Tikhonov answer is checked against the explicit Jacobian)."""
     rest, points, velocity = cloth
     velocity = 0.01 * velocity  # slow: the clamp does not act
     nodes = [[0, 1], [0, 1], [35]]
     poses = poses_at(points[[0, 0, 35]] + [0.0, 0.0, 0.005])
-    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation)
+    config = dr_qp.ControllerConfig.paper()
+    ctrl = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation, config=config)
     cmd = ctrl.step(points, poses, velocity)
     assert cmd.max_stretch_ratio < 1.1 and cmd.active_rows == ()
     assert cmd.damped

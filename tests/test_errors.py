@@ -204,7 +204,7 @@ def test_default_solver_is_osqp_and_proxsuite_is_proxqp():
         assert dr_qp.Controller(make_grid(6, 6), [[0], [35]], mode="qp", solver="proxsuite").solver == "proxqp"
 
 
-def _infeasible(solver, **params):
+def _sunk(solver, **params):
     """Gripper 1 sunk 20 mm into a box; the damper row asks it to leave at (d - d_min) / T =
     25 mm / 1 ms = 25 m/s, with every twist component bounded by 1 mm/s."""
     rest = make_grid(6, 6)
@@ -225,36 +225,57 @@ def _infeasible(solver, **params):
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
-def test_infeasible_constrained_qp_raises_no_solution_found(solver):
-    ctrl, (points, poses, velocity), box = _infeasible(solver)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # some solvers warn about infeasibility on the way
-        with pytest.raises(dr_qp.NoSolutionFound) as info:
-            ctrl.step(points, poses, velocity, obstacles=[box])
-    err = info.value
-    assert err.solver == solver and err.label == "constrained"
-    assert solver in str(err) and "constrained" in str(err)
-    assert isinstance(err.problem, qpsolvers.Problem)
-    G = err.problem.G.toarray() if hasattr(err.problem.G, "toarray") else np.asarray(err.problem.G)
-    assert G.shape[1] == 12 and len(err.problem.h) >= 1
-    # the problem it carries is really infeasible: the row wants more than the bounds allow
-    row, rhs = G[0], err.problem.h[0]
-    assert rhs < -np.abs(row) @ err.problem.ub
+def test_a_gripper_sunk_into_an_obstacle_leaves_at_the_speed_limit(solver):
+    """A damper row that asks for more than the speed bounds allow asks for the speed limit."""
+    ctrl, (points, poses, velocity), box = _sunk(solver)
+    cmd = ctrl.step(points, poses, velocity, obstacles=[box])
+    assert not cmd.fallback_used and not cmd.relaxed_rows
+    assert "collision[1,0]" in cmd.active_rows
+    # up, out of the box, at the 1 mm/s limit
+    speed = np.hypot(np.linalg.norm(cmd.twists[1, :3]), np.linalg.norm(cmd.twists[1, 3:]) / 20)
+    assert speed == pytest.approx(1e-3, rel=1e-6) and cmd.twists[1, 2] > 0.999e-3
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
-def test_infeasible_constrained_qp_falls_back_to_pinv_when_asked(solver):
-    ctrl, (points, poses, velocity), box = _infeasible(solver, fallback="pinv")
+def test_contradictory_rows_are_relaxed_not_raised(solver):
+    """Two boxes squeeze gripper 1 from below and above, both within d_min: the rows cannot both
+    hold.  The QP is solved again with slack; the Command says which rows gave way."""
+    ctrl, (points, poses, velocity), box = _sunk(solver)
+    top = dr_qp.Box(position=poses[1, :3] + [0.0, 0.0, 0.005 + 0.002 + 0.05], half_extents=[0.05, 0.05, 0.05])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # some solvers warn about the infeasible first attempt
+        cmd = ctrl.step(points, poses, velocity, obstacles=[box, top])
+    assert not cmd.fallback_used and np.all(np.isfinite(cmd.twists))
+    assert set(cmd.relaxed_rows) & {"collision[1,0]", "collision[1,1]"}
+    assert all(v > 0 for v in cmd.relaxed_rows.values())
+    assert "constrained_slack" in cmd.problems
+
+
+def test_a_failing_solver_raises_no_solution_found_with_the_problem():
+    """osqp stopped after one iteration finds no solution (hard or with slack): NoSolutionFound
+    carries the solver, the QP's label and the problem."""
+    ctrl, (points, poses, velocity), box = _sunk("osqp", solver_options={"max_iter": 1})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(dr_qp.NoSolutionFound) as info:
+            ctrl.step(points, poses, velocity, obstacles=[box])
+    err = info.value
+    assert err.solver == "osqp" and err.label == "constrained_slack"
+    assert "osqp" in str(err) and "constrained" in str(err)
+    assert isinstance(err.problem, qpsolvers.Problem)
+    G = err.problem.G.toarray() if hasattr(err.problem.G, "toarray") else np.asarray(err.problem.G)
+    assert G.shape[1] == 12 + len(err.problem.h)  # the twists and one slack per row
+
+
+def test_a_failing_solver_falls_back_to_pinv_when_asked():
+    ctrl, (points, poses, velocity), box = _sunk("osqp", solver_options={"max_iter": 1}, fallback="pinv")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cmd = ctrl.step(points, poses, velocity, obstacles=[box])
     assert cmd.fallback_used
-    assert cmd.fallback_reason.startswith("constrained:") and solver in cmd.fallback_reason
+    assert cmd.fallback_reason.startswith("constrained_slack:") and "osqp" in cmd.fallback_reason
     assert np.all(np.isfinite(cmd.twists))
     pinv = dr_qp.Controller(ctrl.rest_points, ctrl.gripper_nodes, collision_horizon=1e-3, max_speed=1e-3)
     expected = pinv.step(points, poses, velocity, obstacles=[box])
     np.testing.assert_allclose(cmd.twists, expected.twists, atol=1e-15)
     assert cmd.twists[1, 2] > 0  # equation (2) pushes the sunk gripper up, out of the box
-    # a feasible tick afterwards uses the QP again
-    cmd = ctrl.step(points, poses, velocity)
-    assert not cmd.fallback_used and cmd.fallback_reason is None

@@ -157,12 +157,13 @@ def test_normal_equations_property(seed, n, g, k_trans, k_rot):
 
 @pytest.mark.parametrize("stretched", [False, True], ids=["relaxed", "stretched"])
 def test_pinv_mode_is_the_weighted_pseudo_inverse(stretched):
-    """qdot = (W^1/2 J)^+ W^1/2 (Pdot + Pdot_s), with tiny velocities so that the clamp is idle."""
+    """The paper preset: qdot = (W^1/2 J)^+ W^1/2 (Pdot + Pdot_s), with tiny velocities so that
+    the clamp is idle."""
     rng, rest, nodes, points, origins = _cloth(seed=3, noise=0.0003)
     if stretched:
         points = points * [1.15, 1.0, 1.0]  # x edges 15 % long: the stretching term acts
         origins = np.array([points[a].mean(axis=0) + [0.0, 0.0, 0.01] for a in nodes])
-    ctrl = dr_qp.Controller(rest, nodes)
+    ctrl = dr_qp.Controller(rest, nodes, config=dr_qp.ControllerConfig.paper())
     velocity = rng.normal(0.0, 1e-3, points.shape)
     weights = rng.uniform(0.1, 1.0, len(rest))
     cmd = ctrl.step(points, poses_at(origins), velocity, weights)
@@ -183,12 +184,50 @@ def test_pinv_mode_is_the_weighted_pseudo_inverse(stretched):
 
 def test_unweighted_pinv_mode_is_the_papers_formula():
     rng, rest, nodes, points, origins = _cloth(seed=4, noise=0.001)
-    ctrl = dr_qp.Controller(rest, nodes)
+    ctrl = dr_qp.Controller(rest, nodes, config=dr_qp.ControllerConfig.paper())
     velocity = rng.normal(0.0, 1e-3, points.shape)
     cmd = ctrl.step(points, poses_at(origins), velocity)
     jac = ctrl.jacobian(points, poses_at(origins))
     expected = np.linalg.pinv(jac) @ velocity.ravel()
     np.testing.assert_allclose(cmd.twists.ravel(), expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("stretched", [False, True], ids=["relaxed", "stretched"])
+def test_default_pinv_mode_is_the_regularised_least_squares(stretched):
+    """The defaults: min |W^1/2 (J q - Pdot)|^2 + omega |R q - a|^2 + sum_g s_g l^2 |w_g|^2, with the
+    rate rows R = u^T (J_j - J_i) and rates a = -gain (r - 1.1 l) of the pairs over the trigger,
+    omega = 100 sum(w), and s_g the mean translation diagonal of gripper g's normal equations."""
+    rng, rest, nodes, points, origins = _cloth(seed=3, noise=0.0003)
+    if stretched:
+        points = points * [1.15, 1.0, 1.0]
+        origins = np.array([points[a].mean(axis=0) + [0.0, 0.0, 0.01] for a in nodes])
+    ctrl = dr_qp.Controller(rest, nodes, stretching_gain=0.1)  # 1/s: slow enough that the clamp is idle
+    cfg = ctrl.config
+    velocity = rng.normal(0.0, 1e-3, points.shape)
+    weights = rng.uniform(0.1, 1.0, len(rest))
+    cmd = ctrl.step(points, poses_at(origins), velocity, weights)
+    assert not cmd.damped and not cmd.clamped.any()
+    jac = dr_qp.diminishing_rigidity_jacobian(points, origins, ctrl.distances)
+    big_w = np.repeat(weights, 3)
+    hess = jac.T @ (big_w[:, None] * jac)
+    grad = jac.T @ (big_w * velocity.ravel())
+    ratio = dr_qp.stretch_ratios(points, ctrl.pairs, ctrl.rest_lengths)
+    hit = np.flatnonzero(ratio > cfg.stretching_threshold)
+    assert (hit.size > 0) == stretched and cmd.stretched_pairs == hit.size
+    if stretched:
+        rows = dr_qp.separation_rows(points, origins, ctrl.distances, ctrl.pairs[hit])
+        lengths = ratio[hit] * ctrl.rest_lengths[hit]
+        rates = dr_qp.stretching_rates(lengths, ctrl.rest_lengths[hit], cfg.stretching_threshold, cfg.stretching_gain)
+        omega = cfg.stretching_weight * weights.sum()
+        hess, grad = hess + omega * rows.T @ rows, grad + omega * rows.T @ rates
+    s_g = np.diagonal(hess).reshape(-1, 6)[:, :3].mean(axis=1)
+    reg = np.concatenate([np.r_[0.0, 0.0, 0.0, [cfg.rotation_length**2 * s] * 3] for s in s_g])
+    expected = np.linalg.solve(hess + np.diag(reg), grad)
+    np.testing.assert_allclose(cmd.twists.ravel(), expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+    # and it is not the paper's answer: the rotation weight shrinks the angular velocities
+    paper = dr_qp.Controller(rest, nodes, config=dr_qp.ControllerConfig.paper())
+    paper_twists = paper.step(points, poses_at(origins), velocity, weights).twists
+    assert np.abs(cmd.twists[:, 3:]).max() < 0.5 * np.abs(paper_twists[:, 3:]).max()
 
 
 @pytest.mark.parametrize("mode", ["pinv", "qp"])

@@ -10,6 +10,7 @@ from __future__ import annotations
 import fcl
 import numpy as np
 import pytest
+import qpsolvers
 
 import dr_qp
 
@@ -150,7 +151,9 @@ def test_constrained_collision_row_holds(solver):
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_constrained_stretch_rows_hold(solver):
     """The last column of the cloth pulled 8 mm out (its edges to the next column 16 % long) and
-    driven further out: no over-stretched pair may separate further."""
+    driven further out: every pair over the trigger may lengthen at most at
+    ``gain (stretch_limit l - r)`` (or must shorten at the speed limit, if that is less), so these
+    pairs (over the 1.15 limit) must shorten."""
     cfg = dr_qp.ControllerConfig()
     worst = -np.inf
     n_active = 0
@@ -166,18 +169,28 @@ def test_constrained_stretch_rows_hold(solver):
         velocity[last, 0] += 0.15
         ctrl, cmd = _step(inst, velocity=velocity, points=points, mode="qp", solver=solver, formulation="constrained")
         ratio = dr_qp.stretch_ratios(points, ctrl.pairs, ctrl.rest_lengths)
-        hit = np.flatnonzero(ratio > cfg.stretch_limit)
-        assert hit.size > 0 and cmd.n_rows == hit.size
+        hit = np.flatnonzero(ratio > cfg.stretching_threshold)
+        assert hit.size > 0 and cmd.n_rows == hit.size == cmd.stretched_pairs
+        assert not cmd.relaxed_rows
         n_active += any(label.startswith("stretch[") for label in cmd.active_rows)
         jac = ctrl.jacobian(points, inst.poses).reshape(len(points), 3, -1)
         i, j = ctrl.pairs[hit, 0], ctrl.pairs[hit, 1]
         u = points[j] - points[i]
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        # d/dt |x_j - x_i| as J predicts it, at the returned twist and at the pinv answer
-        rate = np.einsum("pk,pkc,c->p", u, jac[j] - jac[i], cmd.twists.ravel())
-        worst = max(worst, float(rate.max()))
+        length = np.linalg.norm(u, axis=1)
+        u /= length[:, None]
+        bound = cfg.stretching_gain * (cfg.stretch_limit * ctrl.rest_lengths[hit] - length)
+        # d/dt |x_j - x_i| as J predicts it: the QP's own answer holds every (normalised) row,
+        # which asks for at most the speed limit as a retreat ...
+        rows = np.einsum("pk,pkc->pc", u, jac[j] - jac[i])
+        scale = np.linalg.norm(rows, axis=1)
+        limit = np.maximum(bound / scale, -cfg.max_speed)
+        solution = qpsolvers.solve_problem(cmd.problems["constrained"], solver, **dr_qp.qp.solver_options(solver))
+        worst = max(worst, float((rows @ solution.x / scale - limit).max()))
+        # ... and the speed clamp after it only scales the twist: the pairs that must shorten do
+        rate = rows @ cmd.twists.ravel()
+        assert np.all(rate[limit < 0] < 0)
         _, ref = _step(inst, velocity=velocity, points=points)
-        assert np.einsum("pk,pkc,c->p", u, jac[j] - jac[i], ref.twists.ravel()).max() > 1e-4
+        assert (np.einsum("pk,pkc,c->p", u, jac[j] - jac[i], ref.twists.ravel()) - bound).max() > 1e-4
     # a row counts as active within 1e-6 of its bound: the iterative solvers may stop just short
     assert n_active >= len(SEEDS) - 2
     assert worst <= ROW_TOL[solver], f"{solver}: largest stretching row violation {worst:.3g} m/s"

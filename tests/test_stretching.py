@@ -102,22 +102,45 @@ def test_correction_sums_to_zero_for_any_points_and_pairs(points, data, threshol
 
 
 def test_controller_stretching_gain_scales_the_term():
-    """pinv mode is linear in b = Pdot + gain * Pdot_s: gain 2 doubles the stretching part."""
+    """pinv mode is linear in b = Pdot + gain * Pdot_s (the paper's form, in the task's rows) and
+    in the rates' gain (the default form): gain 2 doubles the stretching part."""
     rest = make_grid(6, 6)
     nodes = [[0, 1], [34, 35]]
     rng = np.random.default_rng(7)
     points = rest * [1.2, 1.0, 1.0]
     poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.01])
     velocity = rng.normal(0.0, 1e-3, points.shape)
-    q = {
-        gain: dr_qp.Controller(rest, nodes, stretching_gain=gain).step(points, poses, velocity).twists
-        for gain in (0.0, 1.0, 2.0)
-    }
-    assert np.abs(q[1.0] - q[0.0]).max() > 1e-4
-    np.testing.assert_allclose(q[2.0] - q[0.0], 2.0 * (q[1.0] - q[0.0]), atol=1e-12)
-    # a higher trigger switches it off
-    off = dr_qp.Controller(rest, nodes, stretching_threshold=1.3).step(points, poses, velocity).twists
-    np.testing.assert_allclose(off, q[0.0], atol=1e-15)
+    for form, unit in (("paper", 1.0), ("rates", 0.01)):  # 1/(m s) and 1/s; slow: no clamp
+        config = dr_qp.ControllerConfig(stretching_form=form, rotation_length=0.0 if form == "paper" else 0.5)
+        q = {
+            gain: dr_qp.Controller(rest, nodes, config=config, stretching_gain=gain * unit)
+            .step(points, poses, velocity)
+            .twists
+            for gain in (0.0, 1.0, 2.0)
+        }
+        assert np.abs(q[1.0] - q[0.0]).max() > 1e-4, form
+        if form == "paper":
+            np.testing.assert_allclose(q[2.0] - q[0.0], 2.0 * (q[1.0] - q[0.0]), atol=1e-12)
+        # a higher trigger switches it off
+        off = dr_qp.Controller(rest, nodes, config=config, stretching_threshold=1.3).step(points, poses, velocity)
+        np.testing.assert_allclose(off.twists, q[0.0], atol=1e-15)
+        assert off.stretched_pairs == 0
+
+
+def test_rates_term_is_linear_in_its_rates():
+    """The rates form adds omega R^T R to the Hessian (gain-independent) and omega R^T a to the
+    gradient, a linear in the gain: the answer is affine in the gain."""
+    rest = make_grid(6, 6)
+    nodes = [[0, 1], [34, 35]]
+    points = rest * [1.2, 1.0, 1.0]
+    poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.01])
+    velocity = np.random.default_rng(7).normal(0.0, 1e-3, points.shape)
+    q = [
+        dr_qp.Controller(rest, nodes, stretching_gain=g).step(points, poses, velocity).twists
+        for g in (0.01, 0.02, 0.03)
+    ]
+    assert np.abs(q[1] - q[0]).max() > 1e-4
+    np.testing.assert_allclose(q[2] - q[1], q[1] - q[0], rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize(
