@@ -218,9 +218,18 @@ class GripperShape:
             raise InvalidInputError("half_extents", "three positive half side lengths (m)", repr(he.tolist()))
         object.__setattr__(self, "half_extents", tuple(float(x) for x in he))
 
-    def fcl_object(self) -> fcl.CollisionObject:
-        """A new python-fcl object of this shape at the origin (move it with ``setTransform``)."""
-        return fcl.CollisionObject(fcl.Box(*(2.0 * np.asarray(self.half_extents))), fcl.Transform())
+    def fcl_object(self, pose: Any = None) -> fcl.CollisionObject:
+        """A new python-fcl object of this shape.
+
+        Args:
+            pose: optional (7,) ``[x, y, z, qx, qy, qz, qw]``; default the origin (move it with
+                ``setTransform``).
+        """
+        obj = fcl.CollisionObject(fcl.Box(*(2.0 * np.asarray(self.half_extents))), fcl.Transform())
+        if pose is not None:
+            arr = as_array("pose", pose, (7,))
+            obj.setTransform(_fcl_transform(arr[:3], as_quaternion("pose", arr[3:])))
+        return obj
 
     def bounding_radius(self) -> float:
         return float(np.linalg.norm(self.half_extents))

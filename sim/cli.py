@@ -1,4 +1,4 @@
-"""The ``dr-qp`` command line: ``dr-qp fold``, ``dr-qp bench``, ``dr-qp sweep``.
+"""The ``dr-qp`` command line: ``dr-qp fold``, ``dr-qp bench``, ``dr-qp sweep``, ``dr-qp probe``.
 
 Each subcommand's options live beside the code that runs it (``sim.experiment`` for the
 fold, ``bench.run`` for the benchmarks, ``sim.sweep`` for sweeps); this module only
@@ -38,7 +38,31 @@ def _add_fold(sub: argparse._SubParsersAction) -> None:
     )
     fold.add_argument("--side", type=float, default=d.side, help="cloth side, m (default %(default)s)")
     fold.add_argument(
+        "--scenario",
+        choices=("fold", "overstretch"),
+        default=d.scenario,
+        help="fold: the paper's storyboard; overstretch: the user pulls its side further than the cloth allows "
+        "(default %(default)s)",
+    )
+    fold.add_argument(
         "--obstacle", action="store_true", help="put an obstacle on the autonomous grippers' mirrored path"
+    )
+    fold.add_argument(
+        "--no-stretching",
+        action="store_true",
+        help="ablation: no stretching term and no stretching rows (ControllerConfig.stretching_avoidance=False)",
+    )
+    fold.add_argument(
+        "--no-avoidance",
+        action="store_true",
+        help="ablation: gamma forced to 0 and no collision rows (ControllerConfig.collision_avoidance=False)",
+    )
+    fold.add_argument(
+        "--robot",
+        choices=("controller", "mirror"),
+        default=d.robot,
+        help="controller: dr_qp drives the autonomous grippers; mirror: a baseline that copies the mirror image "
+        "of the user's grippers (default %(default)s)",
     )
     fold.add_argument("--gui", action="store_true", help="show the Bullet window")
     fold.add_argument("--interactive", action="store_true", help="with --gui: you are the user (keyboard and mouse)")
@@ -51,7 +75,15 @@ def _add_fold(sub: argparse._SubParsersAction) -> None:
 def _run_fold(args: argparse.Namespace) -> int:
     from .experiment import FoldConfig, run_fold
 
+    controller: dict[str, bool] = {}
+    if args.no_stretching:
+        controller["stretching_avoidance"] = False
+    if args.no_avoidance:
+        controller["collision_avoidance"] = False
     cfg = FoldConfig(
+        scenario=args.scenario,
+        robot=args.robot,
+        controller=controller,
         nodes=args.nodes,
         side=args.side,
         mode=args.mode,
@@ -77,8 +109,8 @@ def _run_fold(args: argparse.Namespace) -> int:
         k: m[k]
         for k in (
             "success",
-            "final_symmetry_error",
-            "phase1_symmetry_error_fraction",
+            "success_checks",
+            "phase_symmetry",
             "max_stretch_ratio",
             "min_obstacle_distance",
             "max_gamma",
@@ -104,6 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
         add_bench = None
     if add_bench is not None:
         add_bench(sub)
+    from .probe import add_parser as add_probe
+
+    add_probe(sub)
     try:
         from .sweep import add_parser as add_sweep
     except ImportError:

@@ -98,6 +98,7 @@ __all__ = [
     "required_substeps",
     "stability_ratio",
     "default_grasp_radius",
+    "jaw_width",
     "write_obj",
     "DEFAULT_ELASTIC_STIFFNESS",
     "STABILITY_LIMIT",
@@ -334,6 +335,18 @@ def required_substeps(spec: ClothSpec, dt: float, limit: float = STABILITY_LIMIT
     return max(1, math.ceil(dt * math.sqrt(k / (spec.node_mass * limit)) - 1e-9))
 
 
+def jaw_width(spec: ClothSpec, half_extents: Any = (0.015, 0.015, 0.005)) -> float:
+    """Side of the square a corner gripper's jaws close on, m.
+
+    The gripper box's in-plane footprint (twice its larger in-plane half-extent: 3 cm for the
+    reference's 15 x 15 x 5 mm box), and at least 1.05 node spacings so that a coarse cloth's
+    grasp still holds the corner's neighbours.  Measured effect on the model's prediction gain:
+    see the docs' folding page.
+    """
+    he = np.asarray(half_extents, dtype=np.float64)
+    return max(2.0 * float(max(he[0], he[1])), 1.05 * spec.spacing)
+
+
 def default_grasp_radius(spec: ClothSpec) -> float:
     """Grasp radius for a corner gripper, m: 2.5 cm, and at least 1.05 node spacings.
 
@@ -460,6 +473,15 @@ class Cloth:
         x = self.positions() if positions is None else np.asarray(positions, dtype=np.float64)
         reflected = x[self.mirror] * np.array([-1.0, 1.0, 1.0])
         return float(np.linalg.norm(x - reflected, axis=1).mean())
+
+    def jaw_nodes(self, corner: int, width: float) -> IntArray:
+        """Nodes inside the square of side ``width`` (m) at a corner of the cloth, at rest.
+
+        The square lies in the cloth's plane with the corner node at one of its corners: the
+        region a gripper holding the corner closes its jaws on (:func:`jaw_width`).
+        """
+        d = np.abs(self.rest_points - self.rest_points[corner])
+        return np.flatnonzero((d[:, 0] <= width + 1e-9) & (d[:, 2] <= width + 1e-9))
 
     def nodes_within(self, centre: Any, radius: float, positions: FloatArray | None = None) -> IntArray:
         """Nodes within ``radius`` m of a point (current positions unless given)."""

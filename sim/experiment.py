@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,27 +26,36 @@ import pybullet as p
 
 import dr_qp
 from dr_qp import Controller, SymmetryPlane, SymmetryTask, add_sensing_noise
-from dr_qp.collision import _fcl_transform
 
-from .cloth import ClothSpec, default_grasp_radius, make_cloth, required_substeps
+from .cloth import ClothSpec, default_grasp_radius, jaw_width, make_cloth, required_substeps
 from .grippers import Gripper, move_towards
 from .obstacles import create_obstacle
-from .user import PHASE_NAMES, UserScript
+from .user import PHASE_NAMES, OverstretchScript, UserScript
 from .world import close_world, make_world
 
 __all__ = [
     "FoldConfig",
     "FoldResult",
     "SimulationBlowUp",
+    "StopRun",
+    "TickHook",
     "run_fold",
     "build_controller",
     "default_obstacle",
     "write_outputs",
     "MODE_CHOICES",
+    "SCENARIOS",
+    "ROBOTS",
 ]
 
 #: Modes as the command line names them: pinv, or QP with one of the two formulations.
 MODE_CHOICES = ("pinv", "qp-paper", "qp-constrained")
+
+#: What the user does: the paper's storyboard, or pulling its side further than the cloth allows.
+SCENARIOS = ("fold", "overstretch")
+
+#: Who drives the autonomous grippers: dr_qp, or the mirror-of-the-user baseline.
+ROBOTS = ("controller", "mirror")
 
 
 class SimulationBlowUp(dr_qp.DrQPError):
@@ -65,13 +75,17 @@ class FoldConfig:
     """Everything a fold run depends on.  Units: m, s.
 
     Attributes:
+        scenario: ``"fold"`` (the paper's storyboard, :class:`sim.user.UserScript`) or
+            ``"overstretch"`` (the user pulls its side further than the cloth allows,
+            :class:`sim.user.OverstretchScript`).
         nodes: nodes per cloth side (the reference scene: 45; default 25 runs a fold in well
             under a minute on two cores).
         side: cloth side, m (reference 0.5).
         mode: ``"pinv"`` or ``"qp"``.  formulation: ``"paper"`` or ``"constrained"`` (QP mode).
         solver: QP solver name (None: osqp).
         noise: sensing noise standard deviation per coordinate, m (the paper: 0.25 % of the
-            side, :data:`dr_qp.PAPER_NOISE_FRACTION`).
+            side, :data:`dr_qp.PAPER_NOISE_FRACTION`).  The controller is told it
+            (``ControllerConfig.sensing_noise``), as a pipeline knows its own sensor.
         seed: seed of the noise generator.
         obstacle: put an obstacle on the autonomous grippers' mirrored path.
         dt: simulator step, s; control_period: control tick, s (a multiple of dt: the
@@ -80,33 +94,35 @@ class FoldConfig:
             correcting the whole error in one tick oscillated in a prototype.
         allowed_stretch: largest allowed current/rest length of a structural pair: the fold
             fails if any pair ever exceeds it.
-        corner_tolerance: the fold succeeds when the four original corners end within this
+        corner_tolerance: the fold succeeds only if the four original corners end within this
             fraction of the side of one another.
-        controller: overrides of :class:`dr_qp.ControllerConfig`.  Default
-            ``rotation="none"``: the grippers translate only (translation-only least squares).
-            Measured on the default scene (25 x 25, pinv, no noise): with the paper's full
-            twists the first fold ended 12 % of the side from symmetric and stretched 24 %;
-            applying only the translation part of the full answer ("discard") folded to 0.8 %
-            but then left one gripper behind on the way to the plane (36 %); translation-only
-            folded to 1.0 % and reached the plane.  DESIGN.md's prototype saw the same kind of
-            trouble with full twists (60 % stretch).  And ``k_trans = k_rot = 20`` /m instead of
-            the reference cloth's 14: with 14 the fold on the autonomous side, which no gripper
-            holds, pulled the grippers 3 to 5 cm past the plane and, with the paper's noise,
-            6 of 8 seeds ended with the corners together; with 20 (its pull weighs
-            exp(-20 d) instead of exp(-14 d)) 8 of 8 did, the first fold ending at 0.7 to 2.3 %.
+        symmetry_limits: largest symmetry error (fraction of the side) allowed at the end of
+            each phase in which the autonomous grippers hold the cloth; None: the defaults of
+            :meth:`default_symmetry_limits` (the first fold and the re-grasp 2 %, the move to
+            the plane 6 %; with sensing noise 3 % and 8 %).
+        controller: overrides of :class:`dr_qp.ControllerConfig` (default: none, the library's
+            defaults).
+        cloth: overrides of :class:`sim.cloth.ClothSpec` (default: none).
+        robot: ``"controller"`` (dr_qp drives the autonomous grippers) or ``"mirror"``: a
+            baseline that moves each autonomous gripper to the mirror image of the user gripper
+            holding the mirror of its corner.  It knows what the controller may not (the user's
+            grippers) and measures how much symmetry the grasps themselves allow.
+        corner_grasp: how each gripper holds its corner at the start: ``"jaw"`` (the nodes inside
+            the gripper box's 3 x 3 cm footprint over the corner, :func:`sim.cloth.jaw_width`;
+            4 nodes at 25 x 25, 9 at 45 x 45) or ``"radius"`` (every node within 2.5 cm of the
+            corner, the harness before the jaw grasp: 3 nodes at 25 x 25).
         phase_time: duration of a moving phase, s (the paper's 4.5 s).
         user_speed: the scripted user's speed limit, m/s.
         weighting: row weights of the symmetry task: ``"error"`` (the reference: each row by
             ``|target - x|``) or ``"uniform"``.
-        grasp_radius: radius of the user's first re-grasps, m.
-        final_grasp_radius: radius of the user's last re-grasp at the plane, m: it takes only
-            the layers the autonomous grippers have brought that close.  5 cm: the autonomous
-            grippers end 3 to 5 cm past the user's (measured), because the fold on their side,
-            which no gripper holds, pulls the least-squares answer on towards the user.
+        grasp_radius: radius of the user's re-grasps, m.
+        final_grasp_radius: radius of the user's last re-grasp at the plane, m (the same as the
+            other re-grasps).
         gif: write fold.gif; frame_period: time between recorded frames, s.
         gui: open the Bullet window.
     """
 
+    scenario: str = "fold"
     nodes: int = 25
     side: float = 0.5
     mode: str = "pinv"
@@ -120,12 +136,16 @@ class FoldConfig:
     gain: float = 1.0 / 0.03
     allowed_stretch: float = 1.2
     corner_tolerance: float = 0.15
-    controller: dict[str, Any] = field(default_factory=lambda: {"rotation": "none", "k_trans": 20.0, "k_rot": 20.0})
+    symmetry_limits: dict[str, float] | None = None
+    controller: dict[str, Any] = field(default_factory=dict)
+    cloth: dict[str, Any] = field(default_factory=dict)
+    robot: str = "controller"
+    corner_grasp: str = "jaw"
     phase_time: float = 4.5
     user_speed: float = 0.18
     weighting: str = "error"
     grasp_radius: float = 0.035
-    final_grasp_radius: float = 0.05
+    final_grasp_radius: float = 0.035
     gif: bool = True
     frame_period: float = 0.1
     gui: bool = False
@@ -146,6 +166,39 @@ class FoldConfig:
             raise dr_qp.InvalidInputError("mode", "'pinv' or 'qp'", repr(self.mode))
         if self.formulation not in dr_qp.FORMULATIONS:
             raise dr_qp.InvalidInputError("formulation", "'paper' or 'constrained'", repr(self.formulation))
+        if self.scenario not in SCENARIOS:
+            raise dr_qp.InvalidInputError("scenario", "one of " + ", ".join(map(repr, SCENARIOS)), repr(self.scenario))
+        if self.corner_grasp not in ("jaw", "radius"):
+            raise dr_qp.InvalidInputError("corner_grasp", "'jaw' or 'radius'", repr(self.corner_grasp))
+        if self.robot not in ROBOTS:
+            raise dr_qp.InvalidInputError("robot", "one of " + ", ".join(map(repr, ROBOTS)), repr(self.robot))
+        if self.symmetry_limits is not None:
+            bad = {k: v for k, v in self.symmetry_limits.items() if not (isinstance(v, (int, float)) and v > 0)}
+            if bad or not set(self.symmetry_limits) <= set(PHASE_NAMES):
+                raise dr_qp.InvalidInputError(
+                    "symmetry_limits", "positive fractions of the side by phase name", repr(self.symmetry_limits)
+                )
+
+    @staticmethod
+    def default_symmetry_limits(noise: float) -> dict[str, float]:
+        """Symmetry error allowed at the end of each controlled phase, fraction of the side.
+
+        The first fold and the re-grasp after it 2 % without noise and 3 % with noise; the move
+        to the plane 6 % and 8 %.  Any noise counts as "with noise" (the limits are those for
+        the paper's noise, also at 4 times it).
+        """
+        if noise > 0:
+            return {"fold": 0.03, "regrasp_1": 0.03, "to_plane": 0.08}
+        return {"fold": 0.02, "regrasp_1": 0.02, "to_plane": 0.06}
+
+    @property
+    def limits(self) -> dict[str, float]:
+        """The symmetry limits that apply to this run (none in the over-stretch scenario)."""
+        if self.scenario != "fold":
+            return {}
+        return (
+            dict(self.symmetry_limits) if self.symmetry_limits is not None else self.default_symmetry_limits(self.noise)
+        )
 
     @classmethod
     def from_mode(cls, mode: str, **kwargs: Any) -> FoldConfig:
@@ -169,6 +222,7 @@ class FoldResult:
     metrics: dict[str, Any]
     frames: list[dict[str, Any]]
     out: Path | None = None
+    positions: Any = None  #: (N, 3) true node positions at the end of the run
 
     @property
     def success(self) -> bool:
@@ -200,19 +254,32 @@ class _Recorder:
         self.step_s: list[float] = []
         self.phases: list[dict[str, Any]] = []
         self.frames: list[dict[str, Any]] = []
+        self.prediction: list[list[float]] = []
+        self.rotation: list[float] = []
         self.fallbacks = 0
         self.damped_ticks = 0
+        self.stretched_ticks = 0
+        self.relaxed_ticks = 0
         self.events: list[dict[str, Any]] = []
 
 
-def run_fold(config: FoldConfig | None = None, out: str | Path | None = None, *, progress: bool = True) -> FoldResult:
-    """Run the collaborative fold once.
+def run_fold(
+    config: FoldConfig | None = None,
+    out: str | Path | None = None,
+    *,
+    progress: bool = True,
+    hook: TickHook | None = None,
+) -> FoldResult:
+    """Run the collaborative fold (or the over-stretch scenario) once.
 
     Args:
         config: the run's :class:`FoldConfig` (default: ``FoldConfig()``).
         out: folder for ``metrics.json``, ``fold.png``, ``symmetry.png`` and ``fold.gif``
             (created); None writes nothing.
         progress: show a progress bar on the terminal.
+        hook: optional :data:`TickHook`, called every control tick (used by :mod:`sim.probe`);
+            raising :class:`StopRun` ends the run early, which is recorded (``stopped``) and
+            not an error.
 
     Returns:
         A :class:`FoldResult`.  A blow-up or a controller error is recorded in the metrics
@@ -221,19 +288,21 @@ def run_fold(config: FoldConfig | None = None, out: str | Path | None = None, *,
     cfg = config or FoldConfig()
     rec = _Recorder()
     wall0 = time.perf_counter()
-    spec = ClothSpec(side=cfg.side, n=cfg.nodes)
+    spec = ClothSpec(side=cfg.side, n=cfg.nodes, **cfg.cloth)
     substeps = required_substeps(spec, cfg.dt)
     client = make_world(cfg.dt, substeps, gui=cfg.gui)
     error: BaseException | None = None
     state: dict[str, Any] = {"t": 0.0}
     try:
-        _run(cfg, client, spec, rec, state, progress)
+        _run(cfg, client, spec, rec, state, progress, hook)
+    except StopRun:
+        state["stopped"] = True
     except BaseException as exc:  # record, write, then raise
         error = exc
     finally:
         close_world(client)
     metrics = _metrics(cfg, rec, state, substeps, time.perf_counter() - wall0, error)
-    result = FoldResult(metrics, rec.frames, Path(out) if out is not None else None)
+    result = FoldResult(metrics, rec.frames, Path(out) if out is not None else None, state.get("positions"))
     if out is not None:
         write_outputs(result, Path(out), gif=cfg.gif)
     if error is not None:
@@ -241,12 +310,41 @@ def run_fold(config: FoldConfig | None = None, out: str | Path | None = None, *,
     return result
 
 
-def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: dict[str, Any], progress: bool) -> None:
+class StopRun(Exception):
+    """Raised by a tick hook to end a run early (not an error: the metrics say ``stopped``)."""
+
+
+#: A tick hook: ``hook(t, sensed, robot, twists, controller) -> twists`` is called every control
+#: tick with the twists about to be applied (G, 6); it may return others or raise StopRun.
+TickHook = Callable[[float, np.ndarray, list[Gripper], np.ndarray, Controller], np.ndarray]
+
+
+def _make_script(cfg: FoldConfig, side: float, top: float) -> Any:
+    if cfg.scenario == "overstretch":
+        return OverstretchScript(side, top, speed=cfg.user_speed)
+    return UserScript(
+        side,
+        top,
+        phase_time=cfg.phase_time,
+        speed=cfg.user_speed,
+        grasp_radius=cfg.grasp_radius,
+        final_grasp_radius=cfg.final_grasp_radius,
+    )
+
+
+def _run(
+    cfg: FoldConfig,
+    client: int,
+    spec: ClothSpec,
+    rec: _Recorder,
+    state: dict[str, Any],
+    progress: bool,
+    hook: TickHook | None = None,
+) -> None:
     cloth = make_cloth(client, spec)
     L, top = spec.side, spec.top
     corners = cloth.corner_nodes
     rest = cloth.rest_points
-    radius = default_grasp_radius(spec)
     user = {
         "A": Gripper(client, rest[corners["top_left"]], role="user", cloth=cloth, name="A"),
         "B": Gripper(client, rest[corners["bottom_left"]], role="user", cloth=cloth, name="B"),
@@ -255,8 +353,14 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
         Gripper(client, rest[corners["top_right"]], role="autonomous", cloth=cloth, name="R0"),
         Gripper(client, rest[corners["bottom_right"]], role="autonomous", cloth=cloth, name="R1"),
     ]
-    for g in (*user.values(), *robot):
-        g.grasp(cloth, radius)
+    # every gripper closes its jaws on the corner it holds (the box's 3 x 3 cm footprint)
+    jaw = jaw_width(spec, robot[0].half_extents)
+    for g, corner in zip((*user.values(), *robot), ("top_left", "bottom_left", "top_right", "bottom_right")):
+        if cfg.corner_grasp == "jaw":
+            g.grasp(cloth, nodes=cloth.jaw_nodes(corners[corner], jaw))
+        else:
+            g.grasp(cloth, default_grasp_radius(spec))
+    state["initial_grasp_sizes"] = [len(g.grasped_nodes) for g in (*user.values(), *robot)]
     obstacles: tuple[dr_qp.Obstacle, ...] = (default_obstacle(L, top),) if cfg.obstacle else ()
     for ob in obstacles:
         create_obstacle(client, ob, cloth=cloth)
@@ -265,19 +369,13 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
     controller = build_controller(cfg, cloth, robot)
     state["controller_config"] = controller.config.to_dict()
     state["solver"] = controller.solver
-    fcl_objects = [s.fcl_object() for s in controller.gripper_shapes]
+    state["stretch_pairs"] = len(controller.pairs)
     obstacle_set = dr_qp.ObstacleSet(obstacles)
     rng = np.random.default_rng(cfg.seed)
     user_side = np.flatnonzero(plane.signed_distance(rest) < -1e-9)
-    script = UserScript(
-        L,
-        top,
-        phase_time=cfg.phase_time,
-        speed=cfg.user_speed,
-        grasp_radius=cfg.grasp_radius,
-        final_grasp_radius=cfg.final_grasp_radius,
-    )
+    script = _make_script(cfg, L, top)
     phases = script.phases()
+    state["phase_names"] = [ph.name for ph in phases]
     steps_per_tick = int(round(cfg.control_period / cfg.dt))
     total = sum(ph.duration for ph in phases)
     bar = _progress(total, progress, cfg.label)
@@ -287,6 +385,7 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
     leave_targets: list[np.ndarray] | None = None
     next_frame = 0.0
     twists = np.zeros((2, 6))
+    last: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # sensed, poses, twists, weights
     for phase in phases:
         start = t
         script.plan_dynamic(phase, cloth.positions, user_side, {k: g.position for k, g in user.items()})
@@ -298,27 +397,46 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
                 ev = events.pop(0)
                 controlled, leave_targets = _apply_event(ev, user, robot, cloth, controlled, leave_targets, rec, t)
             x_true = x_prev  # read at the end of the last tick; events do not move nodes
-            if controlled and phase.control:
+            active = controlled and phase.control
+            if active:
                 sensed = add_sensing_noise(x_true, cfg.noise, rng)
                 velocity, weights = task.command(sensed)
+                poses = np.stack([g.pose for g in robot])
+                if last is not None:  # the model's one-step prediction of the last tick
+                    predicted = cfg.control_period * controller.predict(last[0], last[1], last[2])
+                    error = dr_qp.prediction_error(predicted, sensed - last[0], last[3])
+                    rec.prediction.append([t, error])
                 t0 = time.perf_counter()
-                cmd = controller.step(sensed, np.stack([g.pose for g in robot]), velocity, weights, obstacle_set)
+                cmd = controller.step(sensed, poses, velocity, weights, obstacle_set)
                 rec.tick_s.append(time.perf_counter() - t0)
                 twists = cmd.twists
                 rec.gamma.append([t, *cmd.gamma.tolist()])
                 rec.fallbacks += int(cmd.fallback_used)
                 rec.damped_ticks += int(cmd.damped)
+                rec.stretched_ticks += int(cmd.stretched_pairs > 0)
+                rec.relaxed_ticks += int(bool(cmd.relaxed_rows))
+                rec.rotation.append(float(np.abs(twists[:, 3:]).max()))
+                if hook is not None:
+                    twists = np.asarray(hook(t, sensed, robot, twists, controller), dtype=np.float64)
+                last = (sensed, poses, twists, weights)
             else:
                 twists = np.zeros((2, 6))
+                last = None
             if obstacles:
-                rec.obstacle.append([t, _min_distance(robot, fcl_objects, obstacle_set)])
+                rec.obstacle.append([t, _min_distance(robot, controller, obstacle_set)])
             rec.error.append([t, task.error(x_true)])
             rec.stretch.append([t, float(cloth.stretch(x_true).max())])
             if t + 1e-9 >= next_frame:
                 rec.frames.append(_frame(t, phase.name, x_true, user, robot, task))
                 next_frame += cfg.frame_period
             for _ in range(steps_per_tick):
-                if controlled and phase.control:
+                if active and cfg.robot == "mirror":
+                    # the baseline that knows the user's grippers: R0 mirrors A, R1 the user
+                    # gripper that holds the mirror image of its corner (B, then A once B lets go)
+                    r1_user = "A" if any(e["event"] == "B releases" for e in rec.events) else "B"
+                    for g, who in zip(robot, ("A", r1_user)):
+                        move_towards(g, plane.reflect(user[who].position), 2.0 * cfg.user_speed, cfg.dt)
+                elif active:
                     for g, tw in zip(robot, twists):
                         g.apply_twist(tw, cfg.dt)
                 elif leave_targets is not None:
@@ -340,6 +458,7 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
                 raise SimulationBlowUp(t, speed)
             x_prev = x_now
             state["t"] = t
+            state["positions"] = x_now
             bar.update(cfg.control_period)
             if tick % 20 == 0 and rec.error:
                 bar.set_postfix(phase=phase.name, err=f"{100 * rec.error[-1][1] / L:.1f}%", refresh=False)
@@ -348,36 +467,26 @@ def _run(cfg: FoldConfig, client: int, spec: ClothSpec, rec: _Recorder, state: d
             state["final_grasp"] = {k: g.grasped_nodes.tolist() for k, g in user.items()}
     bar.close()
     x_end = cloth.positions()
-    rec.frames.append(_frame(t, "display", x_end, user, robot, task))
+    rec.frames.append(_frame(t, phases[-1].name, x_end, user, robot, task))
     state["corner_positions"] = {k: x_end[v].tolist() for k, v in corners.items()}
 
 
 def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper]) -> Controller:
     """The fold's controller for the autonomous grippers ``robot`` on ``cloth``.
 
-    The configuration is ``cfg.controller`` over two scene-dependent defaults:
-
-    * ``stretching_gain = gain / spacing``: the paper's ``Pdot_s = 0.5 (r - l)(x_j - x_i)`` has
-      units of m^2; so scaled it closes an over-stretch at the symmetry gain's rate (1/s).
-    * the stretching trigger 1.1 and the constrained rows' limit 1.15 (between the trigger and
-      the allowed 1.2), each plus ``3 sqrt(2) noise / spacing``: a neighbour pair's sensed
-      length has a noise std of ``sqrt(2) noise``, with the paper's noise (1.25 mm on a 2.1 cm
-      spacing) 8.5 % of its length, and a plain 1.1 trigger fired on most pairs at random
-      (measured: the constrained QP froze on spurious rows, first fold 23 % off).
+    The library's defaults, told what a pipeline knows about its own setup: the sensing noise
+    (``sensing_noise = cfg.noise``) and the control period; then ``cfg.controller`` on top.
+    The stretch pairs are the library's default for that noise (the 4-neighbours of the grid
+    without noise).
     """
-    spacing = cloth.spec.spacing
-    margin = 3.0 * math.sqrt(2.0) * cfg.noise / spacing
-    overrides = dict(cfg.controller)
-    overrides.setdefault("stretching_gain", cfg.gain / spacing)
-    overrides.setdefault("stretching_threshold", 1.1 + margin)
-    overrides.setdefault("stretch_limit", 1.15 + margin)
+    overrides: dict[str, Any] = {"sensing_noise": cfg.noise, "control_period": cfg.control_period}
+    overrides.update(cfg.controller)
     return Controller(
         cloth.rest_points,
         [g.grasped_nodes for g in robot],
         mode=cfg.mode,
         formulation=cfg.formulation,
         solver=cfg.solver,
-        pairs=cloth.grid_pairs,
         gripper_shapes=dr_qp.GripperShape(tuple(robot[0].half_extents)),
         **overrides,
     )
@@ -402,13 +511,12 @@ def _apply_event(ev, user, robot, cloth, controlled, leave_targets, rec, t):  # 
     return controlled, leave_targets
 
 
-def _min_distance(robot, fcl_objects, obstacle_set) -> float:  # type: ignore[no-untyped-def]
+def _min_distance(robot: list[Gripper], controller: Controller, obstacle_set: dr_qp.ObstacleSet) -> float:
     """Smallest signed distance between an autonomous gripper and an obstacle, m (exact FCL)."""
     best = math.inf
-    for g, obj in zip(robot, fcl_objects):
-        obj.setTransform(_fcl_transform(g.pose[:3], g.pose[3:]))
+    for g, shape in zip(robot, controller.gripper_shapes):
         for k, ob in enumerate(obstacle_set.obstacles):
-            best = min(best, dr_qp.proximity(obj, ob, g.pose[:3], k).distance)
+            best = min(best, dr_qp.proximity(shape.fcl_object(g.pose), ob, g.pose[:3], k).distance)
     return best
 
 
@@ -443,12 +551,47 @@ def _progress(total: float, enabled: bool, label: str) -> Any:
     )
 
 
+def _phase_symmetry(rec: _Recorder, side: float) -> dict[str, dict[str, float]]:
+    """Symmetry error at the end of each phase, and its maximum and mean over it, fractions of the side."""
+    out: dict[str, dict[str, float]] = {}
+    err = rec.error
+    times = np.array([e[0] for e in err]) if err else np.zeros(0)
+    values = np.array([e[1] for e in err]) if err else np.zeros(0)
+    for ph in rec.phases:
+        inside = (times >= ph["start"] - 1e-9) & (times < ph["end"] - 1e-9)
+        end = _value_at(err, ph["end"])
+        if end is None or not inside.any():
+            continue
+        out[ph["name"]] = {
+            "end": end / side,
+            "max": float(values[inside].max()) / side,
+            "mean": float(values[inside].mean()) / side,
+        }
+    return out
+
+
+def _prediction_summary(rec: _Recorder) -> dict[str, Any]:
+    """Median relative error of the model's one-step prediction, overall and per phase."""
+    pred = [(t, e) for t, e in rec.prediction if math.isfinite(e)]
+    per_phase = {}
+    for ph in rec.phases:
+        vals = [e for t, e in pred if ph["start"] - 1e-9 <= t < ph["end"] - 1e-9]
+        if vals:
+            per_phase[ph["name"]] = float(np.median(vals))
+    return {
+        "median": float(np.median([e for _, e in pred])) if pred else None,
+        "per_phase": per_phase,
+        "series": [[round(t, 4), e] for t, e in pred[::5]],
+    }
+
+
 def _metrics(
     cfg: FoldConfig, rec: _Recorder, state: dict[str, Any], substeps: int, wall: float, error: BaseException | None
 ) -> dict[str, Any]:
     L = cfg.side
     err = rec.error
     phase_end = {ph["name"]: _value_at(err, ph["end"]) for ph in rec.phases}
+    phase_symmetry = _phase_symmetry(rec, L)
     controlled_end = next((ph["end"] for ph in rec.phases if ph["name"] == "to_plane"), None)
     final_error = _value_at(err, controlled_end) if controlled_end is not None else (err[-1][1] if err else None)
     max_stretch = max((s for _, s in rec.stretch), default=None)
@@ -457,20 +600,33 @@ def _metrics(
     if corners:
         c = np.array(list(corners.values()))
         spread = float(max(np.linalg.norm(a - b) for a in c for b in c))
-    complete = error is None and len(rec.phases) == len(PHASE_NAMES)
+    names = state.get("phase_names", [])
+    complete = error is None and not state.get("stopped") and len(rec.phases) == len(names) > 0
     stretch_ok = max_stretch is not None and max_stretch <= cfg.allowed_stretch
-    corners_ok = spread is not None and spread <= cfg.corner_tolerance * L
+    limits = cfg.limits
+    symmetry_ok = {k: phase_symmetry.get(k, {}).get("end", math.inf) <= v for k, v in limits.items()}
+    checks: dict[str, bool] = {"completed": complete, "stretch_within_limit": stretch_ok}
+    if cfg.scenario == "fold":
+        checks["corners_together"] = spread is not None and spread <= cfg.corner_tolerance * L
+        checks["symmetry_within_limits"] = all(symmetry_ok.values())
     min_obstacle = min((d for _, d in rec.obstacle), default=None) if cfg.obstacle else None
+    controller_cfg = state.get("controller_config") or {}
     return {
-        "success": bool(complete and stretch_ok and corners_ok),
-        "success_checks": {"completed": complete, "stretch_within_limit": stretch_ok, "corners_together": corners_ok},
+        "success": bool(all(checks.values())),
+        "success_checks": checks,
         "error": None if error is None else f"{type(error).__name__}: {error}",
+        "stopped": bool(state.get("stopped", False)),
+        "scenario": cfg.scenario,
         "mode": cfg.label,
+        "robot": cfg.robot,
         "solver": state.get("solver"),
         "cloth_side": L,
         "nodes": cfg.nodes,
         "noise": cfg.noise,
         "seed": cfg.seed,
+        "phase_symmetry": phase_symmetry,
+        "symmetry_limits": limits,
+        "symmetry_within_limits": symmetry_ok,
         "final_symmetry_error": final_error,
         "final_symmetry_error_fraction": None if final_error is None else final_error / L,
         "phase_end_symmetry_error": phase_end,
@@ -479,12 +635,20 @@ def _metrics(
         "max_stretch_ratio": max_stretch,
         "allowed_stretch": cfg.allowed_stretch,
         "stretch_ratio": [[round(t, 4), s] for t, s in rec.stretch[::5]],
+        "stretching_avoidance": bool(controller_cfg.get("stretching_avoidance", True)),
+        "collision_avoidance": bool(controller_cfg.get("collision_avoidance", True)),
+        "stretched_ticks": rec.stretched_ticks,
+        "relaxed_ticks": rec.relaxed_ticks,
+        "stretch_pairs": state.get("stretch_pairs"),
         "min_obstacle_distance": min_obstacle,
         "max_gamma": max((max(g[1:]) for g in rec.gamma), default=0.0),
         "gamma": [[round(g[0], 4), *g[1:]] for g in rec.gamma[::5]],
+        "max_angular_speed": max(rec.rotation, default=0.0),
+        "prediction_error": _prediction_summary(rec),
         "corner_spread": spread,
         "corner_spread_fraction": None if spread is None else spread / L,
         "corner_positions": corners,
+        "initial_grasp_sizes": state.get("initial_grasp_sizes"),
         "final_grasp_sizes": {k: len(v) for k, v in state.get("final_grasp", {}).items()},
         "phases": rec.phases,
         "events": rec.events,

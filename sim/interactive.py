@@ -18,7 +18,7 @@ import pybullet as p
 
 import dr_qp
 
-from .cloth import ClothSpec, default_grasp_radius, make_cloth, required_substeps
+from .cloth import ClothSpec, jaw_width, make_cloth, required_substeps
 from .experiment import FoldConfig, _json_default, build_controller
 from .grippers import Gripper
 from .user import HELP_LINE, interactive_input
@@ -37,18 +37,19 @@ def run_interactive(cfg: FoldConfig, out: Path) -> int:
     Returns:
         Process exit status (0).
     """
-    spec = ClothSpec(side=cfg.side, n=cfg.nodes)
+    spec = ClothSpec(side=cfg.side, n=cfg.nodes, **cfg.cloth)
     client = make_world(cfg.dt, required_substeps(spec, cfg.dt), gui=True)
     for flag in (p.COV_ENABLE_KEYBOARD_SHORTCUTS, p.COV_ENABLE_MOUSE_PICKING):
         p.configureDebugVisualizer(flag, 0, physicsClientId=client)
     p.resetDebugVisualizerCamera(1.0, 0.0, 0.0, [0.0, 0.0, spec.top - spec.side / 2], physicsClientId=client)
     cloth = make_cloth(client, spec)
     rest, corners = cloth.rest_points, cloth.corner_nodes
-    radius = default_grasp_radius(spec)
-    user = [Gripper(client, rest[corners[k]], role="user", cloth=cloth) for k in ("top_left", "bottom_left")]
-    robot = [Gripper(client, rest[corners[k]], role="autonomous", cloth=cloth) for k in ("top_right", "bottom_right")]
-    for g in (*user, *robot):
-        g.grasp(cloth, radius)
+    names = ("top_left", "bottom_left", "top_right", "bottom_right")
+    user = [Gripper(client, rest[corners[k]], role="user", cloth=cloth) for k in names[:2]]
+    robot = [Gripper(client, rest[corners[k]], role="autonomous", cloth=cloth) for k in names[2:]]
+    jaw = jaw_width(spec, robot[0].half_extents)
+    for g, corner in zip((*user, *robot), names):
+        g.grasp(cloth, nodes=cloth.jaw_nodes(corners[corner], jaw))
     plane = dr_qp.SymmetryPlane.between([g.position for g in user], [g.position for g in robot])
     task = dr_qp.SymmetryTask(rest, plane, gain=cfg.gain, weighting=cfg.weighting)
     controller = build_controller(cfg, cloth, robot)

@@ -40,9 +40,14 @@ __all__ = [
     "interactive_input",
     "HELP_LINE",
     "PHASE_NAMES",
+    "OVERSTRETCH_PHASES",
+    "OverstretchScript",
 ]
 
 PHASE_NAMES = ("fold", "regrasp_1", "to_plane", "regrasp_2", "display")
+
+#: Phases of the over-stretch scenario (:class:`OverstretchScript`).
+OVERSTRETCH_PHASES = ("pull", "hold")
 
 FloatArray = np.ndarray
 
@@ -284,6 +289,51 @@ class UserScript:
         elif phase.name == "display":
             b = grippers["B"]
             phase.motions["B"] = self._straight(b, b + np.array([0.0, 0.0, self.lift]), 0.2, phase.duration - 0.8)
+
+
+class OverstretchScript:
+    """The user pulls its side of the cloth further from the plane than the cloth allows.
+
+    Both user grippers move straight away from the plane (towards -x) by ``distance`` (default
+    30 % of the side) at the script's speed, then hold.  Symmetry alone would send the
+    autonomous grippers as far the other way, and the cloth (0.5 m wide) would have to stretch
+    to 1 + 2 distance / side = 1.6 times its width; the autonomous grippers must give way for it
+    to stay within the allowed stretch.  It is the same in every mode.
+
+    Args:
+        side: cloth side L, m.  top: height of its top edge, m.
+        distance: how far the user pulls, m (default 0.3 L).
+        speed: largest user gripper speed, m/s.
+        pull_time: duration of the pull phase, s.  hold_time: of the hold phase, s.
+    """
+
+    def __init__(
+        self,
+        side: float = 0.5,
+        top: float = 1.0,
+        *,
+        distance: float | None = None,
+        speed: float = 0.18,
+        pull_time: float = 3.0,
+        hold_time: float = 2.0,
+    ) -> None:
+        self.side, self.top, self.speed = float(side), float(top), float(speed)
+        self.distance = 0.3 * self.side if distance is None else float(distance)
+        self.pull_time, self.hold_time = float(pull_time), float(hold_time)
+
+    def phases(self) -> list[Phase]:
+        """The pull and the hold."""
+        L, T = self.side, self.top
+        away = np.array([-self.distance, 0.0, 0.0])
+        motions = {}
+        for name, start in (("A", np.array([-L / 2, 0.0, T])), ("B", np.array([-L / 2, 0.0, T - L]))):
+            ramp = 0.5
+            duration = min(max(self.distance / self.speed + ramp, 2 * ramp), self.pull_time - 0.2)
+            motions[name] = PathMotion(np.stack([start, start + away]), 0.0, duration, ramp)
+        return [Phase("pull", self.pull_time, motions), Phase("hold", self.hold_time)]
+
+    def plan_dynamic(self, phase: Phase, *args: Any) -> None:
+        """Nothing in this scenario depends on the cloth."""
 
 
 # --------------------------------------------------------------------------- interactive user

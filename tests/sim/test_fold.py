@@ -44,6 +44,9 @@ def test_small_fold_succeeds_and_writes_metrics(small_run: tuple[experiment.Fold
         "min_obstacle_distance",
         "max_gamma",
         "phases",
+        "phase_symmetry",
+        "symmetry_limits",
+        "prediction_error",
         "controller_tick_ms",
         "sim_step_ms",
         "config",
@@ -58,8 +61,22 @@ def test_small_fold_succeeds_and_writes_metrics(small_run: tuple[experiment.Fold
     assert m["phase1_symmetry_error_fraction"] < 0.02
     times = np.array(m["symmetry_error"])[:, 0]
     assert np.all(np.diff(times) > 0) and times[-1] == pytest.approx(m["sim_time_s"], abs=0.05)
-    assert m["config"]["controller_config"]["rotation"] == "none"  # the experiment's recorded choice
+    # the library's defaults, 6-DoF twists, the reference cloth's k (the recorded configuration)
+    assert m["config"]["controller_config"]["rotation"] == "full"
+    assert m["config"]["controller_config"]["k_trans"] == 14.0
+    assert m["max_angular_speed"] > 0.01  # the grippers really turn
     assert m["corner_spread_fraction"] <= 0.15
+    # symmetry in every phase: end, max and mean as fractions of the side, the end within its limit
+    ps = m["phase_symmetry"]
+    assert list(ps) == list(PHASE_NAMES)
+    for name, limit in m["symmetry_limits"].items():
+        assert 0 <= ps[name]["end"] <= limit, name
+        assert ps[name]["mean"] <= ps[name]["max"]
+    assert m["symmetry_limits"] == FoldConfig.default_symmetry_limits(0.0)
+    assert ps["fold"]["end"] == pytest.approx(m["phase1_symmetry_error_fraction"])
+    # the model's one-step prediction is recorded every controlled tick
+    pred = m["prediction_error"]
+    assert set(pred["per_phase"]) == {"fold", "regrasp_1", "to_plane"} and 0 < pred["median"] < 2
     assert result.success
 
 
@@ -97,6 +114,14 @@ def test_blow_up_stops_the_run_and_still_writes_what_was_recorded(
     assert 0 < len(m["symmetry_error"]) < 100  # what was recorded up to the blow-up
 
 
+def test_success_needs_every_controlled_phase_within_its_limit() -> None:
+    """The same deterministic run judged with a tighter first-fold limit fails only that check."""
+    cfg = FoldConfig(nodes=9, gif=False, symmetry_limits={"fold": 1e-6, "regrasp_1": 1.0, "to_plane": 1.0})
+    m = run_fold(cfg, None, progress=False).metrics
+    assert m["symmetry_within_limits"] == {"fold": False, "regrasp_1": True, "to_plane": True}
+    assert m["success_checks"]["symmetry_within_limits"] is False and m["success"] is False
+
+
 def test_bad_fold_config_names_the_argument() -> None:
     with pytest.raises(dr_qp.InvalidInputError, match="nodes"):
         FoldConfig(nodes=10)
@@ -106,6 +131,10 @@ def test_bad_fold_config_names_the_argument() -> None:
         FoldConfig(dt=0.004, control_period=0.01)
     with pytest.raises(dr_qp.InvalidInputError, match="mode"):
         FoldConfig.from_mode("qp-fancy")
+    with pytest.raises(dr_qp.InvalidInputError, match="scenario"):
+        FoldConfig(scenario="unfold")
+    with pytest.raises(dr_qp.InvalidInputError, match="symmetry_limits"):
+        FoldConfig(symmetry_limits={"fold": -1.0})
 
 
 def test_scripted_user_is_smooth_and_speed_limited() -> None:
