@@ -52,7 +52,7 @@ from .qp import (
     build_projection_problem,
 )
 from .stretching import (
-    LengthFilter,
+    PairFilter,
     filter_factor,
     noise_baseline,
     separation_rows,
@@ -65,7 +65,7 @@ from .symmetry import SymmetryPlane, SymmetryTask
 __version__ = "0.1.0"
 
 __all__ = [
-    "LengthFilter",
+    "PairFilter",
     "baseline_pairs",
     "filter_factor",
     "noise_baseline",

@@ -25,6 +25,9 @@ ROTATION_CHOICES = ("full", "discard", "none")
 #: their own (default), or the paper's ``Pdot_s`` added to the task's desired point velocities.
 STRETCHING_FORMS = ("rates", "paper")
 
+#: How a too-fast answer is brought to the speed limit: solved within it, or scaled (reference).
+SPEED_LIMITS = ("trust-region", "clamp")
+
 
 @dataclass(frozen=True)
 class ControllerConfig:
@@ -62,8 +65,10 @@ class ControllerConfig:
             QP's rows, once longer than this times its rest length.  Reference: 1.1 in its
             accuracy tests (1.1 to 1.17 for cloth).
         stretching_gain: ``"rates"``: rate at which an over-stretched pair is asked to return
-            to the trigger length, 1/s (default 1 / (3 control periods), the rule of the task
-            gain).  ``"paper"``: the factor on the paper's ``Pdot_s`` (1 is the paper).
+            to the trigger length, 1/s (default 100: a 10 ms time constant; measured in the
+            fold's over-stretch scenario at 25 x 25, 33 /s let the cloth reach 1.25 while the
+            grippers caught up with the user, 100 /s 1.15).  ``"paper"``: the factor on the
+            paper's ``Pdot_s`` (1 is the paper).
         stretching_weight: ``"rates"``: weight of each over-stretched pair's row relative to
             the sum of the task's row weights (default 100: a pair over the trigger outweighs
             the task, so the grippers give way).
@@ -91,6 +96,12 @@ class ControllerConfig:
             ``[v, rotation_speed_weight * w]`` in every mode.  Reference: 0.2 m/s.
         rotation_speed_weight: weight of the angular velocity in that norm, m/rad.
             Reference: 1/20.
+        speed_limit: ``"trust-region"`` (default): equation (1)'s least squares solved within
+            each gripper's speed ball ``|[v, c w]| <= max_speed`` with ``c`` the larger of
+            ``rotation_speed_weight`` and ``rotation_length`` (0.5 m/rad: at most 0.4 rad/s of
+            pure rotation), so that a too-fast answer gives up what matters least;
+            ``"clamp"`` (the reference): the answer scaled as a whole to the limit.  Both apply
+            only when the unlimited answer is too fast, and the clamp stays after equation (2).
         collision_horizon: T of the constrained QP's velocity damper
             ``n^T J_p q >= -(d - d_min) / T``, s: the gap may shrink at most to d_min over T.
             Default 0.1 s, a few control ticks (no reference value: the reference used eq. 2).
@@ -118,7 +129,7 @@ class ControllerConfig:
     stretching_avoidance: bool = True
     stretching_form: str = "rates"
     stretching_threshold: float = 1.1
-    stretching_gain: float = 1.0 / 0.03
+    stretching_gain: float = 100.0
     stretching_weight: float = 100.0
     stretch_limit: float = 1.15
     constrained_stretching_term: bool = True
@@ -131,6 +142,7 @@ class ControllerConfig:
     push_speed: float = 0.2
     max_speed: float = 0.2
     rotation_speed_weight: float = 1.0 / 20.0
+    speed_limit: str = "trust-region"
     collision_horizon: float = 0.1
     collision_influence: float = 0.05
     damping_threshold: float = 1e-4
@@ -184,6 +196,10 @@ class ControllerConfig:
             raise InvalidInputError(
                 "stretching_form", "one of " + ", ".join(map(repr, STRETCHING_FORMS)), repr(self.stretching_form)
             )
+        if self.speed_limit not in SPEED_LIMITS:
+            raise InvalidInputError(
+                "speed_limit", "one of " + ", ".join(map(repr, SPEED_LIMITS)), repr(self.speed_limit)
+            )
         if self.fallback not in (None, "pinv"):
             raise InvalidInputError("fallback", "None or 'pinv'", repr(self.fallback))
         if not isinstance(self.solver_options, dict):
@@ -197,15 +213,18 @@ class ControllerConfig:
 
         Full 6-DoF twists without a weight on rotation (``rotation_length=0``), the paper's
         stretching term ``Pdot_s`` added to the desired point velocities in the task's rows
-        (``stretching_form="paper"``, gain 1), no sensing-noise handling.  What stays from
-        the reference implementation: the speed clamp, and Tikhonov damping of a nearly
+        (``stretching_form="paper"``, gain 1), no sensing-noise handling, and the reference's
+        speed clamp (``speed_limit="clamp"``).  What stays from the reference implementation:
+        Tikhonov damping of a nearly
         singular Jacobian (``damping_threshold``), which leaves the pseudo-inverse exact
         wherever the Jacobian is well conditioned.
 
         Args:
             **changes: parameters to change on top of the preset.
         """
-        preset = cls(rotation_length=0.0, stretching_form="paper", stretching_gain=1.0, sensing_noise=0.0)
+        preset = cls(
+            rotation_length=0.0, stretching_form="paper", stretching_gain=1.0, sensing_noise=0.0, speed_limit="clamp"
+        )
         return preset.replace(**changes) if changes else preset
 
     @classmethod

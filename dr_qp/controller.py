@@ -31,7 +31,7 @@ from .config import ControllerConfig
 from .errors import InvalidInputError, NoSolutionFound
 from .geometry import baseline_pairs, neighbour_pairs, rest_distances
 from .jacobian import fill_jacobian, normal_equations, rigidity_weights
-from .stretching import LengthFilter, _correction, _separation_rows, filter_factor, noise_baseline
+from .stretching import PairFilter, _correction, _separation_rows, filter_factor, noise_baseline
 
 __all__ = ["Controller", "Command", "MODES", "FORMULATIONS"]
 
@@ -54,7 +54,8 @@ class Command:
             ``"speed[1].vx"``, ``"collision[0,2]"`` (gripper 0, obstacle 2), ``"stretch[17,18]"``.
         n_rows: number of inequality rows the constrained QP had (0 otherwise).
         damped: whether Tikhonov damping was switched on (ill-conditioned Jacobian).
-        clamped: (G,) bool, whether the speed clamp scaled that gripper's twist.
+        clamped: (G,) bool, whether the speed limit acted on that gripper's twist (the
+            speed-limited least squares put it at the limit, or the clamp scaled it).
         fallback_used: the QP failed and the pinv answer was used (``config.fallback="pinv"``).
         fallback_reason: the solver's failure when ``fallback_used``.
         max_stretch_ratio: largest current / rest length over the pair set, as the controller
@@ -164,15 +165,14 @@ class Controller:
         self.stretch_baseline = noise_baseline(
             self.config.sensing_noise, self.config.stretching_threshold, noise_factor
         )
-        self._length_filter = LengthFilter(alpha) if self.config.sensing_noise > 0 else None
+        self._pair_filter = PairFilter(alpha) if self.config.sensing_noise > 0 else None
         if pairs is not None:
             self.pairs = as_pairs("pairs", pairs, n)
         else:
             self.pairs = self.edges if self.edges is not None else neighbour_pairs(self.rest_points)
             spacing = float(np.median(np.linalg.norm(np.diff(self.rest_points[self.pairs], axis=1)[:, 0], axis=1)))
             if self.stretch_baseline > 1.2 * spacing:
-                seeds = [int(a[0]) for a in self.gripper_nodes]
-                self.pairs = baseline_pairs(self.rest_points, self.stretch_baseline, seeds)
+                self.pairs = baseline_pairs(self.rest_points, self.stretch_baseline, self.pairs)
         self.rest_lengths = np.linalg.norm(
             self.rest_points[self.pairs[:, 1]] - self.rest_points[self.pairs[:, 0]], axis=1
         )
@@ -197,6 +197,7 @@ class Controller:
         self._trans = trans
         self._rot_cols = np.setdiff1d(np.arange(6 * g), trans)
         self._warm: dict[str, FloatArray] = {}
+        self._limited = np.zeros(g, dtype=bool)  # grippers the speed-limited least squares put at the limit
         self._obstacle_key: tuple[int, ...] = ()
         self._obstacle_set = ObstacleSet(())
 
@@ -222,8 +223,8 @@ class Controller:
     def reset(self) -> None:
         """Forget the warm starts and the filtered pair lengths (e.g. after a re-grasp)."""
         self._warm.clear()
-        if self._length_filter is not None:
-            self._length_filter.reset()
+        if self._pair_filter is not None:
+            self._pair_filter.reset()
 
     def predict(self, points: Any, gripper_poses: Any, twists: Any) -> FloatArray:
         """Point velocities (N, 3) that the model predicts for gripper twists, m/s.
@@ -273,9 +274,9 @@ class Controller:
 
         t0 = time.perf_counter()
         diff = x.take(self._pair_j, axis=0) - x.take(self._pair_i, axis=0)
+        if self._pair_filter is not None:  # noisy sensing: low-pass the pair vectors (P, 3), not the points
+            diff = self._pair_filter.update(diff)
         length = np.sqrt(np.einsum("ij,ij->i", diff, diff))  # 3x faster than norm(axis=1) on (P, 3)
-        if self._length_filter is not None:  # noisy sensing: low-pass the lengths (P,), not the points
-            length = self._length_filter.update(length)
         ratio = length / self.rest_lengths
         hit = np.flatnonzero(ratio > cfg.stretching_threshold) if cfg.stretching_avoidance else np.zeros(0, np.intp)
         term = cfg.stretching_avoidance and cfg.stretching_gain > 0 and hit.size > 0
@@ -323,6 +324,7 @@ class Controller:
         timings["collision"] = time.perf_counter() - t0
 
         state = _Tick(timings=timings, problems={})
+        self._limited = np.zeros(self.n_grippers, dtype=bool)
         if self.mode == "pinv":
             q = self._pinv_tick(hess, grad, origins, nearest, gamma, state)
         elif self.formulation == "paper":
@@ -332,7 +334,7 @@ class Controller:
 
         twists = np.zeros((self.n_grippers, 6))
         twists.reshape(-1)[self._sel] = q
-        clamped = self._clamp(twists)
+        clamped = self._clamp(twists) | self._limited
         timings["total"] = time.perf_counter() - t_start
         for key in ("build", "solve"):
             timings.setdefault(key, 0.0)
@@ -401,7 +403,9 @@ class Controller:
     def _pinv_tick(self, hess, grad, origins, nearest, gamma, state):  # type: ignore[no-untyped-def]
         t0 = time.perf_counter()
         h, g = self._least_squares_matrices(hess, grad)
-        x = self._reduce(self._exact_solve(h, g, state))
+        cond = self._conditioning(h)
+        x = self._reduce(self._exact_solve(h, g, state, cond))
+        x, _ = self._speed_limited(h, g, x, cond)
         x = self._equation_two(x, origins, nearest, gamma, state, use_qp=False)
         state.timings["solve"] = time.perf_counter() - t0
         return x
@@ -409,15 +413,84 @@ class Controller:
     def _paper_qp_tick(self, hess, grad, origins, nearest, gamma, state):  # type: ignore[no-untyped-def]
         t0 = time.perf_counter()
         h, g = self._least_squares_matrices(hess, grad)
-        h_eff = self._qp_hessian(h, state)
+        cond = self._conditioning(h)
+        h_eff = self._qp_hessian(h, state, cond)
         scale = _scale(h_eff)
         if scale == 0.0:  # no point has a target: equation (1) gives zero twists
             state.timings["build"] = time.perf_counter() - t0
             return self._equation_two(np.zeros(len(self._sel)), origins, nearest, gamma, state, use_qp=True)
+        # the speed limit's multipliers (0 unless the unlimited answer is too fast) come from the
+        # closed form; the QP then solves the same speed-limited least squares
+        exact = self._reduce(self._exact_solve(h, g, state, cond))
+        _, mu = self._speed_limited(h, g, exact, cond)
+        if mu is not None:
+            h_eff = h_eff + np.diag(mu)
         problem = qpmod.build_least_squares_problem(h_eff / scale, g / scale, self.solver, bound=qpmod.LOOSE_BOUND)  # type: ignore[arg-type]
         state.timings["build"] = time.perf_counter() - t0
-        x_solved = self._reduce(self._solve(problem, "least_squares", state, lambda: self._exact_solve(h, g, state)))
+        x_solved = self._reduce(self._solve(problem, "least_squares", state, lambda: exact))
         return self._equation_two(x_solved, origins, nearest, gamma, state, use_qp=True)
+
+    def _speed_limited(
+        self, hess: FloatArray, grad: FloatArray, exact: FloatArray, cond: Any
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """The least-squares answer within each gripper's speed ball (``speed_limit="trust-region"``).
+
+        ``min 1/2 q^T H q - g^T q`` s.t. ``|[v_g, c w_g]| <= max_speed`` per gripper, with
+        ``c = max(rotation_speed_weight, rotation_length)`` (m/rad): the
+        optimality conditions are ``(H + sum_g mu_g D_g) q = g`` with one multiplier
+        ``mu_g >= 0`` per gripper, positive only for grippers at the limit.  Newton steps on
+        ``1/|q_g|_D - 1/max_speed`` (the secular equation of trust-region methods, nearly linear
+        in ``mu``) find them in a few 6G x 6G solves.  Unlike the clamp, which scales a too-fast
+        answer as a whole, the limited answer keeps the motion that matters most: a heavily
+        weighted row (an over-stretched pair) is served first.
+
+        Returns:
+            ``(q, mu)`` with ``mu`` (n,) the diagonal added to the Hessian, or ``(exact, None)``
+            when the answer is within the limit, the clamp is configured, or rotation is
+            ``"discard"`` (the solved and applied columns differ).
+        """
+        cfg = self.config
+        if cfg.speed_limit != "trust-region" or cfg.rotation == "discard":
+            return exact, None
+        per = len(self._sel) // self.n_grippers
+        # an angular velocity counts at the lever arm rotation_length (at least the clamp's
+        # 1/20 m/rad): with 1/20 a rotation looked ten times cheaper than the model trusts it,
+        # and under sensing noise the limited answer spun the grippers (measured: 3.7 rad/s)
+        c = max(cfg.rotation_speed_weight, cfg.rotation_length)
+        d = np.tile([1.0, 1.0, 1.0] + [c * c] * 3, self.n_grippers)[self._sel]
+        vmax = cfg.max_speed
+
+        def norms(q: FloatArray) -> FloatArray:
+            return np.sqrt((d * q * q).reshape(self.n_grippers, per).sum(axis=1))
+
+        n = norms(exact)
+        if np.all(n <= vmax * (1.0 + 1e-12)):
+            return exact, None
+        self._limited = np.zeros(self.n_grippers, dtype=bool)
+        _, _, lam_max, delta = cond
+        base = hess + (delta or 0.0) * np.eye(len(hess))
+        mu = np.zeros(self.n_grippers)
+        q = exact
+        for _ in range(SPEED_ITERATIONS):  # Newton on the secular equation, per gripper
+            mu_cols = np.repeat(mu, per) * d
+            m = base + np.diag(mu_cols)
+            dq = (d * q).reshape(self.n_grippers, per)
+            rhs = np.zeros((len(q), self.n_grippers))
+            for gi in range(self.n_grippers):  # one right-hand side per gripper, not per node
+                rhs[gi * per : (gi + 1) * per, gi] = dq[gi]
+            sol = np.linalg.solve(m, np.column_stack([grad, rhs]))
+            q = sol[:, 0]
+            n = norms(q)
+            active = (n > vmax) | (mu > 0)
+            if not active.any() or np.all(np.abs(n[mu > 0] - vmax) <= 1e-10 * vmax) and np.all(n <= vmax * (1 + 1e-10)):
+                break
+            for gi in np.flatnonzero(active).tolist():
+                cols = slice(gi * per, (gi + 1) * per)
+                dn = -float(np.sum(d[cols] * q[cols] * sol[cols, 1 + gi])) / n[gi]  # dn_g / dmu_g
+                phi, dphi = 1.0 / n[gi] - 1.0 / vmax, -dn / n[gi] ** 2
+                mu[gi] = max(0.0, mu[gi] - phi / dphi) if dphi > 0 else mu[gi] * 2.0 + 1e-12 * lam_max
+        self._limited = (n >= vmax * (1.0 - 1e-9)) | (mu > 0)
+        return q, np.repeat(mu, per) * d
 
     def _constrained_tick(
         self,
@@ -448,7 +521,8 @@ class Controller:
         h, g = self._least_squares_matrices(hess, grad)
         cond: Any = self._conditioning(h)
         exact = self._reduce(self._exact_solve(h, g, state, cond))
-        reference = self._clamped(exact)
+        limited, _ = self._speed_limited(h, g, exact, cond)
+        reference = self._clamped(limited)
         if cfg.rotation == "discard":  # the QP runs over the translation block
             h, cond = h[np.ix_(self._trans, self._trans)], None
         h_eff = self._qp_hessian(h, state, cond)
@@ -712,6 +786,9 @@ class _Tick:
     fallback_reason: str | None = None
     relaxed: dict[str, float] = field(default_factory=dict)
 
+
+#: Largest number of Newton steps of the speed-limited least squares (a tick needs 3 to 6).
+SPEED_ITERATIONS = 30
 
 #: Weight of the squared slack of a constrained row that cannot hold, relative to the QP's
 #: Hessian scaled to a largest diagonal entry of 1: a row gives way only as far as it must.

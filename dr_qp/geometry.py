@@ -170,43 +170,56 @@ def _as_lengths(name: str, value: Any, p: int) -> FloatArray:
     return arr
 
 
-def baseline_pairs(rest_points: Any, baseline: float, seeds: Any = None) -> IntArray:
-    """Pairs about ``baseline`` long that cover the object: the stretch pairs for noisy sensing.
+def baseline_pairs(rest_points: Any, baseline: float, pairs: Any = None) -> IntArray:
+    """Straight chains of neighbour links about ``baseline`` long: the stretch pairs for noisy sensing.
 
     A sensed pair length's relative noise falls as ``1 / length``, so under sensing noise the
     stretching term watches pairs several spacings long instead of neighbours
-    (:func:`dr_qp.noise_baseline` gives the length).  Anchor points are picked by farthest-point
-    sampling on the rest configuration until every point is within ``baseline`` of an anchor,
-    starting from ``seeds`` (e.g. one grasped node per gripper, where tension concentrates);
-    anchors are then paired with every other anchor closer than ``2 baseline``.  Every pair is
-    at least ``baseline`` long at rest.
+    (:func:`dr_qp.noise_baseline` gives the length).  From every neighbour link ``(i, j)``, in
+    both directions, the chain is continued through the neighbour most nearly straight ahead
+    until it is at least ``baseline`` long; its two ends form a pair.  Every node then starts a
+    chain in every direction of its links (on a grid: a row and a column chain through each
+    node), so the pairs cover the object densely, grasps included, and a chain's ratio is the
+    mean stretch of its links.
 
     Args:
         rest_points: (N, 3) rest positions, m.
         baseline: shortest pair length, m (> 0).
-        seeds: optional node indices to start the sampling from (default: node 0).
+        pairs: (P, 2) neighbour links to build the chains from (default
+            :func:`neighbour_pairs`).
 
     Returns:
-        (P, 2) pairs, smaller index first, sorted.
+        (Q, 2) pairs, smaller index first, sorted, each at least ``baseline`` long at rest (a
+        chain that reaches the boundary first is dropped).
     """
     x = as_points("rest_points", rest_points)
     baseline = as_scalar("baseline", baseline, minimum=0.0, strict=True)
-    start = [0] if seeds is None else [int(s) for s in np.atleast_1d(np.asarray(seeds))]
-    if any(s < 0 or s >= len(x) for s in start):
-        raise InvalidInputError("seeds", f"node indices in [0, {len(x)})", repr(start))
-    chosen = list(dict.fromkeys(start))
-    gap = np.min(np.linalg.norm(x[:, None, :] - x[chosen][None, :, :], axis=2), axis=1)
-    while True:  # one iteration per anchor (a few dozen), each O(N)
-        far = int(np.argmax(gap))
-        if gap[far] < baseline:
-            break
-        chosen.append(far)
-        gap = np.minimum(gap, np.linalg.norm(x - x[far], axis=1))
-    anchors = np.array(sorted(chosen), dtype=np.intp)
-    local = cKDTree(x[anchors]).query_pairs(2.0 * baseline, output_type="ndarray")
-    if len(local) == 0:
+    links = neighbour_pairs(x) if pairs is None else as_pairs("pairs", pairs, len(x))
+    if len(links) == 0:
         return np.zeros((0, 2), dtype=np.intp)
-    pairs = np.sort(anchors[local], axis=1)
-    length = np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
-    pairs = pairs[length >= baseline * (1.0 - 1e-9)]
-    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))].astype(np.intp)
+    neighbours: list[list[int]] = [[] for _ in range(len(x))]
+    for i, j in links.tolist():  # build time only, once per controller
+        neighbours[i].append(j)
+        neighbours[j].append(i)
+    out = set()
+    for i, j in np.concatenate([links, links[:, ::-1]]).tolist():
+        start, prev, cur = i, i, j
+        while np.linalg.norm(x[cur] - x[start]) < baseline:
+            ahead = x[cur] - x[prev]
+            options = [k for k in neighbours[cur] if k != prev]
+            if not options:
+                break
+            cos = [
+                float(np.dot(x[k] - x[cur], ahead)) / (np.linalg.norm(x[k] - x[cur]) * np.linalg.norm(ahead))
+                for k in options
+            ]
+            best = int(np.argmax(cos))
+            if cos[best] < 0.9:  # no neighbour straight ahead: the chain ends at the boundary
+                break
+            prev, cur = cur, options[best]
+        if np.linalg.norm(x[cur] - x[start]) >= baseline * (1.0 - 1e-9):
+            out.add((min(start, cur), max(start, cur)))
+    if not out:
+        return np.zeros((0, 2), dtype=np.intp)
+    result = np.array(sorted(out), dtype=np.intp)
+    return result

@@ -13,7 +13,7 @@ For every pair (i, j) of a pair set with rest length ``l_ij`` and current length
 * The constrained QP's rows use the same ``u_ij^T (J_j - J_i)``, as a velocity damper.
 
 Noise: a sensed pair length carries about ``sqrt(2) sigma`` of noise (``sigma`` per coordinate),
-``sqrt(2) sigma / l`` relative.  :class:`LengthFilter` low-passes the sensed lengths and
+``sqrt(2) sigma / l`` relative.  :class:`PairFilter` low-passes the sensed pair vectors and
 :func:`noise_baseline` gives the shortest pair whose filtered length noise stays well inside the
 margin between rest length and trigger; :func:`dr_qp.baseline_pairs` builds such a pair set.
 No Python loop over pairs or nodes.
@@ -39,7 +39,7 @@ __all__ = [
     "stretching_rates",
     "noise_baseline",
     "filter_factor",
-    "LengthFilter",
+    "PairFilter",
 ]
 
 
@@ -216,8 +216,12 @@ def noise_baseline(sensing_noise: float, threshold: float = 1.1, noise_factor: f
     return 6.0 * math.sqrt(2.0) * noise_factor * sensing_noise / (threshold - 1.0)
 
 
-class LengthFilter:
-    """Exponential low-pass filter of sensed pair lengths, one value per pair.
+class PairFilter:
+    """Exponential low-pass filter of the sensed pair vectors ``x_j - x_i`` (P, 3).
+
+    Filtering the vectors, not only their lengths, also steadies the directions ``u_ij`` that the
+    stretching rows act along: with noisy directions, rows that agree on shortening a pair
+    disagree at random about the other directions, and the grippers drift.
 
     Args:
         alpha: step in (0, 1] (1: no filtering); :func:`filter_factor` gives it from a time
@@ -231,13 +235,13 @@ class LengthFilter:
         self._state: FloatArray | None = None
 
     def reset(self) -> None:
-        """Forget the filtered lengths (e.g. after a re-grasp or a jump in sensing)."""
+        """Forget the filtered vectors (e.g. after a re-grasp or a jump in sensing)."""
         self._state = None
 
-    def update(self, lengths: FloatArray) -> FloatArray:
-        """Filtered lengths (P,) after one more sample (P,), m."""
-        if self._state is None or self._state.shape != lengths.shape:
-            self._state = np.array(lengths, dtype=np.float64)
+    def update(self, sample: FloatArray) -> FloatArray:
+        """Filtered vectors after one more sample, same shape (e.g. (P, 3)), m."""
+        if self._state is None or self._state.shape != sample.shape:
+            self._state = np.array(sample, dtype=np.float64)
         else:
-            self._state += self.alpha * (lengths - self._state)
+            self._state += self.alpha * (sample - self._state)
         return self._state

@@ -232,13 +232,15 @@ def test_default_pinv_mode_is_the_regularised_least_squares(stretched):
 
 @pytest.mark.parametrize("mode", ["pinv", "qp"])
 def test_speed_clamp_caps_the_weighted_twist_norm(mode):
-    """Point speeds of 5 m/s: every twist is scaled (not cut) to |[v, w/20]| = max_speed."""
+    """The reference's clamp (the paper preset): point speeds of 5 m/s, every twist is scaled (not
+    cut) to |[v, w/20]| = max_speed."""
     rng, rest, nodes, points, origins = _cloth(seed=5, noise=0.001)
     velocity = rng.normal(0.0, 5.0, points.shape)
     poses = poses_at(origins)
-    free = dr_qp.Controller(rest, nodes, mode=mode, max_speed=1e6).step(points, poses, velocity)
+    paper = dr_qp.ControllerConfig.paper()
+    free = dr_qp.Controller(rest, nodes, mode=mode, config=paper, max_speed=1e6).step(points, poses, velocity)
     for max_speed in (0.2, 0.05):
-        cmd = dr_qp.Controller(rest, nodes, mode=mode, max_speed=max_speed).step(points, poses, velocity)
+        cmd = dr_qp.Controller(rest, nodes, mode=mode, config=paper, max_speed=max_speed).step(points, poses, velocity)
         norm = np.hypot(np.linalg.norm(cmd.twists[:, :3], axis=1), np.linalg.norm(cmd.twists[:, 3:], axis=1) / 20.0)
         free_norm = np.hypot(
             np.linalg.norm(free.twists[:, :3], axis=1), np.linalg.norm(free.twists[:, 3:], axis=1) / 20.0
@@ -247,6 +249,47 @@ def test_speed_clamp_caps_the_weighted_twist_norm(mode):
         np.testing.assert_allclose(norm, max_speed, rtol=1e-12)
         # the clamp comes after the solve: it scales the unclamped answer
         np.testing.assert_allclose(cmd.twists, free.twists * (max_speed / free_norm)[:, None], rtol=1e-5, atol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["pinv", "qp"])
+def test_speed_limited_least_squares_beats_the_clamp(mode):
+    """The default: equation (1) solved within each gripper's speed ball |[v, c w]| <= max_speed,
+    c = rotation_length = 0.5 m/rad.  Every twist ends on its ball, and the regularised residual
+    is smaller than that of the clamped answer scaled into the same ball; with a slow request both
+    are the unlimited answer."""
+    rng, rest, nodes, points, origins = _cloth(seed=5, noise=0.001)
+    velocity = rng.normal(0.0, 5.0, points.shape)
+    poses = poses_at(origins)
+    weights = rng.uniform(0.1, 1.0, len(rest))
+    jac = dr_qp.diminishing_rigidity_jacobian(points, origins, dr_qp.rest_distances(rest, nodes))
+    sw = np.sqrt(np.repeat(weights, 3))
+
+    def residual(twists):  # the regularised least-squares objective both answers minimise
+        cfg = dr_qp.ControllerConfig()
+        h = jac.T @ (sw[:, None] ** 2 * jac)
+        s_g = np.diagonal(h).reshape(-1, 6)[:, :3].mean(axis=1)
+        reg = np.concatenate([[0.0] * 3 + [cfg.rotation_length**2 * s] * 3 for s in s_g])
+        q = twists.ravel()
+        return float(np.sum((sw * (jac @ q - velocity.ravel())) ** 2) + q @ (reg * q))
+
+    solver = "quadprog" if mode == "qp" else None
+    for max_speed in (0.2, 0.05):
+        limited = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, max_speed=max_speed)
+        clamped = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, max_speed=max_speed, speed_limit="clamp")
+        a = limited.step(points, poses, velocity, weights)
+        b = clamped.step(points, poses, velocity, weights)
+
+        def norm(t):  # noqa: B023 - the ball of the speed-limited least squares
+            return np.hypot(np.linalg.norm(t[:, :3], axis=1), 0.5 * np.linalg.norm(t[:, 3:], axis=1))
+
+        assert a.clamped.all() and b.clamped.all()
+        np.testing.assert_allclose(norm(a.twists), max_speed, rtol=1e-9)
+        inside = b.twists * np.minimum(1.0, max_speed / norm(b.twists))[:, None]
+        assert residual(a.twists) < residual(inside)
+    slow = 1e-4 * velocity
+    a = dr_qp.Controller(rest, nodes).step(points, poses, slow, weights)
+    b = dr_qp.Controller(rest, nodes, speed_limit="clamp").step(points, poses, slow, weights)
+    assert not a.clamped.any() and np.array_equal(a.twists, b.twists)
 
 
 def test_speed_clamp_leaves_slow_twists_alone():

@@ -82,8 +82,8 @@ def test_paper_qp_equals_pinv(solver, obstacle):
     for seed in SEEDS:
         inst = random_instance(seed, obstacle=obstacle)
         # a large speed limit: the clamp scales both answers and would shrink their difference
-        _, ref = _step(inst, max_speed=10.0)
-        _, cmd = _step(inst, mode="qp", solver=solver, max_speed=10.0)
+        _, ref = _step(inst, max_speed=1e3)
+        _, cmd = _step(inst, mode="qp", solver=solver, max_speed=1e3)
         assert cmd.solver == solver and cmd.mode == "qp" and cmd.formulation == "paper"
         assert not ref.clamped.any() and not ref.damped
         if obstacle:
@@ -167,7 +167,16 @@ def test_constrained_stretch_rows_hold(solver):
         inst.poses[:, :3] = [points[a].mean(axis=0) + [0.0, 0.0, 0.005] for a in inst.nodes]
         velocity = inst.velocity.copy()
         velocity[last, 0] += 0.15
-        ctrl, cmd = _step(inst, velocity=velocity, points=points, mode="qp", solver=solver, formulation="constrained")
+        # without the stretching term in the objective, so that the rows alone hold the pairs
+        ctrl, cmd = _step(
+            inst,
+            velocity=velocity,
+            points=points,
+            mode="qp",
+            solver=solver,
+            formulation="constrained",
+            constrained_stretching_term=False,
+        )
         ratio = dr_qp.stretch_ratios(points, ctrl.pairs, ctrl.rest_lengths)
         hit = np.flatnonzero(ratio > cfg.stretching_threshold)
         assert hit.size > 0 and cmd.n_rows == hit.size == cmd.stretched_pairs
@@ -189,7 +198,8 @@ def test_constrained_stretch_rows_hold(solver):
         # ... and the speed clamp after it only scales the twist: the pairs that must shorten do
         rate = rows @ cmd.twists.ravel()
         assert np.all(rate[limit < 0] < 0)
-        _, ref = _step(inst, velocity=velocity, points=points)
+        # the paper's equations (1) and (2) without the rows would lengthen some of these pairs
+        _, ref = _step(inst, velocity=velocity, points=points, config=dr_qp.ControllerConfig.paper())
         assert (np.einsum("pk,pkc,c->p", u, jac[j] - jac[i], ref.twists.ravel()) - bound).max() > 1e-4
     # a row counts as active within 1e-6 of its bound: the iterative solvers may stop just short
     assert n_active >= len(SEEDS) - 2
