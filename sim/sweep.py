@@ -6,7 +6,8 @@ A grid is the product of
 * solvers (QP modes only: ``pinv`` runs once per cell whatever the solvers),
 * sensing-noise standard deviations (m), obstacle off/on, nodes per cloth side,
 
-and ``seeds`` runs per cell (seeds ``0 .. seeds-1``).  It comes from the command line, from a
+and ``seeds`` runs per cell (seeds ``seed_start .. seed_start + seeds - 1``; a cell without
+noise is deterministic and runs once, with the first seed).  It comes from the command line, from a
 TOML file (``--grid FILE``, keys as the options, see ``examples/sweep.toml``), or both (the
 command line wins).  Runs execute on a local process pool (default) or on Ray
 (``--backend ray``); each run is deterministic given its :class:`~sim.experiment.FoldConfig`, so
@@ -84,8 +85,11 @@ RESULT_FIELDS = (
     "seed",
     "phase_time",
     "success",
+    "corners_together",
+    "symmetry_within_limits",
     "final_symmetry_error_fraction",
     "phase1_symmetry_error_fraction",
+    "regrasp1_symmetry_error_fraction",
     "max_stretch_ratio",
     "min_obstacle_distance",
     "controller_tick_ms",
@@ -95,6 +99,7 @@ RESULT_FIELDS = (
     "finished_at",
 )
 _METRIC_COLUMNS = RESULT_FIELDS[RESULT_FIELDS.index("final_symmetry_error_fraction") : RESULT_FIELDS.index("error")]
+_CHECK_COLUMNS = ("corners_together", "symmetry_within_limits")
 #: FoldConfig fields that change only what is drawn, not what is measured: not part of run_id.
 _OUTPUT_ONLY = ("gif", "gui")
 #: FoldConfig fields the grid sets itself (a ``[fold]`` table may not override them).
@@ -151,7 +156,10 @@ class Grid:
         noise: sensing-noise standard deviations per coordinate, m.
         obstacle: obstacle off (False) / on (True).
         nodes: nodes per cloth side (odd).
-        seeds: runs per cell, seeds ``0 .. seeds-1``.
+        seeds: runs per cell, seeds ``seed_start .. seed_start + seeds - 1``.  A cell without
+            sensing noise is deterministic (the seed only seeds the noise): it runs once.
+        seed_start: the first seed (report on seeds that were not used to tune: the fold's
+            parameters were chosen on seeds 1 to 3, the committed sweeps use 100 and up).
         phase_time: FoldConfig.phase_time, s (None: FoldConfig's default).
         fold: further FoldConfig fields for every run (e.g. ``{"side": 0.5}``).
         gif: write each run's fold.gif (off by default in sweeps: it is the slow part).
@@ -163,6 +171,7 @@ class Grid:
     obstacle: tuple[bool, ...] = (False,)
     nodes: tuple[int, ...] = (FoldConfig.nodes,)
     seeds: int = 10
+    seed_start: int = 0
     phase_time: float | None = None
     fold: Mapping[str, Any] = field(default_factory=dict)
     gif: bool = False
@@ -178,6 +187,8 @@ class Grid:
             raise SweepError(f"modes: expected some of {', '.join(MODE_CHOICES)}, got {', '.join(map(repr, bad))}")
         if isinstance(self.seeds, bool) or not isinstance(self.seeds, int) or self.seeds < 1:
             raise SweepError(f"seeds: expected a number of seeds >= 1, got {self.seeds!r}")
+        if isinstance(self.seed_start, bool) or not isinstance(self.seed_start, int) or self.seed_start < 0:
+            raise SweepError(f"seed_start: expected a seed >= 0, got {self.seed_start!r}")
         clash = sorted(set(self.fold) & set(_GRID_FIELDS))
         if clash:
             raise SweepError(f"[fold] may not set {', '.join(clash)}: the grid sets them (use the grid's own keys)")
@@ -209,8 +220,10 @@ class Grid:
         """Every run, seed by seed over all cells (an interrupted sweep has every cell started)."""
         cells = self.cells()
         specs = []
-        for seed in range(self.seeds):
+        for k, seed in enumerate(range(self.seed_start, self.seed_start + self.seeds)):
             for cell in cells:
+                if cell.noise == 0.0 and k > 0:  # deterministic: one run is the cell
+                    continue
                 cfg = self.config(cell, seed)
                 specs.append(RunSpec(cell, seed, cfg, run_id_for(cfg)))
         return specs
@@ -280,7 +293,7 @@ def _strs(value: Any, name: str) -> tuple[str, ...]:
 
 #: Keys of a grid file besides the grid's own: the sweep options they set.
 _FILE_OPTIONS = ("out", "backend", "workers", "address", "retry_failed")
-_GRID_KEYS = ("modes", "solvers", "noise", "obstacle", "nodes", "seeds", "phase_time", "gif", "fold")
+_GRID_KEYS = ("modes", "solvers", "noise", "obstacle", "nodes", "seeds", "seed_start", "phase_time", "gif", "fold")
 
 
 def load_grid_file(path: str | Path) -> dict[str, Any]:
@@ -331,6 +344,9 @@ def grid_from_settings(settings: Mapping[str, Any]) -> Grid:
         if len(seeds) != 1:
             raise SweepError(f"seeds: expected one number of seeds, got {settings['seeds']!r}")
         kwargs["seeds"] = seeds[0]
+    if settings.get("seed_start") is not None:
+        (start,) = _ints(settings["seed_start"], "seed_start")
+        kwargs["seed_start"] = start
     if settings.get("phase_time") is not None:
         (phase_time,) = _floats(settings["phase_time"], "phase_time")
         kwargs["phase_time"] = phase_time
@@ -374,8 +390,13 @@ def _row(spec: RunSpec, record: Mapping[str, Any]) -> dict[str, str]:
         "worker": record.get("worker") or "",
         "finished_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
+    m = dict(m)
+    m["regrasp1_symmetry_error_fraction"] = (m.get("phase_symmetry") or {}).get("regrasp_1", {}).get("end")
     for key in _METRIC_COLUMNS:
         row[key] = _fmt(m.get(key))
+    checks = m.get("success_checks") or {}
+    for key in _CHECK_COLUMNS:
+        row[key] = _fmt(checks.get(key)) if key in checks else ""
     return {k: row[k] for k in RESULT_FIELDS}
 
 
@@ -546,8 +567,12 @@ def summarise(grid: Grid, rows: Mapping[str, Mapping[str, str]]) -> dict[str, An
                 "successes": successes,
                 "success_rate": successes / len(found) if found else None,
                 "success_ci95": list(ci) if ci else None,
+                "deterministic": cell.noise == 0.0,
                 "final_symmetry_error_pct": _quartiles(_column(ok, "final_symmetry_error_fraction"), 100.0),
                 "phase1_symmetry_error_pct": _quartiles(_column(ok, "phase1_symmetry_error_fraction"), 100.0),
+                "regrasp1_symmetry_error_pct": _quartiles(_column(ok, "regrasp1_symmetry_error_fraction"), 100.0),
+                "corners_together": sum(r["corners_together"] == "true" for r in ok),
+                "symmetry_within_limits": sum(r["symmetry_within_limits"] == "true" for r in ok),
                 "max_stretch_ratio": max(stretch) if stretch else None,
                 "min_obstacle_distance_m": min(obstacle) if obstacle else None,
                 "controller_tick_ms_median": float(np.median(tick)) if tick else None,
@@ -578,8 +603,10 @@ _COLUMNS = (
     ("nodes", "nodes"),
     ("runs", "runs"),
     ("success", "success [95% CI]"),
-    ("final", "final sym % med [IQR]"),
-    ("phase1", "phase-1 sym % med [IQR]"),
+    ("checks", "corners / sym ok"),
+    ("phase1", "fold end % [IQR]"),
+    ("regrasp1", "re-grasp end % [IQR]"),
+    ("final", "to-plane end % [IQR]"),
     ("stretch", "max stretch"),
     ("obst_dist", "min obst mm"),
     ("tick", "tick ms"),
@@ -594,12 +621,19 @@ def _pct(value: float | None) -> str:
 def _spread(q: Mapping[str, Any]) -> str:
     if not q.get("n"):
         return "-"
+    if q["n"] == 1:  # one run: its value, no quartiles
+        return f"{q['median']:.2f}"
     return f"{q['median']:.2f} [{q['q1']:.2f}, {q['q3']:.2f}]"
 
 
 def _cells_text(cell: Mapping[str, Any]) -> dict[str, str]:
     ci = cell["success_ci95"]
-    success = "-" if cell["success_rate"] is None else f"{_pct(cell['success_rate'])} [{_pct(ci[0])}, {_pct(ci[1])}]"
+    if cell["success_rate"] is None:
+        success = "-"
+    elif cell.get("deterministic") and cell["runs"] == 1:  # one deterministic run: no interval
+        success = "yes" if cell["successes"] else "no"
+    else:
+        success = f"{_pct(cell['success_rate'])} [{_pct(ci[0])}, {_pct(ci[1])}]"
     if cell["runs"] < cell["planned"]:
         runs = f"{cell['runs']}/{cell['planned']}"
     else:
@@ -613,8 +647,10 @@ def _cells_text(cell: Mapping[str, Any]) -> dict[str, str]:
         "nodes": str(cell["nodes"]),
         "runs": runs,
         "success": success,
+        "checks": f"{cell.get('corners_together', 0)} / {cell.get('symmetry_within_limits', 0)}",
         "final": _spread(cell["final_symmetry_error_pct"]),
         "phase1": _spread(cell["phase1_symmetry_error_pct"]),
+        "regrasp1": _spread(cell.get("regrasp1_symmetry_error_pct") or {}),
         "stretch": "-" if cell["max_stretch_ratio"] is None else f"{cell['max_stretch_ratio']:.3f}",
         "obst_dist": "-" if d is None else f"{1e3 * d:.1f}",
         "tick": "-" if cell["controller_tick_ms_median"] is None else f"{cell['controller_tick_ms_median']:.2f}",
@@ -640,9 +676,11 @@ def format_table(summary: Mapping[str, Any], markdown: bool = False) -> str:
 
 
 _LEGEND = (
-    "success: successful runs / runs (a failed run counts as unsuccessful), 95 % Wilson interval. "
-    "Symmetry errors: % of the cloth side, median [first, third quartile], over completed runs; "
-    "phase-1 is at the end of the first fold. max stretch: largest current/rest length of a structural "
+    "success: successful runs / runs (a failed run counts as unsuccessful), 95 % Wilson interval; a cell "
+    "without noise is deterministic and is one run (yes/no). corners / sym ok: runs whose four corners ended "
+    "together / whose symmetry error was within its limit at the end of every controlled phase. "
+    "Symmetry errors: % of the cloth side at the end of the first fold, of the re-grasp and of the move to "
+    "the plane, median [first, third quartile] over completed runs. max stretch: largest current/rest length of a structural "
     "pair in any completed run. min obst: smallest gripper-obstacle distance in any completed run, mm "
     "(negative: penetration). tick: median of the runs' median controller tick, ms. failed: runs that "
     "raised, blew up or lost their worker."
@@ -660,7 +698,7 @@ def _markdown(summary: Mapping[str, Any], out: Path) -> str:
         f"Grid: modes {', '.join(g['modes'])}; solvers {', '.join(g['solvers'])} (qp modes); "
         f"noise {', '.join(f'{v:g}' for v in g['noise'])} m; obstacle "
         f"{', '.join('on' if v else 'off' for v in g['obstacle'])}; nodes {', '.join(map(str, g['nodes']))}; "
-        f"{g['seeds']} seeds per cell; phase time {g['phase_time'] if g['phase_time'] is not None else 'default'} s"
+        f"{g['seeds']} seeds per noisy cell from seed {g.get('seed_start', 0)} (one run without noise); phase time {g['phase_time'] if g['phase_time'] is not None else 'default'} s"
         + (f"; FoldConfig overrides {g['fold']}" if g["fold"] else "")
         + ".",
         "",
@@ -947,7 +985,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--noise", help="comma-separated sensing-noise std per coordinate, m (default 0)")
     p.add_argument("--obstacle", help="off, on or off,on (default off)")
     p.add_argument("--nodes", help=f"comma-separated nodes per cloth side, odd (default {d.nodes[0]})")
-    p.add_argument("--seeds", type=int, help=f"runs per cell, seeds 0..N-1 (default {d.seeds})")
+    p.add_argument(
+        "--seeds", type=int, help=f"runs per cell with noise (default {d.seeds}; a cell without noise runs once)"
+    )
+    p.add_argument("--seed-start", type=int, help="first seed (default 0; the committed sweeps report on 100 and up)")
     p.add_argument("--phase-time", type=float, help=f"duration of a moving phase, s (default {FoldConfig.phase_time})")
     p.add_argument(
         "--gif", action=argparse.BooleanOptionalAction, default=None, help="write each run's fold.gif (default off)"

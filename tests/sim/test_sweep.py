@@ -113,7 +113,8 @@ def test_grid_runs_pinv_once_per_cell_with_stable_distinct_ids() -> None:
         ("qp-paper", "daqp"),
     ]
     runs = grid.runs()
-    assert len(runs) == 3 * 2 * 3
+    assert len(runs) == 3 * 1 + 3 * 3  # the cells without noise are deterministic: one run each
+    assert {r.seed for r in runs if r.cell.noise == 0.0} == {0}
     ids = [r.run_id for r in runs]
     assert len(set(ids)) == len(ids)
     assert ids == [r.run_id for r in Grid(**{**grid.to_dict(), "gif": True}).runs()]  # gif: output only
@@ -122,6 +123,9 @@ def test_grid_runs_pinv_once_per_cell_with_stable_distinct_ids() -> None:
     assert all(r.config.solver is None for r in runs if r.cell.mode == "pinv")
     other = Grid(modes=("pinv",), noise=(0.0,), nodes=(7,), seeds=1, phase_time=2.0).runs()[0].run_id
     assert other not in ids and other.startswith("pinv-nosolver-noise0-obs0-n7-s0-")
+    # reporting seeds that were not used for tuning: seed_start shifts every seed
+    held_out = Grid(modes=("pinv",), noise=(0.0, 0.001), nodes=(7,), seeds=3, seed_start=100).runs()
+    assert [r.seed for r in held_out] == [100, 100, 101, 102]
 
 
 def test_grid_file_with_command_line_overrides(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -142,7 +146,7 @@ def test_grid_file_with_command_line_overrides(tmp_path: Path, capsys: pytest.Ca
 
     out = tmp_path / "dry"
     assert main(["sweep", "--grid", str(grid_file), "--out", str(out), "--dry-run"]) == 0
-    assert "48 runs in 12 cells, 0 done" in capsys.readouterr().out
+    assert "30 runs in 12 cells, 0 done" in capsys.readouterr().out  # 6 cells without noise run once
     assert not (out / "results.csv").exists()
 
     bad = tmp_path / "bad.toml"
@@ -182,21 +186,22 @@ def test_local_sweep_writes_results_summary_and_plots(local_sweep: tuple[Path, s
             assert row["success"] == ("true" if m["success"] else "false")
 
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert summary["runs"] == summary["planned"] == 8 and len(summary["cells"]) == 4
+    assert summary["runs"] == summary["planned"] == 6 and len(summary["cells"]) == 4
     for cell in summary["cells"]:
-        assert cell["runs"] == 2 and cell["nodes"] == 7 and cell["obstacle"] is True
+        assert cell["runs"] == (1 if cell["deterministic"] else 2) and cell["nodes"] == 7 and cell["obstacle"] is True
         assert cell["successes"] + cell["failures"] <= 2
         lo, hi = cell["success_ci95"]
         assert 0.0 <= lo <= cell["success_rate"] <= hi <= 1.0
         if cell["completed"]:
-            q = cell["final_symmetry_error_pct"]
-            assert q["q1"] <= q["median"] <= q["q3"] and q["median"] > 0.1  # percent, not a fraction
+            for key in ("final_symmetry_error_pct", "phase1_symmetry_error_pct", "regrasp1_symmetry_error_pct"):
+                q = cell[key]
+                assert q["q1"] <= q["median"] <= q["q3"] and q["median"] > 0.01, key  # percent, not a fraction
             assert cell["max_stretch_ratio"] > 1.0 and cell["min_obstacle_distance_m"] is not None
             assert cell["controller_tick_ms_median"] > 0
     assert (out / "summary.md").read_text(encoding="utf-8").count("| qp-constrained | osqp |") == 2
     for name in ("success_vs_noise.png", "symmetry_error.png"):
         assert (out / name).read_bytes()[:4] == PNG
-    assert "success [95% CI]" in stdout and "final sym % med [IQR]" in stdout and "qp-constrained" in stdout
+    assert "success [95% CI]" in stdout and "to-plane end % [IQR]" in stdout and "qp-constrained" in stdout
 
 
 def test_ray_backend_gives_the_same_results(local_sweep: tuple[Path, str, float], tmp_path: Path) -> None:
@@ -244,12 +249,12 @@ def test_interrupted_sweep_resumes_only_the_missing_runs(local_sweep: tuple[Path
     assert (out / "runs" / lost_all / "metrics.json").exists()
     done = read_results(out / "results.csv")
     assert set(done) == {r.run_id for r in Grid(**TINY).runs()}
-    assert result.summary["runs"] == 8
+    assert result.summary["runs"] == 6
     a, b = _numbers(_metrics(local_sweep[0], lost_all)), _numbers(_metrics(out, lost_all))
     assert a == b  # a rerun reproduces the lost run
 
     again = run_sweep(Grid(**TINY), out, workers=2, progress=False)  # nothing left to do: no pool started
-    assert again.executed == [] and len(again.skipped) == 8
+    assert again.executed == [] and len(again.skipped) == 6
 
 
 def test_a_run_that_raises_is_recorded_as_failed(tmp_path: Path) -> None:
@@ -285,7 +290,7 @@ def fake_fold(config: Any, out: Path) -> dict[str, Any]:
 
 
 def test_a_dying_worker_or_a_raising_run_does_not_stop_the_sweep(tmp_path: Path) -> None:
-    grid = Grid(modes=("pinv",), nodes=(7,), seeds=5)
+    grid = Grid(modes=("pinv",), noise=(0.001,), nodes=(7,), seeds=5)
     result = run_sweep(grid, tmp_path / "die", workers=2, progress=False, runner=f"{__name__}:fake_fold")
     rows = {int(r["seed"]): r for r in read_results(tmp_path / "die" / "results.csv").values()}
     assert sorted(rows) == [0, 1, 2, 3, 4]
