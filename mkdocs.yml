@@ -47,6 +47,7 @@ nav:
       - Configuration: api/config.md
       - Jacobian: api/jacobian.md
       - Stretching: api/stretching.md
+      - Diagnostics: api/diagnostics.md
       - Collision: api/collision.md
       - Symmetry task: api/symmetry.md
       - Sensing noise: api/noise.md

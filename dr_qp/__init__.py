@@ -1,8 +1,10 @@
 """dr_qp: model-free manipulation of deformable objects with a diminishing-rigidity Jacobian.
 
 The controller of "Using Task Symmetry for Human-Robot Collaborative Manipulation of Deformable
-Objects Without Modeling Deformation", reproduced exactly in pseudo-inverse mode and as
-least-squares QPs (any solver qpsolvers knows), with collision avoidance through python-fcl.
+Objects Without Modeling Deformation", in pseudo-inverse mode and as least-squares QPs (any
+solver qpsolvers knows), with collision avoidance through python-fcl.  ``ControllerConfig.paper()``
+is the paper's equations exactly; the defaults treat rotation, stretching, the speed limit and
+sensing noise so that 6-DoF grippers work on a floppy, noisily sensed object.
 
     >>> import numpy as np, dr_qp
     >>> rest = np.stack(np.meshgrid(np.linspace(0, 1, 5), np.linspace(0, 1, 5), [0.0]), -1).reshape(-1, 3)
@@ -62,7 +64,7 @@ from .stretching import (
 )
 from .symmetry import SymmetryPlane, SymmetryTask
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "PairFilter",

@@ -12,8 +12,9 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "fold_config_from_args"]
 
 
 def _add_fold(sub: argparse._SubParsersAction) -> None:
@@ -59,10 +60,10 @@ def _add_fold(sub: argparse._SubParsersAction) -> None:
     )
     fold.add_argument(
         "--robot",
-        choices=("controller", "mirror"),
+        choices=("controller", "mirror", "follow", "still"),
         default=d.robot,
-        help="controller: dr_qp drives the autonomous grippers; mirror: a baseline that copies the mirror image "
-        "of the user's grippers (default %(default)s)",
+        help="controller: dr_qp drives the autonomous grippers; baselines that know the user's grippers: mirror "
+        "their mirror image, follow their motion, or stand still (default %(default)s)",
     )
     fold.add_argument("--gui", action="store_true", help="show the Bullet window")
     fold.add_argument("--interactive", action="store_true", help="with --gui: you are the user (keyboard and mouse)")
@@ -72,15 +73,20 @@ def _add_fold(sub: argparse._SubParsersAction) -> None:
     fold.set_defaults(func=_run_fold)
 
 
-def _run_fold(args: argparse.Namespace) -> int:
-    from .experiment import FoldConfig, run_fold
+def fold_config_from_args(args: argparse.Namespace) -> Any:
+    """The :class:`sim.experiment.FoldConfig` of ``dr-qp fold``'s arguments.
 
-    controller: dict[str, bool] = {}
+    The fold's own controller settings (``FoldConfig().controller``) are kept; the ablation flags
+    add to them.
+    """
+    from .experiment import FoldConfig
+
+    controller: dict[str, Any] = dict(FoldConfig().controller)
     if args.no_stretching:
         controller["stretching_avoidance"] = False
     if args.no_avoidance:
         controller["collision_avoidance"] = False
-    cfg = FoldConfig(
+    return FoldConfig(
         scenario=args.scenario,
         robot=args.robot,
         controller=controller,
@@ -95,6 +101,12 @@ def _run_fold(args: argparse.Namespace) -> int:
         gui=args.gui,
         gif=not args.no_gif,
     )
+
+
+def _run_fold(args: argparse.Namespace) -> int:
+    from .experiment import run_fold
+
+    cfg = fold_config_from_args(args)
     if args.interactive:
         from .interactive import run_interactive
 

@@ -54,8 +54,9 @@ MODE_CHOICES = ("pinv", "qp-paper", "qp-constrained")
 #: What the user does: the paper's storyboard, or pulling its side further than the cloth allows.
 SCENARIOS = ("fold", "overstretch")
 
-#: Who drives the autonomous grippers: dr_qp, or the mirror-of-the-user baseline.
-ROBOTS = ("controller", "mirror")
+#: Who drives the autonomous grippers: dr_qp, or a baseline (mirror the user's grippers, follow
+#: their motion, or stand still).
+ROBOTS = ("controller", "mirror", "follow", "still")
 
 
 class SimulationBlowUp(dr_qp.DrQPError):
@@ -100,13 +101,18 @@ class FoldConfig:
             each phase in which the autonomous grippers hold the cloth; None: the defaults of
             :meth:`default_symmetry_limits` (the first fold and the re-grasp 2 %, the move to
             the plane 6 %; with sensing noise 3 % and 8 %).
-        controller: overrides of :class:`dr_qp.ControllerConfig` (default: none, the library's
-            defaults).
+        controller: overrides of :class:`dr_qp.ControllerConfig` on top of the library's
+            defaults.  Default: this cloth's rigidity decay ``k_trans = k_rot = 20`` /m instead of
+            the reference cloth's 14, chosen on tuning seeds 1 to 3 and confirmed on held-out
+            seeds 100 to 119 (25 x 25, pinv; docs' folding page): with 20 the run without noise
+            met every limit (14: the move to the plane ended at 6.6 %, above 6 %), and the corners
+            ended together in 38 of 40 noisy runs (14: 29 of 40).
         cloth: overrides of :class:`sim.cloth.ClothSpec` (default: none).
-        robot: ``"controller"`` (dr_qp drives the autonomous grippers) or ``"mirror"``: a
-            baseline that moves each autonomous gripper to the mirror image of the user gripper
-            holding the mirror of its corner.  It knows what the controller may not (the user's
-            grippers) and measures how much symmetry the grasps themselves allow.
+        robot: ``"controller"`` (dr_qp drives the autonomous grippers) or a baseline that knows
+            what the controller may not, the user's grippers: ``"mirror"`` moves each autonomous
+            gripper to the mirror image of the user gripper holding the mirror of its corner (how
+            much symmetry the grasps themselves allow), ``"follow"`` moves it by the same
+            displacement as that user gripper, ``"still"`` keeps it where it is.
         corner_grasp: how each gripper holds its corner at the start: ``"jaw"`` (the nodes inside
             the gripper box's 3 x 3 cm footprint over the corner, :func:`sim.cloth.jaw_width`;
             4 nodes at 25 x 25, 9 at 45 x 45) or ``"radius"`` (every node within 2.5 cm of the
@@ -137,7 +143,7 @@ class FoldConfig:
     allowed_stretch: float = 1.2
     corner_tolerance: float = 0.15
     symmetry_limits: dict[str, float] | None = None
-    controller: dict[str, Any] = field(default_factory=dict)
+    controller: dict[str, Any] = field(default_factory=lambda: {"k_trans": 20.0, "k_rot": 20.0})
     cloth: dict[str, Any] = field(default_factory=dict)
     robot: str = "controller"
     corner_grasp: str = "jaw"
@@ -365,6 +371,8 @@ def _run(
     for ob in obstacles:
         create_obstacle(client, ob, cloth=cloth)
     plane = SymmetryPlane.between([g.position for g in user.values()], [g.position for g in robot])
+    user_start = {k: g.position for k, g in user.items()}
+    robot_start = [g.position for g in robot]
     task = SymmetryTask(rest, plane, gain=cfg.gain, weighting=cfg.weighting)
     controller = build_controller(cfg, cloth, robot)
     state["controller_config"] = controller.config.to_dict()
@@ -402,7 +410,7 @@ def _run(
                 sensed = add_sensing_noise(x_true, cfg.noise, rng)
                 velocity, weights = task.command(sensed)
                 poses = np.stack([g.pose for g in robot])
-                if last is not None:  # the model's one-step prediction of the last tick
+                if last is not None and cfg.robot == "controller":  # the model's one-step prediction
                     predicted = cfg.control_period * controller.predict(last[0], last[1], last[2])
                     error = dr_qp.prediction_error(predicted, sensed - last[0], last[3])
                     rec.prediction.append([t, error])
@@ -430,12 +438,18 @@ def _run(
                 rec.frames.append(_frame(t, phase.name, x_true, user, robot, task))
                 next_frame += cfg.frame_period
             for _ in range(steps_per_tick):
-                if active and cfg.robot == "mirror":
-                    # the baseline that knows the user's grippers: R0 mirrors A, R1 the user
+                if active and cfg.robot in ("mirror", "follow"):
+                    # the baselines that know the user's grippers: R0 goes with A, R1 with the user
                     # gripper that holds the mirror image of its corner (B, then A once B lets go)
                     r1_user = "A" if any(e["event"] == "B releases" for e in rec.events) else "B"
-                    for g, who in zip(robot, ("A", r1_user)):
-                        move_towards(g, plane.reflect(user[who].position), 2.0 * cfg.user_speed, cfg.dt)
+                    for g, start_g, who in zip(robot, robot_start, ("A", r1_user)):
+                        if cfg.robot == "mirror":
+                            target = plane.reflect(user[who].position)
+                        else:
+                            target = start_g + user[who].position - user_start[who]
+                        move_towards(g, target, 2.0 * cfg.user_speed, cfg.dt)
+                elif active and cfg.robot == "still":
+                    pass
                 elif active:
                     for g, tw in zip(robot, twists):
                         g.apply_twist(tw, cfg.dt)

@@ -750,8 +750,12 @@ def plot_success_vs_noise(summary: Mapping[str, Any], path: Path) -> None:
                     continue
                 xs.append(noise.index(c["noise"]) + (k - (len(series) - 1) / 2) * width)
                 ys.append(100 * c["success_rate"])
-                lo.append(max(0.0, 100 * (c["success_rate"] - c["success_ci95"][0])))
-                hi.append(max(0.0, 100 * (c["success_ci95"][1] - c["success_rate"])))
+                if c.get("deterministic") and c["runs"] == 1:  # one deterministic run: no interval
+                    lo.append(0.0)
+                    hi.append(0.0)
+                else:
+                    lo.append(max(0.0, 100 * (c["success_rate"] - c["success_ci95"][0])))
+                    hi.append(max(0.0, 100 * (c["success_ci95"][1] - c["success_rate"])))
             if xs:
                 ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, label=name)
         ax.set_xticks(range(len(noise)), [f"{1e3 * v:g}" for v in noise])
@@ -762,7 +766,9 @@ def plot_success_vs_noise(summary: Mapping[str, Any], path: Path) -> None:
         ax.set_title(f"{nodes} nodes per side, obstacle {'on' if obstacle else 'off'}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
-    fig.suptitle("Fold success rate (error bars: 95 % Wilson interval)")
+    fig.suptitle(
+        "Fold success rate\n(error bars: 95 % Wilson interval; no noise: one deterministic run)", fontsize="medium"
+    )
     fig.savefig(path, dpi=110)
 
 

@@ -63,9 +63,9 @@ def test_small_fold_holds_symmetry_and_writes_metrics(small_run: tuple[experimen
     assert m["phase1_symmetry_error_fraction"] < 0.02
     times = np.array(m["symmetry_error"])[:, 0]
     assert np.all(np.diff(times) > 0) and times[-1] == pytest.approx(m["sim_time_s"], abs=0.05)
-    # the library's defaults, 6-DoF twists, the reference cloth's k (the recorded configuration)
+    # the library's defaults, 6-DoF twists, with this cloth's k (the recorded configuration)
     assert m["config"]["controller_config"]["rotation"] == "full"
-    assert m["config"]["controller_config"]["k_trans"] == 14.0
+    assert m["config"]["controller_config"]["k_trans"] == 20.0 == FoldConfig().controller["k_trans"]
     assert m["max_angular_speed"] > 0.01  # the grippers really turn
     assert m["corner_spread_fraction"] <= 0.15
     # symmetry in every phase: end, max and mean as fractions of the side, the end within its limit
@@ -75,7 +75,7 @@ def test_small_fold_holds_symmetry_and_writes_metrics(small_run: tuple[experimen
         assert 0 <= ps[name]["end"] <= ps[name]["max"] and ps[name]["mean"] <= ps[name]["max"], name
         assert m["symmetry_within_limits"][name] == (ps[name]["end"] <= m["symmetry_limits"][name])
     # the first fold and the re-grasp hold their limits; the move to the plane, where no
-    # autonomous gripper holds the fold line, is measured (7.7 % at 15 x 15, above its 6 %)
+    # autonomous gripper holds the fold line, is measured (its limit is not asserted here)
     assert m["symmetry_within_limits"]["fold"] and m["symmetry_within_limits"]["regrasp_1"]
     assert ps["to_plane"]["end"] < 0.15
     assert m["symmetry_limits"] == FoldConfig.default_symmetry_limits(0.0)
@@ -171,3 +171,20 @@ def test_interactive_mapping_is_a_pure_function_of_the_events() -> None:
     released = interactive_input({}, [(MOUSE_BUTTON_EVENT, 110.0, 190.0, 0, 4)], dragging_from=(110.0, 190.0), dt=0.01)
     assert released.drag_position is None and np.allclose(released.linear, 0.0)
     assert interactive_input({27: KEY_WAS_TRIGGERED}, [], dragging_from=None, dt=0.01).quit
+
+
+def test_command_line_keeps_the_folds_settings_and_adds_the_ablations() -> None:
+    """``dr-qp fold`` runs the same configuration as ``FoldConfig()`` (an earlier version replaced
+    the fold's k = 20 /m by the library's 14 whenever no ablation flag was given)."""
+    from sim.cli import build_parser, fold_config_from_args
+
+    plain = fold_config_from_args(build_parser().parse_args(["fold"]))
+    assert plain == FoldConfig()
+    ablated = fold_config_from_args(build_parser().parse_args(["fold", "--no-stretching", "--no-avoidance"]))
+    assert ablated.controller == {
+        **FoldConfig().controller,
+        "stretching_avoidance": False,
+        "collision_avoidance": False,
+    }
+    over = fold_config_from_args(build_parser().parse_args(["fold", "--scenario", "overstretch", "--robot", "still"]))
+    assert over.scenario == "overstretch" and over.robot == "still"

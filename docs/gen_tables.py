@@ -1,0 +1,220 @@
+"""Generate the measured tables of docs/folding.md: symmetry in every phase, and the ablations.
+
+    python docs/gen_tables.py              # 25 x 25, every mode: about 10 minutes on two cores
+    python docs/gen_tables.py --nodes 15   # a quicker look (the page shows 25 x 25)
+    python docs/gen_tables.py --probe      # only the model's probed gains (docs/theory.md)
+
+Runs the fold (deterministic, without noise) in pinv mode, the paper QP and the constrained QP,
+and the mirror baseline; the over-stretch scenario and the fold with the obstacle, each with and
+without the claim's terms, in every mode, and the over-stretch scenario with the paper's noise
+and four times it.  It rewrites ``docs/generated/phase_table.md`` and
+``docs/generated/ablation_table.md`` (included by docs/folding.md) and
+``docs/generated/tables.json`` with the numbers.  With ``--probe`` it measures the model's
+prediction gains (:mod:`sim.probe`) for the cloth before and after the jaw grasp and with a
+bending spring, and rewrites ``docs/generated/probe_table.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from datetime import date
+from pathlib import Path
+from typing import Any
+
+DOCS = Path(__file__).resolve().parent
+ROOT = DOCS.parent
+GENERATED = DOCS / "generated"
+MODES = ("pinv", "qp-paper", "qp-constrained")
+PAPER_NOISE = 0.00125  # m: 0.25 % of the 0.5 m side
+
+
+def _run(job: tuple[str, dict[str, Any]]) -> tuple[str, dict[str, Any]]:
+    """One fold run in a worker process; returns its key and the metrics that the tables use."""
+    key, kwargs = job
+    sys.path.insert(0, str(ROOT))
+    from sim.experiment import FoldConfig, run_fold
+
+    mode = kwargs.pop("mode")
+    with open(os.devnull, "w") as null, contextlib.redirect_stderr(null):
+        m = run_fold(FoldConfig.from_mode(mode, gif=False, **kwargs), None, progress=False).metrics
+    keep = (
+        "success",
+        "success_checks",
+        "phase_symmetry",
+        "symmetry_limits",
+        "max_stretch_ratio",
+        "min_obstacle_distance",
+        "max_gamma",
+        "corner_spread_fraction",
+        "max_angular_speed",
+        "prediction_error",
+        "stretched_ticks",
+        "controller_tick_ms",
+    )
+    out = {k: m.get(k) for k in keep}
+    out["prediction_error"] = {k: v for k, v in (m.get("prediction_error") or {}).items() if k != "series"}
+    return key, out
+
+
+def jobs(nodes: int) -> list[tuple[str, dict[str, Any]]]:
+    """Every run the tables need, by key."""
+    out: list[tuple[str, dict[str, Any]]] = []
+    for mode in MODES:
+        out.append((f"fold/{mode}", {"mode": mode, "nodes": nodes}))
+    out.append(("fold/mirror", {"mode": "pinv", "nodes": nodes, "robot": "mirror"}))
+    for mode in MODES:
+        for on in (True, False):
+            tag = "on" if on else "off"
+            out.append(
+                (
+                    f"overstretch/{mode}/{tag}",
+                    {
+                        "mode": mode,
+                        "nodes": nodes,
+                        "scenario": "overstretch",
+                        "controller": {"stretching_avoidance": on},
+                    },
+                )
+            )
+            out.append(
+                (
+                    f"obstacle/{mode}/{tag}",
+                    {"mode": mode, "nodes": nodes, "obstacle": True, "controller": {"collision_avoidance": on}},
+                )
+            )
+        for factor in (1, 4):
+            out.append(
+                (
+                    f"overstretch-noise{factor}/{mode}",
+                    {"mode": mode, "nodes": nodes, "scenario": "overstretch", "noise": factor * PAPER_NOISE, "seed": 1},
+                )
+            )
+    for name, robot in (("still", "still"), ("follow", "follow"), ("mirror", "mirror")):
+        out.append(
+            (
+                f"overstretch-baseline/{name}",
+                {"mode": "pinv", "nodes": nodes, "scenario": "overstretch", "robot": robot},
+            )
+        )
+    return out
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.1f}"
+
+
+def phase_table(results: dict[str, dict[str, Any]]) -> str:
+    """Markdown: end / max / mean symmetry error per controlled phase, by mode, and the baseline."""
+    phases = ("fold", "regrasp_1", "to_plane")
+    head = "| run | " + " | ".join(f"{p} end / max / mean" for p in phases) + " | largest stretch | corners | success |"
+    lines = [head, "|---|" + "---|" * (len(phases) + 3)]
+    for key, label in [(f"fold/{m}", m) for m in MODES] + [("fold/mirror", "mirror baseline")]:
+        m = results[key]
+        ps = m["phase_symmetry"]
+        cells = [" / ".join(_pct(ps.get(p, {}).get(k)) for k in ("end", "max", "mean")) for p in phases]
+        corners = f"{m['corner_spread_fraction']:.3f}" if m.get("corner_spread_fraction") is not None else "-"
+        lines.append(
+            f"| {label} | "
+            + " | ".join(cells)
+            + f" | {m['max_stretch_ratio']:.3f} | {corners} | {'yes' if m['success'] else 'no'} |"
+        )
+    limits = results["fold/pinv"]["symmetry_limits"]
+    lines += [
+        "",
+        "Symmetry error in % of the cloth side; limits at the end of the phases: "
+        + ", ".join(f"{k} {100 * v:.0f} %" for k, v in limits.items())
+        + "; corners: the largest distance between the four original corners at the end, as a fraction of the "
+        "side (limit 0.15).",
+    ]
+    return "\n".join(lines)
+
+
+def ablation_table(results: dict[str, dict[str, Any]]) -> str:
+    """Markdown: largest stretch and smallest obstacle distance with and without each claim's terms."""
+    lines = [
+        "| mode | over-stretch: largest stretch, defaults | without stretching avoidance | with the paper's noise | "
+        "with 4 x the noise | obstacle: smallest distance (mm), defaults | without collision avoidance |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for mode in MODES:
+        on, off = results[f"overstretch/{mode}/on"], results[f"overstretch/{mode}/off"]
+        n1, n4 = results[f"overstretch-noise1/{mode}"], results[f"overstretch-noise4/{mode}"]
+        o_on, o_off = results[f"obstacle/{mode}/on"], results[f"obstacle/{mode}/off"]
+        lines.append(
+            f"| {mode} | {on['max_stretch_ratio']:.3f} | {off['max_stretch_ratio']:.3f} | "
+            f"{n1['max_stretch_ratio']:.3f} | {n4['max_stretch_ratio']:.3f} | "
+            f"{1e3 * o_on['min_obstacle_distance']:.1f} | {1e3 * o_off['min_obstacle_distance']:.1f} |"
+        )
+    base = {k: results[f"overstretch-baseline/{k}"]["max_stretch_ratio"] for k in ("still", "follow", "mirror")}
+    lines += [
+        "",
+        f"Allowed stretch 1.2; d_min = 5 mm. Baselines of the over-stretch scenario (pinv harness, no controller): "
+        f"autonomous grippers that stand still {base['still']:.3f}, that follow the user's grippers "
+        f"{base['follow']:.3f}, that mirror them (what symmetry alone asks) {base['mirror']:.3f}.",
+    ]
+    return "\n".join(lines)
+
+
+PROBES = (
+    ("2.5 cm radius grasp (3 nodes), no bending springs: the harness before", {"corner_grasp": "radius"}),
+    ("jaw grasp (4 nodes), no bending springs: the harness now", {}),
+    ("jaw grasp, bending springs (1 N/m)", {"cloth": {"bending_stiffness": 1.0}}),
+)
+
+
+def _probe(job: tuple[str, dict[str, Any], int]) -> tuple[str, dict[str, float]]:
+    label, kwargs, nodes = job
+    sys.path.insert(0, str(ROOT))
+    from sim.experiment import FoldConfig
+    from sim.probe import probe_model
+
+    with open(os.devnull, "w") as null, contextlib.redirect_stderr(null):
+        result = probe_model(FoldConfig(nodes=nodes, **kwargs), (0.5, 2.5))
+    return label, result.summary()
+
+
+def probe_table(rows: list[tuple[str, dict[str, float]]]) -> str:
+    kinds = list(rows[0][1])
+    lines = ["| cloth and grasp | " + " | ".join(kinds) + " |", "|---|" + "---|" * len(kinds)]
+    for label, summary in rows:
+        lines.append(f"| {label} | " + " | ".join(f"{summary[k]:.2f}" for k in kinds) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--nodes", type=int, default=25, help="nodes per cloth side (default 25)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--probe", action="store_true", help="measure the probed gains only")
+    args = parser.parse_args(argv)
+    GENERATED.mkdir(parents=True, exist_ok=True)
+    if args.probe:
+        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            rows = list(pool.map(_probe, [(label, kw, args.nodes) for label, kw in PROBES]))
+        stamp = f"Generated by `python docs/gen_tables.py --probe` at {args.nodes} x {args.nodes} nodes on {date.today().isoformat()}."
+        (GENERATED / "probe_table.md").write_text(probe_table(rows) + "\n\n" + stamp + "\n", encoding="utf-8")
+        print(f"wrote probe_table.md to {GENERATED}")
+        return 0
+    todo = jobs(args.nodes)
+    results: dict[str, dict[str, Any]] = {}
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        for key, metrics in pool.map(_run, todo):
+            results[key] = metrics
+            print(f"{key}: stretch {metrics['max_stretch_ratio']:.3f}", file=sys.stderr, flush=True)
+    stamp = (
+        f"Generated by `python docs/gen_tables.py` at {args.nodes} x {args.nodes} nodes on {date.today().isoformat()}."
+    )
+    (GENERATED / "phase_table.md").write_text(phase_table(results) + "\n\n" + stamp + "\n", encoding="utf-8")
+    (GENERATED / "ablation_table.md").write_text(ablation_table(results) + "\n\n" + stamp + "\n", encoding="utf-8")
+    (GENERATED / "tables.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
+    print(f"wrote phase_table.md, ablation_table.md and tables.json to {GENERATED}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
