@@ -198,6 +198,15 @@ class Controller:
         self._rot_cols = np.setdiff1d(np.arange(6 * g), trans)
         self._warm: dict[str, FloatArray] = {}
         self._limited = np.zeros(g, dtype=bool)  # grippers the speed-limited least squares put at the limit
+        self._speed_mu: FloatArray | None = None  # its multipliers of the last tick (a warm start)
+        # its metric over the solved columns: an angular velocity counts at the lever arm
+        # rotation_length (at least the clamp's 1/20 m/rad): with 1/20 a rotation looked ten times
+        # cheaper than the model trusts it, and under sensing noise the limited answer spun the
+        # grippers (measured: 3.7 rad/s)
+        c = max(self.config.rotation_speed_weight, self.config.rotation_length)
+        per = len(self._sel) // g
+        metric = np.tile([1.0, 1.0, 1.0] + [c * c] * 3, g)[self._sel]
+        self._speed_metric = (per, metric, np.repeat(np.arange(g), per))
         self._obstacle_key: tuple[int, ...] = ()
         self._obstacle_set = ObstacleSet(())
 
@@ -223,6 +232,7 @@ class Controller:
     def reset(self) -> None:
         """Forget the warm starts and the filtered pair lengths (e.g. after a re-grasp)."""
         self._warm.clear()
+        self._speed_mu = None
         if self._pair_filter is not None:
             self._pair_filter.reset()
 
@@ -283,7 +293,7 @@ class Controller:
         term = term and (self.mode == "pinv" or self.formulation == "paper" or cfg.constrained_stretching_term)
         srows = None
         if hit.size and ((term and cfg.stretching_form == "rates") or self.formulation == "constrained"):
-            unit = diff[hit] / np.linalg.norm(diff[hit], axis=1)[:, None]
+            unit = diff[hit] / length[hit, None]
             i, j = self._pair_i[hit], self._pair_j[hit]
             srows = _separation_rows(x, origins, self._w_trans, self._w_rot, i, j, unit)  # (H, 6G)
         stretch = _Stretch(hit, length, srows)
@@ -452,12 +462,7 @@ class Controller:
         cfg = self.config
         if cfg.speed_limit != "trust-region" or cfg.rotation == "discard":
             return exact, None
-        per = len(self._sel) // self.n_grippers
-        # an angular velocity counts at the lever arm rotation_length (at least the clamp's
-        # 1/20 m/rad): with 1/20 a rotation looked ten times cheaper than the model trusts it,
-        # and under sensing noise the limited answer spun the grippers (measured: 3.7 rad/s)
-        c = max(cfg.rotation_speed_weight, cfg.rotation_length)
-        d = np.tile([1.0, 1.0, 1.0] + [c * c] * 3, self.n_grippers)[self._sel]
+        per, d, owner = self._speed_metric
         vmax = cfg.max_speed
 
         def norms(q: FloatArray) -> FloatArray:
@@ -469,28 +474,26 @@ class Controller:
         self._limited = np.zeros(self.n_grippers, dtype=bool)
         _, _, lam_max, delta = cond
         base = hess + (delta or 0.0) * np.eye(len(hess))
-        mu = np.zeros(self.n_grippers)
-        q = exact
-        for _ in range(SPEED_ITERATIONS):  # Newton on the secular equation, per gripper
-            mu_cols = np.repeat(mu, per) * d
-            m = base + np.diag(mu_cols)
-            dq = (d * q).reshape(self.n_grippers, per)
-            rhs = np.zeros((len(q), self.n_grippers))
-            for gi in range(self.n_grippers):  # one right-hand side per gripper, not per node
-                rhs[gi * per : (gi + 1) * per, gi] = dq[gi]
-            sol = np.linalg.solve(m, np.column_stack([grad, rhs]))
-            q = sol[:, 0]
+        # warm start from the last limited tick: consecutive ticks need nearly the same multipliers
+        mu = self._speed_mu.copy() if self._speed_mu is not None and np.any(self._speed_mu > 0) else np.zeros(n.shape)
+        for _ in range(SPEED_ITERATIONS):  # Newton on the secular equation, all grippers at once
+            inverse = np.linalg.inv(base + np.diag(mu[owner] * d))  # 6G x 6G, SPD: one call, two uses
+            q = inverse @ grad
             n = norms(q)
             active = (n > vmax) | (mu > 0)
-            if not active.any() or np.all(np.abs(n[mu > 0] - vmax) <= 1e-10 * vmax) and np.all(n <= vmax * (1 + 1e-10)):
+            if np.all(np.abs(n - vmax)[mu > 0] <= 1e-10 * vmax) and np.all(n <= vmax * (1.0 + 1e-10)):
                 break
-            for gi in np.flatnonzero(active).tolist():
-                cols = slice(gi * per, (gi + 1) * per)
-                dn = -float(np.sum(d[cols] * q[cols] * sol[cols, 1 + gi])) / n[gi]  # dn_g / dmu_g
-                phi, dphi = 1.0 / n[gi] - 1.0 / vmax, -dn / n[gi] ** 2
-                mu[gi] = max(0.0, mu[gi] - phi / dphi) if dphi > 0 else mu[gi] * 2.0 + 1e-12 * lam_max
+            # dq/dmu_g = -M^-1 D_g q: one right-hand side per gripper
+            rhs = np.zeros((len(q), self.n_grippers))
+            rhs[np.arange(len(q)), owner] = d * q
+            dq = -(inverse @ rhs)
+            dn = np.einsum("i,i,ig->g", d, q, dq * (owner[:, None] == np.arange(self.n_grippers))) / n
+            phi, dphi = 1.0 / n - 1.0 / vmax, -dn / n**2
+            step = np.where(dphi > 0, mu - phi / np.where(dphi > 0, dphi, 1.0), 2.0 * mu + 1e-12 * lam_max)
+            mu = np.where(active, np.maximum(step, 0.0), mu)
+        self._speed_mu = mu
         self._limited = (n >= vmax * (1.0 - 1e-9)) | (mu > 0)
-        return q, np.repeat(mu, per) * d
+        return q, mu[owner] * d
 
     def _constrained_tick(
         self,
