@@ -49,9 +49,11 @@ class ControllerConfig:
             its translational stiffness (the translation diagonal of ``J^T W J``): a rotation of
             1 rad/s costs as much as a translation error of ``l`` m/s at every tracked point.
             It shrinks the model's rotation response by ``r^2 / (r^2 + l^2)`` (``r`` the
-            effective lever arm), which matches what a cloth without bending stiffness does with
-            a rotation of its grasp (measured gain 0.00-0.06; the rigid-body columns promise 1).
-            Default 0.5 m, about the size of the reference cloth.  0 is the paper.
+            effective lever arm): a cloth without bending stiffness follows a rotation of its
+            grasp about an in-plane axis with a gain of 0.3 to 0.5 of what the rigid-body columns
+            promise (``dr-qp probe``; 0.00 to 0.06 reported with a 3-node grasp and k = 14), and
+            a translation with 2.0 to 2.5.  Default 0.5 m, about the size of the reference cloth,
+            chosen on the fold (docs' theory page).  0 is the paper.
         stretching_avoidance: the stretching term and the constrained QP's stretching rows
             (False switches both off, for ablations).
         stretching_form: ``"rates"`` (default) or ``"paper"``.  ``"paper"`` adds the paper's
