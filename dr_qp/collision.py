@@ -35,6 +35,7 @@ __all__ = [
     "ObstacleSet",
     "proximity",
     "collision_gamma",
+    "gamma_of",
     "avoid_obstacle",
 ]
 
@@ -364,12 +365,26 @@ class ObstacleSet:
         return float(data.result.min_distance)
 
 
+def gamma_of(distance: Any, beta: float, min_distance: float) -> FloatArray:
+    """Equation (2)'s blend factor for an array of distances; unchecked (the tick's kernel).
+
+    ``min(1, exp(-beta (d - d_min)))``, 0 where ``d`` is ``inf`` (no obstacle), for any beta >= 0
+    (``beta = 0``: 1 wherever there is an obstacle).
+    """
+    d = np.asarray(distance, dtype=np.float64)
+    finite = np.isfinite(d)
+    out = np.zeros(d.shape)
+    out[finite] = np.minimum(1.0, np.exp(-beta * (d[finite] - min_distance)))
+    return out
+
+
 def collision_gamma(distance: float, beta: float, min_distance: float) -> float:
     """Blend factor of equation (2): ``min(1, exp(-beta (distance - min_distance)))``.
 
     Args:
         distance: gripper-obstacle distance d_g, m (``inf`` when there is no obstacle: gamma 0).
-        beta: decay rate, 1/m (reference: 1000 for cloth, 200 for rope).
+        beta: decay rate, 1/m (reference: 1000 for cloth, 200 for rope; 0: no decay, gamma is 1
+            at any finite distance).
         min_distance: d_min, m, the distance at and below which gamma is 1 (reference 0.005).
 
     Returns:
@@ -383,9 +398,7 @@ def collision_gamma(distance: float, beta: float, min_distance: float) -> float:
         raise InvalidInputError("distance", "a real number (m)", repr(distance)) from None
     if np.isnan(d):
         raise InvalidInputError("distance", "a real number (m), not NaN", "nan")
-    if d == np.inf:
-        return 0.0
-    return float(min(1.0, np.exp(-beta * (d - min_distance))))
+    return float(gamma_of(d, beta, min_distance))
 
 
 def avoid_obstacle(qdot: Any, point_jac: Any, push_velocity: Any, gamma: float) -> FloatArray:

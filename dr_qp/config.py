@@ -108,7 +108,9 @@ class ControllerConfig:
             ``n^T J_p q >= -(d - d_min) / T``, s: the gap may shrink at most to d_min over T.
             Default 0.1 s, a few control ticks (no reference value: the reference used eq. 2).
         collision_influence: obstacles farther than this from a gripper (m) get no row and no
-            query; at 5 cm gamma is exp(-45) with the reference beta, i.e. 0.
+            query.  Default None: :meth:`influence_distance`, where gamma has fallen to 1e-6 and
+            the collision row can no longer bind (1.9 and 2.5 cm with the defaults: 2.5 cm), so
+            that neither jumps when an obstacle comes into range.
         damping_threshold: Tikhonov damping is switched on when the smallest singular value of
             ``W^1/2 J`` falls below this fraction of the largest.  Reference: its 1e-4 threshold.
             Above it the answer is the exact pseudo-inverse.
@@ -146,7 +148,7 @@ class ControllerConfig:
     rotation_speed_weight: float = 1.0 / 20.0
     speed_limit: str = "trust-region"
     collision_horizon: float = 0.1
-    collision_influence: float = 0.05
+    collision_influence: float | None = None
     damping_threshold: float = 1e-4
     damping: float = 1e-3
     qp_regularization: float = 1e-12
@@ -172,7 +174,6 @@ class ControllerConfig:
         "max_speed",
         "rotation_speed_weight",
         "collision_horizon",
-        "collision_influence",
         "stretch_filter_time",
         "control_period",
     )
@@ -185,6 +186,11 @@ class ControllerConfig:
             if not ok or not np.isfinite(value) or value < 0 or (name in self._POSITIVE and value == 0):
                 need = "a positive number" if name in self._POSITIVE else "a number >= 0"
                 raise InvalidInputError(name, need, repr(value))
+        if self.collision_influence is not None:
+            value = self.collision_influence
+            ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+            if not ok or not value > 0:
+                raise InvalidInputError("collision_influence", "None or a positive distance (m)", repr(value))
         for name in ("stretching_threshold", "stretch_limit"):
             value = getattr(self, name)
             if not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) or value < 1.0:
@@ -208,6 +214,19 @@ class ControllerConfig:
             raise InvalidInputError(
                 "solver_options", "a dict of solver keyword arguments", type(self.solver_options).__name__
             )
+
+    def influence_distance(self) -> float:
+        """Distance (m) beyond which an obstacle gets no query, no gamma and no collision row.
+
+        ``collision_influence`` if set; otherwise the larger of the distance where gamma falls
+        to 1e-6, ``d_min + ln(1e6) / beta`` (infinite for beta = 0), and the distance where the
+        constrained QP's row allows the full speed, ``d_min + max_speed * collision_horizon``.
+        """
+        if self.collision_influence is not None:
+            return float(self.collision_influence)
+        fade = np.inf if self.beta == 0 else self.min_distance + np.log(1e6) / self.beta
+        row = self.min_distance + self.max_speed * self.collision_horizon
+        return float(max(fade, row))
 
     @classmethod
     def paper(cls, **changes: Any) -> ControllerConfig:

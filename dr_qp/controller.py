@@ -26,6 +26,7 @@ from .collision import (
     _avoid_rigid,
     _fcl_transform,
     _rigid_point_jacobian,
+    gamma_of,
 )
 from .config import ControllerConfig
 from .errors import InvalidInputError, NoSolutionFound
@@ -208,6 +209,7 @@ class Controller:
         metric = np.tile([1.0, 1.0, 1.0] + [c * c] * 3, g)[self._sel]
         self._speed_metric = (per, metric, np.repeat(np.arange(g), per))
         self._obstacle_key: tuple[int, ...] = ()
+        self._influence = self.config.influence_distance()
         self._obstacle_set = ObstacleSet(())
 
     # -- public helpers -------------------------------------------------------------------
@@ -326,7 +328,7 @@ class Controller:
         prox = self._proximities(poses, obstacle_set)
         nearest = [p[0] if p else None for p in prox]
         dist = np.array([np.inf if p is None else p.distance for p in nearest])
-        gamma = np.minimum(1.0, np.exp(-cfg.beta * (dist - cfg.min_distance)))
+        gamma = gamma_of(dist, cfg.beta, cfg.min_distance)
         if not cfg.collision_avoidance:  # ablation: distances are still measured and reported
             gamma = np.zeros_like(gamma)
             nearest = [None] * len(nearest)
@@ -725,7 +727,7 @@ class Controller:
         out = []
         for gi, obj in enumerate(self._fcl):  # one FCL object per gripper
             obj.setTransform(_fcl_transform(poses[gi, :3], poses[gi, 3:]))
-            out.append(obstacle_set.query(obj, poses[gi, :3], float(self._radius[gi]), self.config.collision_influence))
+            out.append(obstacle_set.query(obj, poses[gi, :3], float(self._radius[gi]), self._influence))
         return out
 
     # -- boundary checks ---------------------------------------------------------------------

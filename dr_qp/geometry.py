@@ -138,18 +138,21 @@ def all_pairs(n_nodes: int) -> IntArray:
 
 
 def neighbour_pairs(rest_points: Any, factor: float = 1.2) -> IntArray:
-    """Pairs closer at rest than ``factor`` times the typical nearest-neighbour spacing.
+    """Pairs of points closer at rest than ``factor`` times their local spacing.
 
-    The default pair set when no mesh is given: for a regular grid, factor 1.2 keeps the
-    4-neighbours (the reference's later code); 1.5 adds both diagonals (spacing sqrt(2)).
-    Built with a k-d tree (no N x N array).
+    The default pair set when no mesh is given.  A point's local spacing is the distance to its
+    nearest neighbour; a pair (i, j) is kept when its rest length is at most ``factor`` times the
+    larger of the two points' spacings.  On a regular grid factor 1.2 keeps the 4-neighbours
+    (the reference's later code) and 1.5 adds both diagonals; on a mesh whose spacing varies,
+    every point still gets a pair (at least the one to its nearest neighbour).  Built with a k-d
+    tree (no N x N array).
 
     Args:
         rest_points: (N, 3) rest positions, m.
-        factor: radius as a multiple of the median nearest-neighbour distance (> 1).
+        factor: radius as a multiple of the local spacing (> 1).
 
     Returns:
-        (P, 2) pairs, smaller index first.
+        (P, 2) pairs, smaller index first, sorted.
     """
     x = as_points("rest_points", rest_points)
     factor = as_scalar("factor", factor, minimum=1.0, strict=True)
@@ -157,10 +160,15 @@ def neighbour_pairs(rest_points: Any, factor: float = 1.2) -> IntArray:
         return np.zeros((0, 2), dtype=np.intp)
     tree = cKDTree(x)
     nn = tree.query(x, k=2)[0][:, 1]
-    spacing = float(np.median(nn))
-    if spacing <= 0:
+    if np.any(nn <= 0):
         raise InvalidInputError("rest_points", "distinct rest positions", "coincident points")
-    return tree.query_pairs(spacing * factor, output_type="ndarray").astype(np.intp)
+    candidates = tree.query_pairs(factor * float(nn.max()), output_type="ndarray")
+    if len(candidates) == 0:
+        return np.zeros((0, 2), dtype=np.intp)
+    length = np.linalg.norm(x[candidates[:, 1]] - x[candidates[:, 0]], axis=1)
+    local = factor * np.maximum(nn[candidates[:, 0]], nn[candidates[:, 1]])
+    pairs = np.sort(candidates[length <= local * (1.0 + 1e-12)], axis=1)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))].astype(np.intp)
 
 
 def _as_lengths(name: str, value: Any, p: int) -> FloatArray:

@@ -421,3 +421,24 @@ def test_obstacle_pushes_gripper_away(mode, formulation, gap):
         if gamma == 1.0:
             assert after > 0.0
     assert np.all(cmd.gamma[0] == 0.0)
+
+
+def test_gamma_is_defined_for_beta_zero_and_has_no_jump_at_the_influence_distance() -> None:
+    assert dr_qp.collision_gamma(float("inf"), 0.0, 0.005) == 0.0  # was NaN
+    assert dr_qp.collision_gamma(0.3, 0.0, 0.005) == 1.0  # no decay: 1 wherever there is an obstacle
+    cfg = dr_qp.ControllerConfig()
+    reach = cfg.influence_distance()
+    # gamma has faded to 1e-6 by then, and the collision row allows the full speed there
+    assert dr_qp.collision_gamma(reach, cfg.beta, cfg.min_distance) <= 1e-6
+    assert (reach - cfg.min_distance) / cfg.collision_horizon >= cfg.max_speed - 1e-12
+    # a small beta reaches further: no jump from 0.4 to 0 at a fixed 5 cm
+    soft = dr_qp.ControllerConfig(beta=20.0)
+    assert dr_qp.collision_gamma(soft.influence_distance(), 20.0, 0.005) == pytest.approx(1e-6)
+    assert dr_qp.ControllerConfig(beta=0.0).influence_distance() == float("inf")
+    assert dr_qp.ControllerConfig(collision_influence=0.05).influence_distance() == 0.05
+    with pytest.raises(dr_qp.InvalidInputError, match="collision_influence"):
+        dr_qp.ControllerConfig(collision_influence=-1.0)
+    # the tick's gamma is the same kernel: no NaN with beta = 0 and no obstacle near
+    rest = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    cmd = dr_qp.Controller(rest, [[0]], beta=0.0).step(rest, [[0, 0, 0, 0, 0, 0, 1]], np.zeros((3, 3)))
+    assert np.all(np.isfinite(cmd.gamma)) and np.all(cmd.gamma == 0.0)

@@ -102,11 +102,11 @@ def test_paper_qp_equals_pinv(solver, obstacle):
 def test_constrained_without_active_rows_equals_pinv(solver, obstacle):
     worst = 0.0
     for seed in SEEDS:
-        # slow, barely perturbed cloth; an obstacle 3 to 4.5 cm away: inside the 5 cm influence
+        # slow, barely perturbed cloth; an obstacle 3 to 4.5 cm away: inside a 5 cm influence
         # distance (its collision row exists) but gamma = exp(-25) or less in pinv mode
         inst = random_instance(seed, obstacle=obstacle, obstacle_gap=(0.03, 0.045), noise=0.0005, speed=0.005)
-        _, ref = _step(inst)
-        _, cmd = _step(inst, mode="qp", solver=solver, formulation="constrained")
+        _, ref = _step(inst, collision_influence=0.05)
+        _, cmd = _step(inst, mode="qp", solver=solver, formulation="constrained", collision_influence=0.05)
         assert cmd.formulation == "constrained" and cmd.solver == solver
         assert cmd.max_stretch_ratio < 1.1  # nothing over-stretched: no stretching row
         assert not ref.clamped.any()
