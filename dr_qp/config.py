@@ -116,9 +116,12 @@ class ControllerConfig:
             Above it the answer is the exact pseudo-inverse.
         damping: the Tikhonov term when switched on, as a fraction of the largest singular
             value: ``(J^T W J + (damping sigma_max)^2 I)^-1 J^T W b``.  Default 1e-3.
-        qp_regularization: ``eps`` of ``eps |q|^2`` added to the least-squares QP's Hessian,
-            relative to its largest eigenvalue, so every solver sees a strictly convex problem
-            and picks the minimum-norm answer.  1e-12: far below solver tolerances.
+        qp_regularization: ``eps`` of ``eps |q|^2`` added to the least-squares QP's Hessian
+            when damping is off, relative to its largest eigenvalue.  Default 0: without
+            damping the Hessian is already positive definite (its smallest eigenvalue is at
+            least ``damping_threshold^2`` times its largest), and any ``eps`` moves the answer
+            away from pinv mode's in the weakly determined directions (1e-12 moved the
+            rotation of a one-node gripper by 1e-6 rad/s at k = 200).
         solver_options: keyword arguments for the QP solver, merged over dr_qp's explicit
             tolerances for that solver (:data:`dr_qp.qp.SOLVER_TOLERANCES`).
         fallback: ``None`` (a failed QP raises :class:`~dr_qp.NoSolutionFound`) or ``"pinv"``
@@ -151,7 +154,7 @@ class ControllerConfig:
     collision_influence: float | None = None
     damping_threshold: float = 1e-4
     damping: float = 1e-3
-    qp_regularization: float = 1e-12
+    qp_regularization: float = 0.0
     solver_options: dict[str, Any] = field(default_factory=dict)
     fallback: str | None = None
     warm_start: bool = True

@@ -121,7 +121,7 @@ class Controller:
         pairs: (P, 2) node pairs for stretching.  Default: with ``sensing_noise`` long enough
             that noise cannot trigger the term, pairs of :func:`dr_qp.baseline_pairs` at
             :func:`dr_qp.noise_baseline` length (when that is longer than the rest spacing);
-            otherwise ``edges`` if given, else neighbours closer than 1.2 times the median
+            otherwise ``edges`` if given, else neighbours closer than 1.2 times their local
             rest spacing (:func:`dr_qp.neighbour_pairs`, the 4-neighbours on a grid).
         edges: (E, 2) mesh edges, optional; with ``geodesic=True`` the rest distances are
             graph-geodesic over them.
@@ -427,19 +427,32 @@ class Controller:
         h, g = self._least_squares_matrices(hess, grad)
         cond = self._conditioning(h)
         h_eff = self._qp_hessian(h, state, cond)
-        scale = _scale(h_eff)
-        if scale == 0.0:  # no point has a target: equation (1) gives zero twists
+        if _scale(h_eff) == 0.0:  # no point has a target: equation (1) gives zero twists
             state.timings["build"] = time.perf_counter() - t0
             return self._equation_two(np.zeros(len(self._sel)), origins, nearest, gamma, state, use_qp=True)
         # the speed limit's multipliers (0 unless the unlimited answer is too fast) come from the
         # closed form; the QP then solves the same speed-limited least squares
-        exact = self._reduce(self._exact_solve(h, g, state, cond))
-        _, mu = self._speed_limited(h, g, exact, cond)
+        full = self._exact_solve(h, g, state, cond)
+        exact = self._reduce(full)
+        limited, mu = self._speed_limited(h, g, exact, cond)
         if mu is not None:
             h_eff = h_eff + np.diag(mu)
-        problem = qpmod.build_least_squares_problem(h_eff / scale, g / scale, self.solver, bound=qpmod.LOOSE_BOUND)  # type: ignore[arg-type]
+            full = limited
+        # the solver's variable is y = x / (d size): d = diag(H)^-1/2 gives the Hessian a unit
+        # diagonal, and size (the largest entry of the closed-form d^-1 x) gives y entries of
+        # order 1 whatever k, so the +-LOOSE_BOUND box never binds (at k = 1e3 the unclamped
+        # answer is ~1e20 m/s) and the solver's tolerances are relative to the answer
+        d = _jacobi(h_eff)
+        size = _answer_size(full / d)
+        problem = qpmod.build_least_squares_problem(
+            h_eff * np.outer(d, d),
+            d * g / size,
+            self.solver,
+            bound=qpmod.LOOSE_BOUND,  # type: ignore[arg-type]
+        )
         state.timings["build"] = time.perf_counter() - t0
-        x_solved = self._reduce(self._solve(problem, "least_squares", state, lambda: exact))
+        y = self._solve(problem, "least_squares", state, lambda: full / (d * size))
+        x_solved = self._reduce(d * size * y)
         return self._equation_two(x_solved, origins, nearest, gamma, state, use_qp=True)
 
     def _speed_limited(
@@ -602,9 +615,10 @@ class Controller:
                 t0 = time.perf_counter()
                 jp = _rigid_point_jacobian(lever)[:, :per]
                 label = f"projection[{gi}]"
-                problem = qpmod.build_projection_problem(qg, jp, push, self.solver)  # type: ignore[arg-type]
+                size = _answer_size(np.concatenate([qg, push]))  # as in the least squares: order 1
+                problem = qpmod.build_projection_problem(qg / size, jp, push / size, self.solver)  # type: ignore[arg-type]
                 state.timings["build"] = state.timings.get("build", 0.0) + time.perf_counter() - t0
-                projected = self._solve(problem, label, state, partial(np.copy, exact))
+                projected = size * self._solve(problem, label, state, partial(np.divide, exact, size))
             else:
                 projected = exact
             out[gi * per : (gi + 1) * per] = gamma[gi] * projected + (1.0 - gamma[gi]) * qg
@@ -803,6 +817,22 @@ SLACK_WEIGHT = 1e4
 def _scale(h: FloatArray) -> float:
     """Largest diagonal entry: the QP is divided by it so solvers see entries of order 1."""
     return float(np.max(np.abs(np.diag(h)))) if h.size else 0.0
+
+
+def _jacobi(h: FloatArray) -> FloatArray:
+    """``diag(h)^-1/2`` (1 where the diagonal is not positive): the Jacobi scaling of a QP's variable."""
+    diag = np.diagonal(h)
+    return 1.0 / np.sqrt(np.where(diag > 0.0, diag, 1.0))
+
+
+def _answer_size(x: FloatArray) -> float:
+    """Scale of a QP's variable: the largest entry of an estimate of its answer, at least 1.
+
+    A QP is solved for ``x / size``; below 1 (m/s, rad/s) it is left as it is, since the
+    solvers' absolute tolerances are then already small next to the speed limit.
+    """
+    top = float(np.max(np.abs(x))) if x.size else 0.0
+    return top if np.isfinite(top) and top > 1.0 else 1.0
 
 
 def _active_labels(x, rows, rhs, labels, lb, ub, bound_labels, tol: float = 1e-6) -> list[str]:  # type: ignore[no-untyped-def]

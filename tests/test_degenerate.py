@@ -102,24 +102,10 @@ def test_grippers_far_from_every_weighted_node_give_a_bounded_answer(cloth, mode
     assert not cmd.fallback_used
 
 
-# At k = 1e3 the nearest weighted nodes move by exp(-50) per unit twist: the least-squares
-# minimiser is about 1e20 m/s.  dr_qp divides the QP by its Hessian's largest diagonal entry
-# only, so the solver sees a linear term of about 1e20; every solver but osqp reports failure
-# (clarabel, daqp, piqp, quadprog at once, proxqp after about 100 s: dr_qp gives it no iteration
-# limit).  Known and left alone; these cases document it without asserting it.
-_FAR = {
-    s: pytest.mark.xfail(raises=dr_qp.NoSolutionFound, strict=False, reason="known: QP badly scaled at k = 1e3")
-    for s in SOLVERS
-    if s not in ("osqp", "proxqp")
-}
-_FAR["proxqp"] = pytest.mark.skip(reason="known: proxqp takes about 100 s to give up on the k = 1e3 QP")
-
-
 def _unreachable_cases():
     for k in (100.0, 1e3):
         for (mode, solver, formulation), name in zip(MODES, MODE_IDS):
-            marks = _FAR.get(solver, ()) if k == 1e3 and mode == "qp" else ()
-            yield pytest.param(k, mode, solver, formulation, marks=marks, id=f"k{k:g}-{name}")
+            yield pytest.param(k, mode, solver, formulation, id=f"k{k:g}-{name}")
 
 
 @pytest.mark.parametrize("k, mode, solver, formulation", list(_unreachable_cases()))
@@ -141,6 +127,54 @@ def test_nearly_unreachable_targets_are_clamped(cloth, k, mode, solver, formulat
     # damping is on exactly when sigma_min / sigma_max of W^1/2 J is below 1e-4
     sv = np.linalg.svd(np.repeat(np.sqrt(weights), 3)[:, None] * ctrl.jacobian(points, poses), compute_uv=False)
     assert cmd.damped == (sv[-1] / sv[0] < 1e-4)
+
+
+# Largest |twist_qp - twist_pinv| (m/s, rad/s) at k = 200, 300, 1e3 on this cloth, where the
+# unclamped answer of equation (1) is 10 to 1e20 m/s (paper preset).  The least-squares QP's
+# variable is the twist over the closed-form answer's size, Jacobi-scaled (dr_qp.controller), so
+# its +-1e4 box never binds.  Measured, paper formulation: 2e-11 to 5e-11 for clarabel, daqp,
+# osqp, piqp, quadprog, 2.4e-6 for proxqp.  Constrained formulation (centred on the clamped
+# answer, no row binds, the problem kept in twist units so that Command.problems reads in m/s):
+# 3e-12 for daqp, osqp, quadprog; at k = 200 3.8e-5 clarabel, 2.1e-4 piqp, 9.4e-4 proxqp (rad/s,
+# on rotations of 2.7 rad/s).  The interior-point solvers stop at residuals of ~1e-10 on a Hessian
+# whose smallest eigenvalue is 1e-7 of its largest (a one-node gripper's rotation), so their
+# error lies along that weakly determined rotation.  With the defaults (rotation weighted) every
+# solver is within 1.5e-7.
+BIG_ANSWER_TOL = {
+    "paper": {"proxqp": 2e-5},  # the others 5e-10
+    "constrained": {"clarabel": 3e-4, "piqp": 1e-3, "proxqp": 3e-3},  # the others 5e-10
+}
+
+
+@pytest.mark.parametrize("preset", ["paper", "defaults"])
+@pytest.mark.parametrize("k", [200.0, 300.0, 1e3], ids=lambda k: f"k{k:g}")
+@pytest.mark.parametrize("formulation", FORMULATIONS := ("paper", "constrained"))
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_the_qp_returns_pinvs_clamped_twist_for_any_size_of_answer(cloth, preset, k, formulation, solver):
+    """Equation (1)'s answer is ~1e20 m/s at k = 1e3: the QP still returns pinv's clamped twist
+    (before: the +-1e4 box bound, and osqp returned a box corner, +-0.115 in every component)."""
+    rest, points, velocity = cloth
+    nodes = [[0, 1], [35]]
+    poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.005])
+    weights = np.ones(36)
+    weights[[0, 1, 35]] = 0.0
+    config = dr_qp.ControllerConfig.paper(k_trans=k, k_rot=k) if preset == "paper" else None
+    params = {} if preset == "paper" else {"k_trans": k, "k_rot": k}
+    pinv = dr_qp.Controller(rest, nodes, mode="pinv", config=config, **params)
+    expected = pinv.step(points, poses, velocity, weights)
+    ctrl = dr_qp.Controller(rest, nodes, mode="qp", solver=solver, formulation=formulation, config=config, **params)
+    cmd = ctrl.step(points, poses, velocity, weights)
+    assert not cmd.fallback_used and expected.clamped.all()  # the answer is far above the limit
+    tol = BIG_ANSWER_TOL[formulation].get(solver, 5e-10) if preset == "paper" else 1.5e-6
+    diff = float(np.abs(cmd.twists - expected.twists).max())
+    assert diff <= tol, f"{solver} {formulation} k={k:g}: twist differs from pinv by {diff:.3g}"
+    if formulation == "paper":  # the box is never active: the answer is inside it by far
+        y = cmd.problems["least_squares"]
+        assert np.abs(np.linalg.solve(_dense(y.P), -y.q)).max() < 1e2
+
+
+def _dense(m):
+    return m.toarray() if hasattr(m, "toarray") else np.asarray(m)
 
 
 @pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
