@@ -447,8 +447,8 @@ class Controller:
         problem = qpmod.build_least_squares_problem(
             h_eff * np.outer(d, d),
             d * g / size,
-            self.solver,
-            bound=qpmod.LOOSE_BOUND,  # type: ignore[arg-type]
+            self.solver or "osqp",
+            bound=qpmod.LOOSE_BOUND,
         )
         state.timings["build"] = time.perf_counter() - t0
         y = self._solve(problem, "least_squares", state, lambda: full / (d * size))
