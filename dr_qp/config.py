@@ -126,6 +126,11 @@ class ControllerConfig:
             tolerances for that solver (:data:`dr_qp.qp.SOLVER_TOLERANCES`).
         fallback: ``None`` (a failed QP raises :class:`~dr_qp.NoSolutionFound`) or ``"pinv"``
             (use the pinv-mode answer and record it in the Command).
+        solver_time_limit: seconds one QP solve may take, or None for no limit.  Passed as the
+            solver's own time or iteration limit (:func:`dr_qp.qp.time_limit_options`), and an
+            answer that takes longer is a :class:`~dr_qp.NoSolutionFound` (or the fallback):
+            a tick never hangs.  Default 0.05 s, half the reference's 10 Hz control period and
+            about 100 times what a fold tick's QP takes here.
         warm_start: pass each QP's previous solution to the solver as initial guess.
     """
 
@@ -157,6 +162,7 @@ class ControllerConfig:
     qp_regularization: float = 0.0
     solver_options: dict[str, Any] = field(default_factory=dict)
     fallback: str | None = None
+    solver_time_limit: float | None = 0.05
     warm_start: bool = True
 
     _NON_NEGATIVE = (
@@ -189,6 +195,11 @@ class ControllerConfig:
             if not ok or not np.isfinite(value) or value < 0 or (name in self._POSITIVE and value == 0):
                 need = "a positive number" if name in self._POSITIVE else "a number >= 0"
                 raise InvalidInputError(name, need, repr(value))
+        if self.solver_time_limit is not None:
+            value = self.solver_time_limit
+            ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+            if not ok or not np.isfinite(value) or not value > 0:
+                raise InvalidInputError("solver_time_limit", "None or a positive time (s)", repr(value))
         if self.collision_influence is not None:
             value = self.collision_influence
             ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)

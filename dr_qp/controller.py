@@ -152,6 +152,8 @@ class Controller:
         if config is not None and not isinstance(config, ControllerConfig):
             raise InvalidInputError("config", "a dr_qp.ControllerConfig", type(config).__name__)
         self.config = (config or ControllerConfig()).replace(**params) if params else (config or ControllerConfig())
+        if self.mode == "qp":  # a misspelt option is an error here, not a failed QP every tick
+            qpmod.check_solver_options(self.solver, self.config.solver_options)  # type: ignore[arg-type]
 
         self.rest_points = as_points("rest_points", rest_points)
         if len(self.rest_points) < 2:
@@ -632,7 +634,14 @@ class Controller:
         if init is not None and len(init) != len(problem.q):
             init = None
         try:
-            solution = qpmod.solve(problem, self.solver, label=label, initvals=init, options=cfg.solver_options)  # type: ignore[arg-type]
+            solution = qpmod.solve(
+                problem,
+                self.solver,  # type: ignore[arg-type]
+                label=label,
+                initvals=init,
+                options=cfg.solver_options,
+                time_limit=cfg.solver_time_limit,
+            )
             x = np.asarray(solution.x, dtype=np.float64)
             self._warm[label] = x
         except NoSolutionFound as exc:

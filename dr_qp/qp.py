@@ -16,6 +16,8 @@ The QP forms (``x`` is the stacked twist, 6G, or its translation part, 3G):
 
 from __future__ import annotations
 
+import time
+import warnings
 from typing import Any
 
 import numpy as np
@@ -23,7 +25,7 @@ import qpsolvers
 import scipy.sparse as sp
 
 from ._validation import FloatArray
-from .errors import NoSolutionFound, SolverNotAvailableError
+from .errors import InvalidInputError, NoSolutionFound, SolverNotAvailableError
 
 __all__ = [
     "SOLVER_TOLERANCES",
@@ -31,6 +33,8 @@ __all__ = [
     "available_solvers",
     "resolve_solver",
     "solver_options",
+    "time_limit_options",
+    "check_solver_options",
     "build_least_squares_problem",
     "build_projection_problem",
     "build_constrained_problem",
@@ -57,6 +61,86 @@ SOLVER_TOLERANCES: dict[str, dict[str, Any]] = {
     "qpalm": {"eps_abs": 1e-10, "eps_rel": 1e-10},
     "hpipm": {},
 }
+
+#: Outer-iteration cap of proxqp, which has no clock.  Measured: a tick needs 1 to 12 outer
+#: iterations, and 77 (0.4 ms) on the most ill-conditioned one of the tests (k = 200, constrained);
+#: on the worst problem seen here (the k = 1e3 least squares before its answer was scaled) each
+#: outer iteration ran 1,500 inner ones, 6.7 ms, and proxqp's default cap of 10,000 blocked that
+#: tick for about 70 s.  With 200 it stops after about 1.3 s, and :func:`solve` rejects the late
+#: answer.
+PROXQP_MAX_ITER = 200
+
+
+def time_limit_options(solver: str, seconds: float | None) -> dict[str, Any]:
+    """Options that bound one solve of ``solver`` to about ``seconds`` (None: no limit).
+
+    osqp, clarabel and daqp take a time limit in seconds.  proxqp has only an iteration limit
+    (:data:`PROXQP_MAX_ITER`); piqp (interior point, 250 iterations by default) and quadprog
+    (active set, finitely many steps) end on their own.  :func:`solve` also checks the clock
+    after the call and rejects an answer that came late.
+    """
+    if seconds is None:
+        return {}
+    if solver in ("osqp", "clarabel", "daqp"):
+        return {"time_limit": float(seconds)}
+    if solver == "proxqp":
+        return {"max_iter": PROXQP_MAX_ITER}
+    return {}
+
+
+# a 1-variable QP with a box: every solver takes it in microseconds
+_TRIAL = qpsolvers.Problem(np.eye(1), np.ones(1), lb=-np.ones(1), ub=np.ones(1))
+_CHECKED: set[tuple[str, str, str]] = set()
+
+
+def _piqp_settings() -> set[str]:
+    import piqp  # only asked when piqp is the solver
+
+    return {a for a in dir(piqp.DenseSolver().settings) if not a.startswith("_")} | {"backend"}
+
+
+def check_solver_options(solver: str, options: dict[str, Any] | None) -> None:
+    """Raise :class:`~dr_qp.InvalidInputError` naming the first option ``solver`` does not take.
+
+    Each ``key=value`` is tried once on a 1-variable QP (the result is cached): a solver that
+    rejects it (an unknown name, a value of the wrong type) raises here, at the boundary,
+    instead of failing every tick as if the QP had no solution.  piqp ignores unknown settings
+    silently, so its names are checked against its settings object.
+    """
+    if not options:
+        return
+    if not isinstance(options, dict):
+        raise InvalidInputError("solver_options", "a dict of solver keyword arguments", type(options).__name__)
+    for key, value in options.items():
+        if not isinstance(key, str):
+            raise InvalidInputError("solver_options", "option names as strings", repr(key))
+        signature = (solver, key, repr(value))
+        if signature in _CHECKED:
+            continue
+        if solver == "piqp" and key not in _piqp_settings():
+            raise InvalidInputError("solver_options", "a setting of piqp (piqp.DenseSolver().settings)", repr(key))
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                qpsolvers.solve_problem(_TRIAL, solver=solver, **{key: value})
+        except Exception as exc:  # noqa: BLE001 - whatever the solver says, it rejects the option
+            raise InvalidInputError(
+                "solver_options",
+                f"keyword arguments that {solver} accepts",
+                f"{key}={value!r} ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})",
+            ) from None
+        _CHECKED.add(signature)
+
+
+#: Exceptions a solver raises when it fails on a problem (qpsolvers' own, numerical errors,
+#: quadprog's ValueError on an infeasible or non-convex problem).  Anything else (a TypeError
+#: from a misspelt option, an AttributeError) is a programming error and propagates.
+SOLVER_FAILURES: tuple[type[BaseException], ...] = (
+    qpsolvers.QPError,
+    ValueError,
+    ArithmeticError,
+    RuntimeError,
+)
 
 #: Box on every twist component (m/s, rad/s) of the least-squares QP: far above any speed a
 #: gripper is commanded (0.2 m/s), it never binds, but it makes the problem constrained so
@@ -212,18 +296,39 @@ def solve(
     label: str,
     initvals: FloatArray | None = None,
     options: dict[str, Any] | None = None,
+    time_limit: float | None = None,
 ) -> qpsolvers.Solution:
     """Solve ``problem`` with ``solver`` (explicit tolerances, optional warm start).
 
+    Args:
+        problem: the QP.
+        solver: a name from :func:`available_solvers`.
+        label: which QP of the tick it is (carried by the exception).
+        initvals: warm start (n,), or None.
+        options: solver keyword arguments over :data:`SOLVER_TOLERANCES` (checked once by
+            :func:`check_solver_options`).
+        time_limit: seconds, or None: passed as the solver's own limit
+            (:func:`time_limit_options`; ``options`` override it), and an answer that took
+            longer is rejected.
+
     Raises:
-        NoSolutionFound: the solver raised, returned no ``x``, or returned a non-finite one;
-            the exception carries the problem and the solver's status.
+        InvalidInputError: an option the solver does not take.
+        NoSolutionFound: the solver failed (one of :data:`SOLVER_FAILURES`), returned no ``x``
+            or a non-finite one, or took longer than ``time_limit``; the exception carries the
+            problem and the solver's status.
     """
-    opts = solver_options(solver, options)
+    check_solver_options(solver, options)
+    opts = solver_options(solver, {**time_limit_options(solver, time_limit), **(options or {})})
+    start = time.perf_counter()
     try:
         solution = qpsolvers.solve_problem(problem, solver=solver, initvals=initvals, **opts)
-    except Exception as exc:  # solvers raise their own types; keep the problem for debugging
+    except SOLVER_FAILURES as exc:  # the solver's own failure; keep the problem for debugging
         raise NoSolutionFound(solver, problem, label, {"error": f"{type(exc).__name__}: {exc}"}) from exc
+    elapsed = time.perf_counter() - start
+    if time_limit is not None and elapsed > time_limit:
+        raise NoSolutionFound(
+            solver, problem, label, {"error": f"took {elapsed:.3g} s, over the time limit of {time_limit:g} s"}
+        )
     x = solution.x
     if not solution.found or x is None or not np.all(np.isfinite(x)):
         info: dict[str, Any] = {"found": bool(solution.found)}
