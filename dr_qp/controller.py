@@ -15,6 +15,8 @@ from functools import partial
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from . import qp as qpmod
 from ._validation import FloatArray, IntArray, as_array, as_index_sets, as_pairs, as_points, check_choice
@@ -557,12 +559,75 @@ class Controller:
         def fallback() -> FloatArray:  # pinv mode's answer: equations (1) and (2)
             return self._equation_two(exact, origins, nearest, gamma, state, use_qp=False)
 
-        # The speed clamp after the QP scales a twist, which keeps every row's sign: a pair that
-        # must shorten still shortens, a gripper that must leave d_min still leaves (slower).
         x = self._solve_rows(h_eff / scale, reference, rows, rhs, labels, lb, ub, state, fallback)
         if state.fallback_reason is None:
+            # the bounds are a box, the speed limit a ball: bring the answer into the ball along
+            # a path on which every row holds, so that the clamp after the QP has nothing to do
+            held = rhs + np.array([state.relaxed.get(lab, 0.0) for lab in labels])
+            x = self._into_speed_ball(x, rows, held, labels, lb, ub, state)
             state.active = _active_labels(x, rows, rhs, labels, lb, ub, self._bound_labels())
         return x
+
+    def _into_speed_ball(
+        self,
+        x: FloatArray,
+        rows: FloatArray,
+        rhs: FloatArray,
+        labels: list[str],
+        lb: FloatArray,
+        ub: FloatArray,
+        state: _Tick,
+    ) -> FloatArray:
+        """The constrained answer within the speed limit, its rows still holding.
+
+        The QP bounds each component (a box); the speed limit bounds each gripper's
+        ``|[v, rotation_speed_weight w]|`` (a ball inside the box's corners).  Scaling a too-fast
+        answer (the clamp) would undo a row that asks for a retreat (``G x <= h < 0``), so the
+        answer moves instead towards ``x0``, the slowest twist that holds every row (``x0 = 0``
+        when no row asks for a retreat; otherwise one more QP, ``min |x0|^2`` under the rows),
+        to the last point of the segment inside every ball.  The rows are convex: they hold on
+        the whole segment.  When even ``x0`` is too fast for a gripper (the rows and the speed
+        limit contradict each other), the clamp acts and ``Command.relaxed_rows`` reports the
+        rows it undoes.
+        """
+        cfg = self.config
+        per = len(self._sel) // self.n_grippers
+        metric = np.tile([1.0] * 3 + [cfg.rotation_speed_weight**2] * 3, self.n_grippers)[self._sel]
+
+        def speeds(q: FloatArray) -> FloatArray:
+            return np.sqrt((metric * q * q).reshape(self.n_grippers, per).sum(axis=1))
+
+        vmax = cfg.max_speed
+        if np.all(speeds(x) <= vmax * (1.0 + 1e-12)):
+            return x
+        x0 = np.zeros_like(x)
+        if len(rhs) and np.any(rhs < 0):
+            t0 = time.perf_counter()
+            problem = qpmod.build_constrained_problem(np.diag(metric), x0, rows, rhs, lb, ub, self.solver or "osqp")
+            state.timings["build"] += time.perf_counter() - t0
+            try:
+                x0 = self._solve(problem, "slowest", state, None)
+            except NoSolutionFound:
+                x0 = np.full_like(x, np.inf)  # treated as too fast below: the clamp acts
+        # the rows need more speed than the limit allows (beyond the solver's tolerance: an
+        # interior-point x0 on the ball is 1e-8 outside it)
+        if not np.all(speeds(x0) <= vmax * (1.0 + 1e-6)):
+            over = rows @ self._clamped(x) - rhs
+            state.relaxed.update({lab: float(v) for lab, v in zip(labels, over) if v > 1e-9})
+            return x
+        a = (x0 * np.sqrt(metric)).reshape(self.n_grippers, per)
+        b = ((x - x0) * np.sqrt(metric)).reshape(self.n_grippers, per)
+        aa, ab, bb = (a * a).sum(axis=1), (a * b).sum(axis=1), (b * b).sum(axis=1)
+        # the largest t in [0, 1] with |a + t b| <= vmax, per gripper; grippers that share a
+        # row (a stretching pair between them) share the smallest t of their group, so that
+        # every row sees a point of one segment
+        root = np.sqrt(np.maximum(ab * ab - bb * (aa - vmax * vmax), 0.0))
+        t = np.clip(np.where(bb > 0, (-ab + root) / np.where(bb > 0, bb, 1.0), 1.0), 0.0, 1.0)
+        support = (np.abs(rows).reshape(len(rows), self.n_grippers, per).max(axis=2) > 0).astype(float)
+        _, group = connected_components(sp.csr_matrix(support.T @ support), directed=False)
+        t = _group_min(t, group)
+        step = np.repeat(t * (1.0 - 1e-12), per)
+        return x0 + step * (x - x0)
 
     def _solve_rows(
         self,
@@ -826,6 +891,13 @@ SLACK_WEIGHT = 1e4
 def _scale(h: FloatArray) -> float:
     """Largest diagonal entry: the QP is divided by it so solvers see entries of order 1."""
     return float(np.max(np.abs(np.diag(h)))) if h.size else 0.0
+
+
+def _group_min(values: FloatArray, group: IntArray) -> FloatArray:
+    """Each entry replaced by the smallest entry of its group."""
+    least = np.full(int(group.max()) + 1, np.inf)
+    np.minimum.at(least, group, values)
+    return least[group]
 
 
 def _jacobi(h: FloatArray) -> FloatArray:

@@ -1,0 +1,57 @@
+"""The hard-tick battery (bench/hard_ticks.py) for every installed solver: always a command, no
+NaN, within the speed limit, and the constrained QP's rows hold whenever they can."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dr_qp
+from bench import hard_ticks
+
+SOLVERS = dr_qp.available_solvers()
+
+
+@pytest.mark.parametrize("case", hard_ticks.CASES)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_a_hard_tick_always_gets_a_command(case, solver):
+    row = hard_ticks.run_case(hard_ticks.make_case(case), solver)
+    assert row["error"] is None, row["error"]
+    assert row["finite"] and not row["fallback"]
+    assert row["speed"] <= row["max_speed"] * (1 + 1e-9)
+    if row["feasible"]:
+        assert row["violation"] <= 1e-6, f"{solver}, {case}: a row is violated by {row['violation']:.3g} m/s"
+        assert not row["relaxed"]
+    else:  # only the rows that could not hold gave way, and by what the Command says
+        assert row["relaxed"]
+        assert row["violation"] <= max(row["relaxed"].values()) + 1e-6
+
+
+def test_the_battery_has_both_kinds_of_tick():
+    """The cases are what they say: the contradictory one cannot hold, every other one can."""
+    feasible = {
+        name: hard_ticks.run_case(hard_ticks.make_case(name), "quadprog")["feasible"] for name in hard_ticks.CASES
+    }
+    assert feasible == {name: name != "contradictory" for name in hard_ticks.CASES}
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_no_clamp_after_the_qp_undoes_a_retreat(solver):
+    """Pulled along the box at the speed limit while inside d_min: the twist is at the limit and
+    still retreats at (d - d_min) / T (before, the clamp after the QP left it 2.1e-5 m/s short)."""
+    case = hard_ticks.make_case("inside d_min at speed")
+    ctrl = dr_qp.Controller(case.rest, [[0], [35]], mode="qp", solver=solver, formulation="constrained")
+    cmd = ctrl.step(case.points, case.poses, case.velocity, case.weights, obstacles=case.obstacles)
+    retreat = (ctrl.config.min_distance - cmd.obstacle_distance[1]) / ctrl.config.collision_horizon
+    speed = np.hypot(np.linalg.norm(cmd.twists[1, :3]), np.linalg.norm(cmd.twists[1, 3:]) / 20)
+    assert speed == pytest.approx(ctrl.config.max_speed, rel=1e-6)
+    problem = cmd.problems["constrained"]
+    G = problem.G.toarray() if hasattr(problem.G, "toarray") else problem.G
+    assert retreat > 0.0 and float(G[0] @ cmd.twists.ravel() - problem.h[0]) <= 1e-6
+    assert "slowest" in cmd.problems  # the row asks for a retreat: x0 = 0 does not hold it
+
+
+def test_the_battery_table_lists_every_case_and_solver():
+    rows = hard_ticks.run(["quadprog"])
+    table = hard_ticks.markdown(rows)
+    assert all(f"| {name} | quadprog |" in table for name in hard_ticks.CASES)
