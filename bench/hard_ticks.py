@@ -18,8 +18,7 @@ at two opposite corners, the defaults of :class:`dr_qp.ControllerConfig` otherwi
 For each case and solver the battery records whether the step raised, whether the twists are
 finite and within the speed limit, the largest row violation ``max(G q - h)`` (m/s, rows
 normalised), which rows gave way (``Command.relaxed_rows``), and whether the rows can hold at
-all: an exact active-set solve (quadprog, else daqp) of the slowest twist under the rows, within
-the speed limit.
+all within the speed limit (:func:`slowest_speed`, a second-order cone program).
 """
 
 from __future__ import annotations
@@ -33,7 +32,6 @@ from typing import Any
 import numpy as np
 
 import dr_qp
-from dr_qp import qp as qpmod
 
 CASES = ("over-stretched", "inside d_min", "inside d_min at speed", "penetrating", "contradictory", "zero weights")
 SPACING = 0.05  # m
@@ -100,24 +98,51 @@ def _dense(m: Any) -> np.ndarray:
     return m.toarray() if hasattr(m, "toarray") else np.asarray(m)
 
 
-def rows_can_hold(G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray, config: dr_qp.ControllerConfig) -> bool:
-    """Whether some twist holds every row ``G q <= h`` within the speed limit (an exact solver).
+def slowest_speed(
+    G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray, config: dr_qp.ControllerConfig
+) -> float:
+    """The least, over twists that hold ``G q <= h`` and the box, of the fastest gripper's speed.
 
-    The slowest twist under the rows and the box is found with an active-set solver and its
-    per-gripper speed compared with ``max_speed`` (the speed ball is inside the box).
+    ``min t  s.t.  G q <= h,  lb <= q <= ub,  |[v_g, rotation_speed_weight w_g]| <= t`` for
+    every gripper: a second-order cone program, solved with clarabel's own interface (the
+    oracle of the battery and the property tests; qpsolvers takes no cones).  ``inf`` when the
+    rows and the box have no common point.
     """
+    import clarabel
+    import scipy.sparse as sp
+
+    n = len(lb)
+    n_grippers = n // 6
+    blocks = [np.hstack([G, np.zeros((len(h), 1))]), np.hstack([np.eye(n), np.zeros((n, 1))])]
+    blocks.append(np.hstack([-np.eye(n), np.zeros((n, 1))]))
+    b = [np.asarray(h, float), np.asarray(ub, float), -np.asarray(lb, float)]
+    cones: list[Any] = [clarabel.NonnegativeConeT(len(h) + 2 * n)]
+    scale = np.array([1.0] * 3 + [config.rotation_speed_weight] * 3)
+    for g in range(n_grippers):
+        cone = np.zeros((7, n + 1))
+        cone[0, n] = -1.0
+        cone[1:, 6 * g : 6 * g + 6] = -np.diag(scale)
+        blocks.append(cone)
+        b.append(np.zeros(7))
+        cones.append(clarabel.SecondOrderConeT(7))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    c = np.zeros(n + 1)
+    c[n] = 1.0
+    solver = clarabel.DefaultSolver(
+        sp.csc_matrix((n + 1, n + 1)), c, sp.csc_matrix(np.vstack(blocks)), np.concatenate(b), cones, settings
+    )
+    result = solver.solve()
+    if result.status != clarabel.SolverStatus.Solved:
+        return float("inf")
+    return float(result.x[n])
+
+
+def rows_can_hold(G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray, config: dr_qp.ControllerConfig) -> bool:
+    """Whether some twist holds every row ``G q <= h`` within the speed limit (:func:`slowest_speed`)."""
     if len(h) == 0:
         return True
-    exact = next((s for s in ("quadprog", "daqp") if s in dr_qp.available_solvers()), None)
-    if exact is None:  # pragma: no cover - the test extra installs both
-        raise dr_qp.SolverNotAvailableError("quadprog", dr_qp.available_solvers())
-    metric = np.tile([1.0] * 3 + [config.rotation_speed_weight**2] * 3, len(lb) // 6)
-    problem = qpmod.build_constrained_problem(np.diag(metric), np.zeros(len(lb)), G, h, lb, ub, exact)
-    try:
-        x = qpmod.solve(problem, exact, label="feasibility").x
-    except dr_qp.NoSolutionFound:
-        return False
-    return bool(np.all(_speeds(x.reshape(-1, 6), config) <= config.max_speed * (1 + 1e-9)))
+    return slowest_speed(G, h, lb, ub, config) <= config.max_speed * (1 + 1e-6)
 
 
 def run_case(case: Case, solver: str, config: dr_qp.ControllerConfig | None = None) -> dict[str, Any]:

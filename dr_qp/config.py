@@ -130,7 +130,8 @@ class ControllerConfig:
             solver's own time or iteration limit (:func:`dr_qp.qp.time_limit_options`), and an
             answer that takes longer is a :class:`~dr_qp.NoSolutionFound` (or the fallback):
             a tick never hangs.  Default 0.05 s, half the reference's 10 Hz control period and
-            about 100 times what a fold tick's QP takes here.
+            about 100 times what a fold tick's QP takes here.  A tick whose solve comes near
+            the limit depends on the machine's speed; None makes every tick reproducible.
         warm_start: pass each QP's previous solution to the solver as initial guess.
     """
 

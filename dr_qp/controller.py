@@ -65,9 +65,14 @@ class Command:
             saw it (sensed points; low-pass filtered when ``sensing_noise > 0``).
         stretched_pairs: number of pairs over the stretching trigger this tick (they enter the
             stretching term and the constrained QP's stretching rows).
-        relaxed_rows: labels and violations (in the rows' units after normalisation, m/s) of the
-            constrained QP's rows that could not all hold together: the QP was infeasible and
-            was solved again with slack on its collision and stretching rows.
+        relaxed_rows: labels and violations (in the rows' units after normalisation, m/s, above
+            1e-7) of the constrained QP's rows that the command does not hold: the rows could
+            not all hold together (within the speed limit), and each gave way by its least
+            violation.
+        least_violation_only: with relaxed rows, the solver could not resolve the QP within the
+            relaxed rows (a sliver, often one point, that defeats iterative solvers), and the
+            twist is the least-violation answer, the one nearest to the task's answer within
+            ``1e-6`` of the objective's weight (:data:`dr_qp.qp.VIOLATION_REGULARIZATION`).
         timings: seconds spent in ``jacobian``, ``stretching``, ``collision``, ``build``,
             ``solve`` and ``total``.
         problems: the ``qpsolvers.Problem`` of each QP solved this tick, by label.
@@ -88,6 +93,7 @@ class Command:
     max_stretch_ratio: float = float("nan")
     stretched_pairs: int = 0
     relaxed_rows: dict[str, float] = field(default_factory=dict)
+    least_violation_only: bool = False
     timings: dict[str, float] = field(default_factory=dict)
     problems: dict[str, Any] = field(default_factory=dict)
 
@@ -370,6 +376,7 @@ class Controller:
             max_stretch_ratio=float(ratio.max()) if len(ratio) else float("nan"),
             stretched_pairs=int(hit.size),
             relaxed_rows=state.relaxed,
+            least_violation_only=state.least_violation_only,
             timings=timings,
             problems=state.problems,
         )
@@ -535,8 +542,9 @@ class Controller:
         the least-squares direction whenever the clamp acted: the first fold lagged at 2.3 %
         of the side instead of 0.7 %.)  When the rows cannot all hold (a start inside
         ``d_min``, a pair the user stretches faster than the grippers can give way), the QP is
-        solved again with slack on the collision and stretching rows (:data:`SLACK_WEIGHT`)
-        and ``Command.relaxed_rows`` says which rows gave way and by how much.
+        solved in two steps: the least violation of each row (:data:`RELAXATION_MARGIN`), then the
+        QP with the rows relaxed by it; ``Command.relaxed_rows`` says which rows gave way and by
+        how much.
         """
         cfg = self.config
         t0 = time.perf_counter()
@@ -559,12 +567,14 @@ class Controller:
         def fallback() -> FloatArray:  # pinv mode's answer: equations (1) and (2)
             return self._equation_two(exact, origins, nearest, gamma, state, use_qp=False)
 
-        x = self._solve_rows(h_eff / scale, reference, rows, rhs, labels, lb, ub, state, fallback)
+        x, held = self._solve_rows(h_eff / scale, reference, rows, rhs, lb, ub, state, fallback)
         if state.fallback_reason is None:
             # the bounds are a box, the speed limit a ball: bring the answer into the ball along
-            # a path on which every row holds, so that the clamp after the QP has nothing to do
-            held = rhs + np.array([state.relaxed.get(lab, 0.0) for lab in labels])
-            x = self._into_speed_ball(x, rows, held, labels, lb, ub, state)
+            # a path on which every (relaxed) row holds, so that the clamp has nothing to do
+            x = self._into_speed_ball(x, rows, held, lb, ub, state)
+            if len(rhs):  # what the command (after the clamp, if it must act) does to each row
+                over = rows @ self._clamped(x) - rhs
+                state.relaxed = {lab: float(v) for lab, v in zip(labels, over) if v > RELAXED_REPORT}
             state.active = _active_labels(x, rows, rhs, labels, lb, ub, self._bound_labels())
         return x
 
@@ -573,7 +583,6 @@ class Controller:
         x: FloatArray,
         rows: FloatArray,
         rhs: FloatArray,
-        labels: list[str],
         lb: FloatArray,
         ub: FloatArray,
         state: _Tick,
@@ -602,19 +611,11 @@ class Controller:
             return x
         x0 = np.zeros_like(x)
         if len(rhs) and np.any(rhs < 0):
-            t0 = time.perf_counter()
-            problem = qpmod.build_constrained_problem(np.diag(metric), x0, rows, rhs, lb, ub, self.solver or "osqp")
-            state.timings["build"] += time.perf_counter() - t0
-            try:
-                x0 = self._solve(problem, "slowest", state, None)
-            except NoSolutionFound:
-                x0 = np.full_like(x, np.inf)  # treated as too fast below: the clamp acts
+            x0 = self._slowest(metric, rows, rhs, lb, ub, speeds, state)
         # the rows need more speed than the limit allows (beyond the solver's tolerance: an
         # interior-point x0 on the ball is 1e-8 outside it)
         if not np.all(speeds(x0) <= vmax * (1.0 + 1e-6)):
-            over = rows @ self._clamped(x) - rhs
-            state.relaxed.update({lab: float(v) for lab, v in zip(labels, over) if v > 1e-9})
-            return x
+            return x  # the clamp acts; the caller reports the rows it undoes
         a = (x0 * np.sqrt(metric)).reshape(self.n_grippers, per)
         b = ((x - x0) * np.sqrt(metric)).reshape(self.n_grippers, per)
         aa, ab, bb = (a * a).sum(axis=1), (a * b).sum(axis=1), (b * b).sum(axis=1)
@@ -629,39 +630,89 @@ class Controller:
         step = np.repeat(t * (1.0 - 1e-12), per)
         return x0 + step * (x - x0)
 
+    def _slowest(self, metric, rows, rhs, lb, ub, speeds, state):  # type: ignore[no-untyped-def]
+        """A twist that holds every row with each gripper within the speed limit, if one is found.
+
+        ``min sum_g c_g |q_g|^2`` under the rows (a QP, labelled ``slowest``), with the weights
+        ``c_g`` multiplied by each gripper's speed (Lawson's algorithm for minimax problems), up
+        to :data:`SLOWEST_ITERATIONS` times: the twist that minimises the fastest gripper's speed
+        (a cone program) minimises such a weighted sum for some weights, and a stretching row
+        shared by two grippers lets one move for the other.  (With equal weights a random tick
+        had a gripper at 0.21 m/s where 0.186 m/s was possible for every gripper.)  Returns
+        ``inf`` entries when the QP fails.
+        """
+        per = len(metric) // self.n_grippers
+        vmax = self.config.max_speed
+        c = np.ones(self.n_grippers)
+        x0 = np.full(len(metric), np.inf)
+        for _ in range(SLOWEST_ITERATIONS):
+            t0 = time.perf_counter()
+            weight = metric * np.repeat(c, per)
+            problem = qpmod.build_constrained_problem(
+                np.diag(weight), np.zeros(len(metric)), rows, rhs, lb, ub, self.solver or "osqp"
+            )
+            state.timings["build"] += time.perf_counter() - t0
+            try:
+                x0 = self._solve(problem, "slowest", state, None)
+            except NoSolutionFound:
+                return np.full(len(metric), np.inf)
+            v = speeds(x0)
+            if np.all(v <= vmax * (1.0 + 1e-6)):
+                break
+            c = c * np.maximum(v / v.max(), 1e-6)  # Lawson's update for the minimax answer
+            c = c / c.max()
+        return x0
+
     def _solve_rows(
         self,
         hess: FloatArray,
         reference: FloatArray,
         rows: FloatArray,
         rhs: FloatArray,
-        labels: list[str],
         lb: FloatArray,
         ub: FloatArray,
         state: _Tick,
         fallback: Any,
-    ) -> FloatArray:
-        """The constrained QP with hard rows, or with slack on them when they cannot all hold."""
+    ) -> tuple[FloatArray, FloatArray]:
+        """The constrained QP with hard rows; when they cannot all hold, with each row relaxed
+        by its least violation (``least_violation``, then ``constrained_relaxed``).
+
+        Returns:
+            The answer (n,) and the right-hand sides (m,) it was solved with.
+        """
+        solver = self.solver or "osqp"
         t0 = time.perf_counter()
-        problem = qpmod.build_constrained_problem(hess, reference, rows, rhs, lb, ub, self.solver or "osqp")
+        problem = qpmod.build_constrained_problem(hess, reference, rows, rhs, lb, ub, solver)
         state.timings["build"] += time.perf_counter() - t0
         if len(rhs) == 0:
-            return self._solve(problem, "constrained", state, fallback)
+            return self._solve(problem, "constrained", state, fallback), rhs
         try:
-            x: FloatArray = self._solve(problem, "constrained", state, None)
-            state.relaxed = {}
-            return x
-        except NoSolutionFound:  # infeasible rows: solve again with slack on them
-            t0 = time.perf_counter()
-            relaxed = qpmod.build_constrained_problem(
-                hess, reference, rows, rhs, lb, ub, self.solver or "osqp", slack_weight=SLACK_WEIGHT
-            )
-            state.timings["build"] += time.perf_counter() - t0
-            x = self._solve(relaxed, "constrained_slack", state, fallback)[: len(reference)]
-            if state.fallback_reason is None:
-                over = rows @ x - rhs
-                state.relaxed = {lab: float(v) for lab, v in zip(labels, over) if v > 1e-9}
-            return x
+            return self._solve(problem, "constrained", state, None), rhs
+        except NoSolutionFound:  # infeasible rows: let each give way as little as it must
+            pass
+        t0 = time.perf_counter()
+        least = qpmod.build_least_violation_problem(rows, rhs, lb, ub, solver, hess, reference)
+        state.timings["build"] += time.perf_counter() - t0
+        n = len(reference)
+        try:
+            x1 = self._solve(least, "least_violation", state, None)[:n]
+        except NoSolutionFound as exc:
+            if fallback is not None and self.config.fallback == "pinv":
+                state.fallback_reason = f"least_violation: {exc}"
+                return fallback(), rhs
+            x1 = _least_violating(exc, rows, rhs, lb, ub)
+        # each row gives way by what it violates at x1 (x1 holds the relaxed rows by construction)
+        relaxed = np.maximum(rhs, rows @ x1) + RELAXATION_MARGIN * (1.0 + np.abs(rhs))
+        t0 = time.perf_counter()
+        problem = qpmod.build_constrained_problem(hess, reference, rows, relaxed, lb, ub, solver)
+        state.timings["build"] += time.perf_counter() - t0
+        try:
+            return self._solve(problem, "constrained_relaxed", state, None), relaxed
+        except NoSolutionFound:
+            # the relaxed rows leave a sliver (often a point) that iterative solvers do not
+            # resolve: the least-violation twist is already the one nearest the task's answer
+            state.least_violation_only = True
+            return x1, relaxed
 
     # -- pieces ----------------------------------------------------------------------------
     def _equation_two(self, x, origins, nearest, gamma, state, *, use_qp):  # type: ignore[no-untyped-def]
@@ -878,19 +929,44 @@ class _Tick:
     damped: bool = False
     fallback_reason: str | None = None
     relaxed: dict[str, float] = field(default_factory=dict)
+    least_violation_only: bool = False
 
 
 #: Largest number of Newton steps of the speed-limited least squares (a tick needs 3 to 6).
 SPEED_ITERATIONS = 30
 
-#: Weight of the squared slack of a constrained row that cannot hold, relative to the QP's
-#: Hessian scaled to a largest diagonal entry of 1: a row gives way only as far as it must.
-SLACK_WEIGHT = 1e4
+#: When the constrained rows cannot all hold, each gives way by its least violation (found
+#: by :func:`dr_qp.qp.build_least_violation_problem`) plus this margin times ``1 + |h|``, so
+#: that the relaxed QP is strictly feasible for interior-point solvers.
+RELAXATION_MARGIN = 1e-9
+
+#: Largest number of reweighted QPs for the slowest twist under the rows (see ``_slowest``).
+SLOWEST_ITERATIONS = 30
+
+#: Violations above this (m/s, normalised rows) are reported in ``Command.relaxed_rows``.
+RELAXED_REPORT = 1e-7
 
 
 def _scale(h: FloatArray) -> float:
     """Largest diagonal entry: the QP is divided by it so solvers see entries of order 1."""
     return float(np.max(np.abs(np.diag(h)))) if h.size else 0.0
+
+
+def _least_violating(
+    exc: NoSolutionFound, rows: FloatArray, rhs: FloatArray, lb: FloatArray, ub: FloatArray
+) -> FloatArray:
+    """A twist (n,) for rows whose least-violation QP failed: the solver's inaccurate answer
+    (clarabel's "AlmostSolved", osqp's "solved inaccurate"), clipped to the bounds, when it
+    violates the rows less than stopping does; otherwise stopping, ``0``.  Either relaxes the
+    rows validly: each gives way by what it violates there."""
+    n = rows.shape[1]
+    zero = np.zeros(n)
+    got = None if exc.solution is None else exc.solution.x
+    if got is None or len(got) < n or not np.all(np.isfinite(got)):
+        return zero
+    x = np.clip(np.asarray(got[:n], dtype=float), lb, ub)
+    worse = np.linalg.norm(np.maximum(rows @ x - rhs, 0.0)) > np.linalg.norm(np.maximum(-rhs, 0.0))
+    return zero if worse else x
 
 
 def _group_min(values: FloatArray, group: IntArray) -> FloatArray:

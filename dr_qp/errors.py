@@ -64,12 +64,15 @@ class NoSolutionFound(DrQPError):
         label: which QP of the tick failed (``"least_squares"``, ``"projection[g]"``,
             ``"constrained"``).
         info: extra diagnostics (solver status, residuals when available).
+        solution: the ``qpsolvers.Solution`` the solver returned (its ``x`` may be an inaccurate
+            answer, e.g. osqp's "solved inaccurate"), or None when it raised.
     """
 
-    def __init__(self, solver: str, problem: Any, label: str, info: dict[str, Any] | None = None):
+    def __init__(self, solver: str, problem: Any, label: str, info: dict[str, Any] | None = None, solution: Any = None):
         self.solver = solver
         self.problem = problem
         self.label = label
         self.info = dict(info or {})
+        self.solution = solution
         detail = f" ({self.info})" if self.info else ""
         super().__init__(f"solver {solver!r} found no solution for the {label} QP{detail}")

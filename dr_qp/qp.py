@@ -38,6 +38,7 @@ __all__ = [
     "build_least_squares_problem",
     "build_projection_problem",
     "build_constrained_problem",
+    "build_least_violation_problem",
     "solve",
 ]
 
@@ -246,7 +247,6 @@ def build_constrained_problem(
     lb: FloatArray,
     ub: FloatArray,
     solver: str = "quadprog",
-    slack_weight: float | None = None,
 ) -> qpsolvers.Problem:
     """The constrained QP: ``min 1/2 (x - x_ref)^T H (x - x_ref)  s.t.  G x <= h, lb <= x <= ub``.
 
@@ -257,36 +257,78 @@ def build_constrained_problem(
         h: (m,) their right-hand sides.
         lb, ub: (n,) speed bounds.
         solver: the solver it is meant for.
-        slack_weight: ``None`` (hard rows) or ``mu``: the variables become ``[x, s]`` with
-            ``s >= 0`` (m,) and the rows ``G x - s <= h``, and the objective gains
-            ``mu / 2 |s|^2``: always feasible (``x = 0`` and ``s`` large enough satisfy every
-            row within the speed bounds), and a row gives way only as far as it must.  The
-            first n entries of the solution are ``x``.
     """
     has_rows = len(h) > 0
-    if slack_weight is None or not has_rows:
-        return qpsolvers.Problem(
-            _matrix(hessian, solver),
-            -hessian @ reference,
-            G=_matrix(G, solver) if has_rows else None,
-            h=h if has_rows else None,
-            lb=lb,
-            ub=ub,
-        )
-    n, m = len(reference), len(h)
+    return qpsolvers.Problem(
+        _matrix(hessian, solver),
+        -hessian @ reference,
+        G=_matrix(G, solver) if has_rows else None,
+        h=h if has_rows else None,
+        lb=lb,
+        ub=ub,
+    )
+
+
+#: Weight of the task's objective next to ``|s|^2`` in :func:`build_least_violation_problem`:
+#: it makes the problem strictly convex and picks, among the twists of least violation, about the
+#: one nearest to the reference; it adds about ``1e-6 |H (x - x_ref)|`` to a violation (< 1e-6
+#: m/s with the Hessian scaled to a largest diagonal entry of 1).
+VIOLATION_REGULARIZATION = 1e-6
+
+
+def build_least_violation_problem(
+    G: FloatArray,
+    h: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    solver: str = "quadprog",
+    hessian: FloatArray | None = None,
+    reference: FloatArray | None = None,
+) -> qpsolvers.Problem:
+    """The smallest violations of rows that cannot all hold: ``min 1/2 |s|^2`` over ``[x, s]``.
+
+    ``s.t.  G x - s <= h,  s >= 0,  lb <= x <= ub``, plus ``eps / 2 (x - x_ref)^T H (x - x_ref)``
+    with ``eps`` = :data:`VIOLATION_REGULARIZATION` (``H = I``, ``x_ref = 0`` if not given).
+    Always feasible (``x = 0``, ``s = max(-h, 0)``).  Its ``s`` (m,) is how far each row must
+    give way, in the rows' units.
+
+    Args:
+        G: (m, n) rows, m > 0.
+        h: (m,) right-hand sides.
+        lb, ub: (n,) speed bounds.
+        solver: the solver it is meant for.
+        hessian: (n, n) the task's Hessian, or None.
+        reference: (n,) the task's answer without rows, or None.
+    """
+    m, n = G.shape
+    hess = np.eye(n) if hessian is None else np.asarray(hessian, dtype=float)
+    ref = np.zeros(n) if reference is None else np.asarray(reference, dtype=float)
     big = np.zeros((n + m, n + m))
-    big[:n, :n] = hessian
-    big[n:, n:] = float(slack_weight) * np.eye(m)
-    linear = np.concatenate([-hessian @ reference, np.zeros(m)])
-    rows = np.hstack([G, -np.eye(m)])
+    big[:n, :n] = VIOLATION_REGULARIZATION * hess
+    big[n:, n:] = np.eye(m)
+    linear = np.concatenate([-VIOLATION_REGULARIZATION * (hess @ ref), np.zeros(m)])
     return qpsolvers.Problem(
         _matrix(big, solver),
         linear,
-        G=_matrix(rows, solver),
-        h=h,
+        G=_matrix(np.hstack([G, -np.eye(m)]), solver),
+        h=np.asarray(h, dtype=float),
         lb=np.concatenate([lb, np.zeros(m)]),
         ub=np.concatenate([ub, np.full(m, LOOSE_BOUND)]),
     )
+
+
+def _status(extras: dict[str, Any]) -> dict[str, Any]:
+    """The solver's status from qpsolvers' ``extras``: a status attribute, short values, array shapes."""
+    out: dict[str, Any] = {}
+    for key, value in extras.items():
+        status = getattr(value, "status", None)
+        if status is not None:
+            out["status"] = str(status)
+        elif isinstance(value, np.ndarray):
+            out[key] = f"array {value.shape}"
+        else:
+            out[key] = str(value)[:120]
+    return out
 
 
 def solve(
@@ -333,6 +375,6 @@ def solve(
     if not solution.found or x is None or not np.all(np.isfinite(x)):
         info: dict[str, Any] = {"found": bool(solution.found)}
         if solution.extras:
-            info["extras"] = {k: str(v)[:200] for k, v in solution.extras.items()}
-        raise NoSolutionFound(solver, problem, label, info)
+            info.update(_status(solution.extras))
+        raise NoSolutionFound(solver, problem, label, info, solution)
     return solution

@@ -239,7 +239,7 @@ def test_a_gripper_sunk_into_an_obstacle_leaves_at_the_speed_limit(solver):
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_contradictory_rows_are_relaxed_not_raised(solver):
     """Two boxes squeeze gripper 1 from below and above, both within d_min: the rows cannot both
-    hold.  The QP is solved again with slack; the Command says which rows gave way."""
+    hold.  Each gives way by its least violation; the Command says which rows did and by how much."""
     ctrl, (points, poses, velocity), box = _sunk(solver)
     top = dr_qp.Box(position=poses[1, :3] + [0.0, 0.0, 0.005 + 0.002 + 0.05], half_extents=[0.05, 0.05, 0.05])
     with warnings.catch_warnings():
@@ -248,23 +248,44 @@ def test_contradictory_rows_are_relaxed_not_raised(solver):
     assert not cmd.fallback_used and np.all(np.isfinite(cmd.twists))
     assert set(cmd.relaxed_rows) & {"collision[1,0]", "collision[1,1]"}
     assert all(v > 0 for v in cmd.relaxed_rows.values())
-    assert "constrained_slack" in cmd.problems
+    assert "least_violation" in cmd.problems and "constrained_relaxed" in cmd.problems
+    problem = cmd.problems["constrained"]
+    G = problem.G.toarray() if hasattr(problem.G, "toarray") else np.asarray(problem.G)
+    over = G @ cmd.twists.ravel() - problem.h
+    reported = np.array([cmd.relaxed_rows.get(f"collision[1,{k}]", 0.0) for k in range(2)])
+    np.testing.assert_allclose(over, reported, atol=1e-7)  # the report is what the command does
 
 
-def test_a_failing_solver_raises_no_solution_found_with_the_problem():
-    """osqp stopped after one iteration finds no solution (hard or with slack): NoSolutionFound
-    carries the solver, the QP's label and the problem."""
-    ctrl, (points, poses, velocity), box = _sunk("osqp", solver_options={"max_iter": 1})
+def test_a_failing_solver_raises_no_solution_found_with_the_problem(setup):
+    """osqp stopped after one iteration finds no solution for the paper formulation's least
+    squares: NoSolutionFound carries the solver, the QP's label, the problem and the status."""
+    rest, nodes, poses, _ = setup
+    velocity = np.tile([0.05, 0.0, 0.0], (N, 1))
+    ctrl = dr_qp.Controller(rest, nodes, mode="qp", solver="osqp", solver_options={"max_iter": 1})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with pytest.raises(dr_qp.NoSolutionFound) as info:
-            ctrl.step(points, poses, velocity, obstacles=[box])
+            ctrl.step(rest, poses, velocity)
     err = info.value
-    assert err.solver == "osqp" and err.label == "constrained_slack"
-    assert "osqp" in str(err) and "constrained" in str(err)
-    assert isinstance(err.problem, qpsolvers.Problem)
-    G = err.problem.G.toarray() if hasattr(err.problem.G, "toarray") else np.asarray(err.problem.G)
-    assert G.shape[1] == 12 + len(err.problem.h)  # the twists and one slack per row
+    assert err.solver == "osqp" and err.label == "least_squares"
+    assert "osqp" in str(err) and "least_squares" in str(err) and "maximum iterations" in err.info["status"]
+    assert isinstance(err.problem, qpsolvers.Problem) and err.solution is not None
+
+
+def test_a_failing_solver_still_gives_a_constrained_command():
+    """The same osqp, constrained, gripper 1 sunk into a box: the hard QP and the least
+    violation fail, and the command is still one that violates the rows no more than stopping
+    would; the rows it does not hold are reported."""
+    ctrl, (points, poses, velocity), box = _sunk("osqp", solver_options={"max_iter": 1})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cmd = ctrl.step(points, poses, velocity, obstacles=[box])
+    assert not cmd.fallback_used and np.all(np.isfinite(cmd.twists))
+    assert "collision[1,0]" in cmd.relaxed_rows
+    problem = cmd.problems["constrained"]
+    G = problem.G.toarray() if hasattr(problem.G, "toarray") else np.asarray(problem.G)
+    violation = np.maximum(G @ cmd.twists.ravel() - problem.h, 0.0)
+    assert np.linalg.norm(violation) <= np.linalg.norm(np.maximum(-problem.h, 0.0)) + 1e-12
 
 
 def test_a_failing_solver_falls_back_to_pinv_when_asked():
@@ -273,7 +294,7 @@ def test_a_failing_solver_falls_back_to_pinv_when_asked():
         warnings.simplefilter("ignore")
         cmd = ctrl.step(points, poses, velocity, obstacles=[box])
     assert cmd.fallback_used
-    assert cmd.fallback_reason.startswith("constrained_slack:") and "osqp" in cmd.fallback_reason
+    assert cmd.fallback_reason.startswith("least_violation:") and "osqp" in cmd.fallback_reason
     assert np.all(np.isfinite(cmd.twists))
     pinv = dr_qp.Controller(ctrl.rest_points, ctrl.gripper_nodes, collision_horizon=1e-3, max_speed=1e-3)
     expected = pinv.step(points, poses, velocity, obstacles=[box])
