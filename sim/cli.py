@@ -3,18 +3,41 @@
 Each subcommand's options live beside the code that runs it (``sim.experiment`` for the
 fold, ``bench.run`` for the benchmarks, ``sim.sweep`` for sweeps); this module only
 dispatches.
+
+Exit status: 0 done (for ``fold``: the fold succeeded), 1 the run failed, 2 a bad argument (one
+line on stderr, nothing run), 3 ``fold`` completed without meeting every check, 130 interrupted
+(Ctrl-C).  A fold that fails or is interrupted leaves the previous outputs in ``--out`` as they
+were and writes what it recorded to ``<out>.incomplete-metrics.json`` beside the folder.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
-__all__ = ["main", "build_parser", "fold_config_from_args"]
+__all__ = ["main", "build_parser", "fold_config_from_args", "UsageError", "EXIT_USAGE", "EXIT_NOT_SUCCESSFUL"]
+
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+EXIT_NOT_SUCCESSFUL = 3
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(Exception):
+    """A bad command-line argument, found before anything runs (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a bad argument reported on one line (and exit status 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _add_fold(sub: argparse._SubParsersAction) -> None:
@@ -103,19 +126,56 @@ def fold_config_from_args(args: argparse.Namespace) -> Any:
     )
 
 
-def _run_fold(args: argparse.Namespace) -> int:
-    from .experiment import run_fold
+def check_out(out: Path) -> None:
+    """Raise :class:`UsageError` unless results can be written to the folder ``out``.
 
-    cfg = fold_config_from_args(args)
+    The parent folder is created, and a temporary folder is made and removed in it: a run writes
+    its outputs there first (see :func:`sim.experiment.write_outputs_atomically`).
+    """
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {out} exists and is not a folder")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.mkdtemp(prefix=f".{out.name}.check-", dir=out.parent)
+        shutil.rmtree(probe)
+    except OSError as exc:
+        raise UsageError(f"--out: cannot write results beside {out} ({exc.strerror or exc})") from None
+
+
+def _fold_preflight(args: argparse.Namespace) -> Any:
+    """The run's FoldConfig, with everything that can be checked before the run checked."""
+    import dr_qp
+
+    if args.solver is not None and args.mode != "qp":
+        raise UsageError("--solver chooses a QP solver: it needs --mode qp (pinv mode solves no QP)")
+    try:
+        cfg = fold_config_from_args(args)
+        dr_qp.ControllerConfig(**cfg.controller)
+        if cfg.mode == "qp":
+            dr_qp.qp.resolve_solver(cfg.solver)
+    except dr_qp.DrQPError as exc:
+        raise UsageError(str(exc)) from None
+    check_out(args.out)
+    return cfg
+
+
+def _run_fold(args: argparse.Namespace) -> int:
+    from .experiment import incomplete_metrics_path, run_fold
+
+    cfg = _fold_preflight(args)
     if args.interactive:
         from .interactive import run_interactive
 
         return run_interactive(cfg, args.out)
+    kept = f"{args.out} is as it was; what was recorded is in {incomplete_metrics_path(args.out)}"
     try:
         result = run_fold(cfg, args.out, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"dr-qp fold: interrupted; {kept}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except Exception as exc:  # the metrics were written; say where and why
-        print(f"dr-qp fold: run failed: {exc}\n  what was recorded is in {args.out / 'metrics.json'}", file=sys.stderr)
-        return 1
+        print(f"dr-qp fold: run failed: {type(exc).__name__}: {exc}\n  {kept}", file=sys.stderr)
+        return EXIT_FAILED
     m = result.metrics
     summary = {
         k: m[k]
@@ -134,12 +194,12 @@ def _run_fold(args: argparse.Namespace) -> int:
     }
     print(json.dumps(summary, indent=1))
     print(f"wrote {args.out}/metrics.json, fold.png, symmetry.png" + ("" if args.no_gif else ", fold.gif"))
-    return 0 if result.success else 2
+    return 0 if result.success else EXIT_NOT_SUCCESSFUL
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of ``dr-qp`` with every subcommand."""
-    parser = argparse.ArgumentParser(prog="dr-qp", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="dr-qp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     _add_fold(sub)
     try:
@@ -161,9 +221,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``dr-qp``."""
-    args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    """Entry point of ``dr-qp``: the exit status (see the module's docstring)."""
+    from ._quiet import import_pybullet_muted
+
+    import_pybullet_muted()  # the parser reads the fold's defaults, whose module imports pybullet
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UsageError as exc:
+        print(f"dr-qp {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:  # before or after a run's own handling: no traceback
+        print(f"dr-qp {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -275,6 +278,7 @@ def run_fold(
     *,
     progress: bool = True,
     hook: TickHook | None = None,
+    keep_previous: bool = True,
 ) -> FoldResult:
     """Run the collaborative fold (or the over-stretch scenario) once.
 
@@ -283,6 +287,11 @@ def run_fold(
         out: folder for ``metrics.json``, ``fold.png``, ``symmetry.png`` and ``fold.gif``
             (created); None writes nothing.
         progress: show a progress bar on the terminal.
+        keep_previous: write through a temporary folder beside ``out`` and put it in place only
+            when the run completed (:func:`write_outputs_atomically`); a failed or interrupted
+            run leaves ``out`` as it was and writes its metrics to
+            :func:`incomplete_metrics_path`.  False writes straight into ``out``, a failed run's
+            metrics and figures included (a sweep worker's fresh folder).
         hook: optional :data:`TickHook`, called every control tick (used by :mod:`sim.probe`);
             raising :class:`StopRun` ends the run early, which is recorded (``stopped``) and
             not an error.
@@ -306,14 +315,63 @@ def run_fold(
     except BaseException as exc:  # record, write, then raise
         error = exc
     finally:
+        bar = state.pop("bar", None)
+        if bar is not None:  # before anything says why the run ended
+            bar.close()
         close_world(client)
     metrics = _metrics(cfg, rec, state, substeps, time.perf_counter() - wall0, error)
     result = FoldResult(metrics, rec.frames, Path(out) if out is not None else None, state.get("positions"))
-    if out is not None:
+    if out is not None and not keep_previous:
         write_outputs(result, Path(out), gif=cfg.gif)
+    elif out is not None and error is None:
+        write_outputs_atomically(result, Path(out), gif=cfg.gif)
+    elif out is not None:  # the previous outputs stay; what this run recorded goes beside them
+        write_incomplete_metrics(result.metrics, Path(out))
     if error is not None:
         raise error
     return result
+
+
+def incomplete_metrics_path(out: str | Path) -> Path:
+    """Where a failed or interrupted run into ``out`` writes what it recorded: ``<out>.incomplete-metrics.json``
+    beside the folder (``runs/fold`` -> ``runs/fold.incomplete-metrics.json``), never inside it."""
+    out = Path(out)
+    return out.parent / f"{out.name}.incomplete-metrics.json"
+
+
+def write_incomplete_metrics(metrics: dict[str, Any], out: Path) -> Path:
+    """Write a failed run's metrics to :func:`incomplete_metrics_path` (the folder is not touched)."""
+    path = incomplete_metrics_path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(metrics, f, indent=1, default=_json_default)
+    os.replace(tmp, path)
+    return path
+
+
+def write_outputs_atomically(result: FoldResult, out: Path, *, gif: bool = True) -> None:
+    """:func:`write_outputs` into a temporary folder beside ``out``, then put it in ``out``'s place.
+
+    The previous outputs in ``out`` are replaced only once the new ones are complete, so a run
+    that fails while writing (a full disk, a Ctrl-C during the GIF) leaves them as they were.
+    An ``<out>.incomplete-metrics.json`` of an earlier failed run is removed.
+    """
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    old = out.parent / f".{out.name}.old-{os.getpid()}"
+    try:
+        write_outputs(result, tmp, gif=gif)
+        if out.exists():
+            os.replace(out, old)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if old.exists() and not out.exists():
+            os.replace(old, out)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+    incomplete_metrics_path(out).unlink(missing_ok=True)
 
 
 class StopRun(Exception):
@@ -387,6 +445,7 @@ def _run(
     steps_per_tick = int(round(cfg.control_period / cfg.dt))
     total = sum(ph.duration for ph in phases)
     bar = _progress(total, progress, cfg.label)
+    state["bar"] = bar  # closed by run_fold also when the run ends early
     x_prev = cloth.positions()
     t = 0.0
     controlled = True

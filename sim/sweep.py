@@ -43,6 +43,7 @@ import math
 import os
 import shutil
 import sys
+import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -897,6 +898,16 @@ def _shorten(text: str, limit: int = 160) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def check_out_folder(out: Path) -> None:
+    """Create ``out`` and check that files can be written in it, or raise :class:`SweepError`."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.mkdtemp(prefix=".check-", dir=out)  # results are written through temporary files
+        shutil.rmtree(probe)
+    except OSError as exc:
+        raise SweepError(f"out: cannot write results in {out} ({exc.strerror or exc})") from None
+
+
 def run_sweep(
     grid: Grid,
     out: str | Path,
@@ -930,7 +941,7 @@ def run_sweep(
         SweepError: bad output folder, another sweep on it, Ray missing.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_out_folder(out)
     specs = grid.runs()
     lock = _Lock(out)
     try:
@@ -1022,7 +1033,8 @@ def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``dr-qp sweep``: 0 when every run is recorded (failed runs included),
-    1 on a usage error, 130 when interrupted."""
+    2 on a usage error (a bad grid, an unusable output folder, another sweep on it, Ray
+    missing), 130 when interrupted."""
     try:
         settings = settings_from_args(args)
         grid = grid_from_settings(settings)
@@ -1040,6 +1052,7 @@ def run(args: argparse.Namespace) -> int:
                 print(("done  " if s.run_id in rows else "to do ") + s.run_id)
             print(f"{len(specs)} runs in {len(grid.cells())} cells, {done} done in {out}")
             return 0
+        check_out_folder(out)
         print(
             f"dr-qp sweep: {len(specs)} runs in {len(grid.cells())} cells ({grid.seeds} seeds each) -> {out}",
             file=sys.stderr,
@@ -1055,7 +1068,7 @@ def run(args: argparse.Namespace) -> int:
         )
     except (SweepError, dr_qp.DrQPError) as exc:
         print(f"dr-qp sweep: error: {exc}", file=sys.stderr)
-        return 1
+        return 2
     summary = result.summary
     print(format_table(summary))
     print(

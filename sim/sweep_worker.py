@@ -64,28 +64,23 @@ def init_worker(quiet: bool = True) -> None:
     except (ValueError, OSError):  # pragma: no cover - not the main thread / no signals
         pass
     if quiet:
+        from ._quiet import import_pybullet_muted
+
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 1)
-        saved = os.dup(2)
-        os.dup2(devnull, 2)
-        try:
-            import pybullet  # noqa: F401 - imported once here, muted
-        except ImportError:  # the run will report it
-            pass
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            os.close(devnull)
+        os.close(devnull)
+        import_pybullet_muted()
 
 
 def run_fold_runner(config: Any, out: Path) -> dict[str, Any]:
     """The default runner: ``run_fold(config, out, progress=False)``; returns the metrics.
 
-    Raises whatever the fold raises (its metrics, with ``error``, are written to ``out`` first).
+    Raises whatever the fold raises (its metrics, with ``error``, and figures are written to
+    the fresh ``out`` first: ``keep_previous=False``).
     """
     from .experiment import run_fold
 
-    return run_fold(config, out, progress=False).metrics
+    return run_fold(config, out, progress=False, keep_previous=False).metrics
 
 
 def _resolve(runner: str | None) -> Callable[[Any, Path], dict[str, Any]]:
@@ -149,7 +144,10 @@ def execute(task: dict[str, Any]) -> dict[str, Any]:
     except BaseException as exc:  # reading the outputs failed; still report
         record.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
     finally:
+        from .experiment import incomplete_metrics_path
+
         shutil.rmtree(tmp, ignore_errors=True)
+        incomplete_metrics_path(tmp).unlink(missing_ok=True)
         record["wall_s"] = time.perf_counter() - wall0
     return record
 
@@ -168,10 +166,14 @@ def _read_metrics(folder: Path) -> dict[str, Any] | None:
     """The metrics a failed run wrote before raising, if any."""
     import json
 
-    try:
-        return json.loads((folder / "metrics.json").read_text(encoding="utf-8"))
-    except Exception:  # absent or unreadable: no metrics
-        return None
+    from .experiment import incomplete_metrics_path
+
+    for path in (incomplete_metrics_path(folder), folder / "metrics.json"):
+        try:
+            return json.loads(path.read_text(encoding="utf-8"))  # type: ignore[no-any-return]
+        except Exception:  # absent or unreadable: the next place, or no metrics
+            continue
+    return None
 
 
 def _plain(metrics: Any) -> dict[str, Any] | None:

@@ -110,10 +110,15 @@ def test_blow_up_stops_the_run_and_still_writes_what_was_recorded(
         return x * np.nan if calls["n"] > 60 else x
 
     monkeypatch.setattr(Cloth, "positions", exploding)
+    out = tmp_path / "fold"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"an": "earlier run"}')
     with pytest.raises(SimulationBlowUp) as info:
-        run_fold(FoldConfig(nodes=9, gif=False), tmp_path, progress=False)
+        run_fold(FoldConfig(nodes=9, gif=False), out, progress=False)
     assert isinstance(info.value, dr_qp.DrQPError)
-    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert json.loads((out / "metrics.json").read_text()) == {"an": "earlier run"}  # left as it was
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fold", "fold.incomplete-metrics.json"]
+    m = json.loads((tmp_path / "fold.incomplete-metrics.json").read_text())
     assert m["success"] is False
     assert "SimulationBlowUp" in m["error"]
     assert 0 < len(m["symmetry_error"]) < 100  # what was recorded up to the blow-up

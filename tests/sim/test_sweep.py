@@ -151,10 +151,10 @@ def test_grid_file_with_command_line_overrides(tmp_path: Path, capsys: pytest.Ca
 
     bad = tmp_path / "bad.toml"
     bad.write_text("modes = ['pinv']\nnoise_levels = [0.1]\n", encoding="utf-8")
-    assert main(["sweep", "--grid", str(bad), "--dry-run"]) == 1
+    assert main(["sweep", "--grid", str(bad), "--dry-run"]) == 2
     assert "unknown keys noise_levels" in capsys.readouterr().err
     for wrong in (["--modes", "pinv,qp"], ["--nodes", "8"], ["--obstacle", "maybe"], ["--seeds", "0"]):
-        assert main(["sweep", *wrong, "--dry-run"]) == 1, wrong
+        assert main(["sweep", *wrong, "--dry-run"]) == 2, wrong
     with pytest.raises(SweepError, match="the grid sets them"):
         Grid(fold={"noise": 0.1})
 

@@ -1,0 +1,148 @@
+"""The command line never loses a result: bad arguments, failed and interrupted runs.
+
+The Ctrl-C tests send a real SIGINT to the process group of a real ``dr-qp fold`` and a real
+``dr-qp sweep`` (7 nodes per side, a few seconds each), as a terminal does.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from sim.cli import main
+
+BAD = {
+    "negative nodes": (["fold", "--nodes", "-3"], "nodes"),
+    "not a number": (["fold", "--nodes", "x"], "--nodes"),
+    "solver in pinv mode": (["fold", "--solver", "osqp"], "--solver"),
+    "unknown solver": (["fold", "--mode", "qp", "--solver", "nosuch"], "nosuch"),
+    "negative noise": (["fold", "--noise", "-1"], "noise"),
+    "unknown choice": (["fold", "--mode", "fast"], "--mode"),
+    "sweep nodes": (["sweep", "--nodes", "8", "--dry-run"], "nodes"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD), ids=list(BAD))
+def test_a_bad_argument_is_one_line_and_exit_status_2(case, tmp_path, capsys):
+    argv, named = BAD[case]
+    argv = [*argv, "--out", str(tmp_path / "out")]
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert named in err and "error" in err
+    assert not (tmp_path / "out").exists()  # nothing ran
+
+
+@pytest.mark.parametrize("command", ["fold", "sweep"])
+def test_an_unwritable_out_is_found_before_the_run(command, tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    code = main([command, "--out", str(blocker / "out"), "--nodes", "7"])
+    err = capsys.readouterr().err
+    assert code == 2 and "out" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+
+
+def test_a_run_that_fails_at_its_start_leaves_the_previous_run_as_it_was(tmp_path, capsys):
+    out = tmp_path / "fold"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"a": "good run"}')
+    (out / "fold.png").write_bytes(b"picture")
+    assert main(["fold", "--mode", "qp", "--solver", "nosuch", "--out", str(out)]) == 2
+    assert (out / "metrics.json").read_text() == '{"a": "good run"}' and (out / "fold.png").read_bytes() == b"picture"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fold"]
+
+
+def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "sim.cli", *argv],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )
+
+
+def _ctrl_c(proc: subprocess.Popen) -> None:
+    os.killpg(os.getpgid(proc.pid), signal.SIGINT)
+
+
+def _wait_for(predicate, timeout: float = 120.0) -> None:
+    start = time.monotonic()
+    while not predicate():
+        if time.monotonic() - start > timeout:
+            raise AssertionError("timed out")
+        time.sleep(0.05)
+
+
+def test_ctrl_c_during_a_fold_keeps_the_previous_outputs(tmp_path):
+    out = tmp_path / "fold"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"a": "good run"}')
+    proc = _start(["fold", "--nodes", "9", "--no-gif", "--out", str(out)], Path.cwd())
+    seen = bytearray()
+
+    def pump() -> None:
+        while byte := proc.stderr.read(1):
+            seen.extend(byte)
+
+    reader = threading.Thread(target=pump, daemon=True)
+    reader.start()
+    _wait_for(lambda: b"%" in seen)  # the progress bar is up: the fold is running
+    _ctrl_c(proc)
+    code = proc.wait(timeout=60)
+    reader.join(timeout=10)
+    err = seen.decode(errors="replace")
+    assert code == 130, err
+    assert "Traceback" not in err and "interrupted" in err.splitlines()[-1]
+    assert (out / "metrics.json").read_text() == '{"a": "good run"}'
+    recorded = json.loads((tmp_path / "fold.incomplete-metrics.json").read_text())
+    assert "KeyboardInterrupt" in recorded["error"] and recorded["success"] is False
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fold", "fold.incomplete-metrics.json"]
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+SWEEP = ["sweep", "--modes", "pinv", "--noise", "0.005", "--nodes", "7", "--seeds", "6", "--phase-time", "1.0"]
+
+
+def test_ctrl_c_during_a_sweep_then_resume_loses_and_repeats_nothing(tmp_path):
+    out = tmp_path / "sweep"
+    argv = [*SWEEP, "--workers", "2", "--quiet", "--out", str(out)]
+    proc = _start(argv, Path.cwd())
+    results = out / "results.csv"
+    _wait_for(lambda: results.exists() and len(_rows(results)) >= 2)
+    _ctrl_c(proc)
+    _, err = proc.communicate(timeout=60)
+    err_text = err.decode(errors="replace")
+    assert proc.returncode == 130, err_text
+    assert "Traceback" not in err_text and "resume" in err_text
+    first = _rows(results)
+    ids = [r["run_id"] for r in first]
+    assert 2 <= len(ids) < 6 and len(set(ids)) == len(ids)
+    assert all((out / "runs" / r / "metrics.json").exists() for r in ids)
+
+    again = _start(argv, Path.cwd())
+    _, err = again.communicate(timeout=300)
+    assert again.returncode == 0, err.decode(errors="replace")
+    rows = _rows(results)
+    assert rows[: len(first)] == first  # what finished before the Ctrl-C is kept as it was
+    assert len(rows) == 6 and len({r["run_id"] for r in rows}) == 6  # nothing lost, nothing twice
+    assert sorted(p.name for p in (out / "runs").iterdir()) == sorted(r["run_id"] for r in rows)
