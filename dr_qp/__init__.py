@@ -27,6 +27,7 @@ from .collision import (
     Sphere,
     avoid_obstacle,
     collision_gamma,
+    gamma_of,
     proximity,
 )
 from .config import ControllerConfig
@@ -64,7 +65,7 @@ from .stretching import (
 )
 from .symmetry import SymmetryPlane, SymmetryTask
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 __all__ = [
     "PairFilter",
@@ -106,6 +107,7 @@ __all__ = [
     "build_least_squares_problem",
     "build_projection_problem",
     "collision_gamma",
+    "gamma_of",
     "diminishing_rigidity_jacobian",
     "grid_edge_pairs",
     "k_ring_pairs",
