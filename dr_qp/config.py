@@ -126,10 +126,11 @@ class ControllerConfig:
             tolerances for that solver (:data:`dr_qp.qp.SOLVER_TOLERANCES`).
         fallback: ``None`` (a failed QP raises :class:`~dr_qp.NoSolutionFound`) or ``"pinv"``
             (use the pinv-mode answer and record it in the Command).
-        solver_time_limit: seconds one QP solve may take, or None for no limit.  Passed as the
-            solver's own time or iteration limit (:func:`dr_qp.qp.time_limit_options`), and an
-            answer that takes longer is a :class:`~dr_qp.NoSolutionFound` (or the fallback):
-            a tick never hangs.  Default 0.05 s, half the reference's 10 Hz control period and
+        solver_time_limit: seconds the QPs of one tick may take together, or None for no
+            limit.  What is left of it is passed to each solve as the solver's own time or
+            iteration limit (:func:`dr_qp.qp.time_limit_options`); a solve past it is a
+            :class:`~dr_qp.NoSolutionFound` (or the fallback), and the constrained
+            formulation's later steps use what they have by then: a tick never hangs.  Default 0.05 s, half the reference's 10 Hz control period and
             about 100 times what a fold tick's QP takes here.  A tick whose solve comes near
             the limit depends on the machine's speed; None makes every tick reproducible.
         warm_start: pass each QP's previous solution to the solver as initial guess.

@@ -345,7 +345,8 @@ class Controller:
             prox = [[] for _ in prox]
         timings["collision"] = time.perf_counter() - t0
 
-        state = _Tick(timings=timings, problems={})
+        limit = cfg.solver_time_limit
+        state = _Tick(timings=timings, problems={}, deadline=None if limit is None else t_start + limit)
         self._limited = np.zeros(self.n_grippers, dtype=bool)
         if self.mode == "pinv":
             q = self._pinv_tick(hess, grad, origins, nearest, gamma, state)
@@ -635,11 +636,11 @@ class Controller:
 
         ``min sum_g c_g |q_g|^2`` under the rows (a QP, labelled ``slowest``), with the weights
         ``c_g`` multiplied by each gripper's speed (Lawson's algorithm for minimax problems), up
-        to :data:`SLOWEST_ITERATIONS` times: the twist that minimises the fastest gripper's speed
+        to :data:`SLOWEST_ITERATIONS` times or until the tick's time is spent: the twist that minimises the fastest gripper's speed
         (a cone program) minimises such a weighted sum for some weights, and a stretching row
         shared by two grippers lets one move for the other.  (With equal weights a random tick
         had a gripper at 0.21 m/s where 0.186 m/s was possible for every gripper.)  Returns
-        ``inf`` entries when the QP fails.
+        the last twist found (``inf`` entries when none was).
         """
         per = len(metric) // self.n_grippers
         vmax = self.config.max_speed
@@ -654,8 +655,8 @@ class Controller:
             state.timings["build"] += time.perf_counter() - t0
             try:
                 x0 = self._solve(problem, "slowest", state, None)
-            except NoSolutionFound:
-                return np.full(len(metric), np.inf)
+            except NoSolutionFound:  # out of time (or the solver failed): the last one found
+                return x0
             v = speeds(x0)
             if np.all(v <= vmax * (1.0 + 1e-6)):
                 break
@@ -688,8 +689,12 @@ class Controller:
             return self._solve(problem, "constrained", state, fallback), rhs
         try:
             return self._solve(problem, "constrained", state, None), rhs
-        except NoSolutionFound:  # infeasible rows: let each give way as little as it must
-            pass
+        except NoSolutionFound as exc:  # infeasible rows: let each give way as little as it must
+            if exc.info.get("time_limit"):  # out of time, not out of room: no relaxation
+                if fallback is None or self.config.fallback != "pinv":
+                    raise
+                state.fallback_reason = f"constrained: {exc}"
+                return fallback(), rhs
         t0 = time.perf_counter()
         least = qpmod.build_least_violation_problem(rows, rhs, lb, ub, solver, hess, reference)
         state.timings["build"] += time.perf_counter() - t0
@@ -749,14 +754,21 @@ class Controller:
         init = self._warm.get(label) if cfg.warm_start else None
         if init is not None and len(init) != len(problem.q):
             init = None
+        remaining = None if state.deadline is None else state.deadline - t0
         try:
+            if remaining is not None and remaining <= 0.0:  # the tick's time is spent: no solver call
+                info = {
+                    "error": f"the tick's time limit (solver_time_limit = {cfg.solver_time_limit:g} s) is spent",
+                    "time_limit": True,
+                }
+                raise NoSolutionFound(self.solver, problem, label, info)  # type: ignore[arg-type]
             solution = qpmod.solve(
                 problem,
                 self.solver,  # type: ignore[arg-type]
                 label=label,
                 initvals=init,
                 options=cfg.solver_options,
-                time_limit=cfg.solver_time_limit,
+                time_limit=remaining,
             )
             x = np.asarray(solution.x, dtype=np.float64)
             self._warm[label] = x
@@ -930,6 +942,7 @@ class _Tick:
     fallback_reason: str | None = None
     relaxed: dict[str, float] = field(default_factory=dict)
     least_violation_only: bool = False
+    deadline: float | None = None  # perf_counter() by which the tick's QPs must be solved
 
 
 #: Largest number of Newton steps of the speed-limited least squares (a tick needs 3 to 6).

@@ -357,7 +357,8 @@ def solve(
         InvalidInputError: an option the solver does not take.
         NoSolutionFound: the solver failed (one of :data:`SOLVER_FAILURES`), returned no ``x``
             or a non-finite one, or took longer than ``time_limit``; the exception carries the
-            problem and the solver's status.
+            problem, the solver's status and its ``solution``, and ``info["time_limit"]`` is True
+            when the time ran out.
     """
     check_solver_options(solver, options)
     opts = solver_options(solver, {**time_limit_options(solver, time_limit), **(options or {})})
@@ -368,12 +369,13 @@ def solve(
         raise NoSolutionFound(solver, problem, label, {"error": f"{type(exc).__name__}: {exc}"}) from exc
     elapsed = time.perf_counter() - start
     if time_limit is not None and elapsed > time_limit:
-        raise NoSolutionFound(
-            solver, problem, label, {"error": f"took {elapsed:.3g} s, over the time limit of {time_limit:g} s"}
-        )
+        info = {"error": f"took {elapsed:.3g} s, over the time limit of {time_limit:g} s", "time_limit": True}
+        raise NoSolutionFound(solver, problem, label, info, solution)
     x = solution.x
     if not solution.found or x is None or not np.all(np.isfinite(x)):
-        info: dict[str, Any] = {"found": bool(solution.found)}
+        info = {"found": bool(solution.found)}
+        if time_limit is not None and elapsed >= 0.9 * time_limit:  # stopped by its own clock
+            info["time_limit"] = True
         if solution.extras:
             info.update(_status(solution.extras))
         raise NoSolutionFound(solver, problem, label, info, solution)

@@ -87,7 +87,9 @@ def _dense(m):
 def test_pinv_and_the_paper_qp_agree(tick, solver):
     inst, gains = tick
     _, ref = _step(inst, mode="pinv", **gains)
-    _, cmd = _step(inst, mode="qp", solver=solver, formulation="paper", **gains)
+    # without the clock here and below: these are properties of the answer, not of the machine's
+    # speed (a loaded machine can spend a tick's time limit; test_qp.py tests the limit)
+    _, cmd = _step(inst, mode="qp", solver=solver, formulation="paper", solver_time_limit=None, **gains)
     assert not cmd.fallback_used
     scale = max(1.0, float(np.abs(ref.twists).max()))
     np.testing.assert_allclose(
@@ -112,7 +114,7 @@ def test_twists_are_finite_and_within_the_speed_limit(tick, mode):
 @given(tick=ticks(), solver=st.sampled_from(SOLVERS))
 def test_the_constrained_rows_hold_whenever_they_can(tick, solver):
     inst, gains = tick
-    ctrl, cmd = _step(inst, mode="qp", solver=solver, formulation="constrained", **gains)
+    ctrl, cmd = _step(inst, mode="qp", solver=solver, formulation="constrained", solver_time_limit=None, **gains)
     assert not cmd.fallback_used
     problem = cmd.problems["constrained"]
     if problem.G is None:

@@ -142,3 +142,13 @@ def test_the_tick_that_blocked_proxqp_ends_within_its_limit(solver):
         except dr_qp.NoSolutionFound as exc:
             assert exc.problem is problem
     assert time.perf_counter() - start < 10.0
+
+
+@pytest.mark.parametrize("formulation", ["paper", "constrained"])
+def test_a_spent_tick_raises_without_a_fallback_and_is_not_relaxed(formulation):
+    """Out of time is not out of room: the constrained QP is not relaxed, the tick raises."""
+    rest, nodes, points, poses, velocity = _tick()
+    ctrl = dr_qp.Controller(rest, nodes, mode="qp", solver="quadprog", formulation=formulation, solver_time_limit=1e-9)
+    with pytest.raises(dr_qp.NoSolutionFound) as info:
+        ctrl.step(points, poses, velocity)
+    assert info.value.info["time_limit"] is True and "least_violation" not in info.value.label
