@@ -548,11 +548,18 @@ def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper]) -> Contr
     """The fold's controller for the autonomous grippers ``robot`` on ``cloth``.
 
     The library's defaults, told what a pipeline knows about its own setup: the sensing noise
-    (``sensing_noise = cfg.noise``) and the control period; then ``cfg.controller`` on top.
+    (``sensing_noise = cfg.noise``), the control period, and that it runs in simulated time
+    (``solver_time_limit = None``: the simulation waits for the controller, and a wall-clock
+    limit made a run depend on the machine's load: an osqp tick of the over-stretch scenario
+    took 74 ms on a loaded machine and failed the run); then ``cfg.controller`` on top.
     The stretch pairs are the library's default for that noise (the 4-neighbours of the grid
     without noise).
     """
-    overrides: dict[str, Any] = {"sensing_noise": cfg.noise, "control_period": cfg.control_period}
+    overrides: dict[str, Any] = {
+        "sensing_noise": cfg.noise,
+        "control_period": cfg.control_period,
+        "solver_time_limit": None,
+    }
     overrides.update(cfg.controller)
     return Controller(
         cloth.rest_points,
