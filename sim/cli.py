@@ -232,6 +232,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         print(f"dr-qp {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except Exception as exc:  # a subcommand's own bad-input error (dr_qp.InvalidInputError)
+        from dr_qp import InvalidInputError
+
+        if not isinstance(exc, InvalidInputError):
+            raise
+        print(f"dr-qp {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:  # before or after a run's own handling: no traceback
         print(f"dr-qp {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -28,6 +28,9 @@ BAD = {
     "negative noise": (["fold", "--noise", "-1"], "noise"),
     "unknown choice": (["fold", "--mode", "fast"], "--mode"),
     "sweep nodes": (["sweep", "--nodes", "8", "--dry-run"], "nodes"),
+    "sweep workers": (["sweep", "--workers", "0", "--dry-run"], "workers"),
+    "probe nodes": (["probe", "--nodes", "-3"], "nodes"),
+    "bench sizes": (["bench", "--sizes", "x"], "--sizes"),
 }
 
 
