@@ -109,7 +109,7 @@ def _separation_rows(
 
     Only the Jacobian rows of the pairs' ends are formed: (6H, 6G), never the full (3N, 6G).
     """
-    h, g = len(i), origins.shape[0]
+    g = origins.shape[0]
     ends = np.concatenate([i, j])
     j3 = fill_jacobian(
         np.empty((3 * len(ends), 6 * g)),
@@ -118,7 +118,19 @@ def _separation_rows(
         w_trans.take(ends, axis=0),
         w_rot.take(ends, axis=0),
     ).reshape(len(ends), 3, 6 * g)
-    return np.einsum("pk,pkc->pc", unit, j3[h:] - j3[:h])
+    return pair_separation_rows(j3, unit)
+
+
+def pair_separation_rows(end_rows: FloatArray, unit: FloatArray) -> FloatArray:
+    """``u^T (J_j - J_i)`` (H, 6G) from the Jacobian rows of the pairs' ends; unchecked.
+
+    Args:
+        end_rows: (2H, 3, 6G) the rows of the first ends (i) then of the second ends (j), as a
+            model's ``point_rows`` gives them.
+        unit: (H, 3) unit vectors from i to j.
+    """
+    h = len(unit)
+    return np.einsum("pk,pkc->pc", unit, end_rows[h:] - end_rows[:h])
 
 
 def separation_rows(

@@ -1,0 +1,191 @@
+"""Equation (1)'s weighted least squares: its matrices, conditioning, exact answer and speed limit.
+
+Shared by every formulation, so that pinv mode and the QPs solve the identical problem:
+:class:`LeastSquares` holds what does not change from tick to tick (the solved columns, the
+speed metric) and the speed limit's multipliers of the last tick (a warm start).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validation import FloatArray
+from .config import ControllerConfig
+from .tick import TickRecord
+
+__all__ = ["LeastSquares", "Conditioning", "SPEED_ITERATIONS"]
+
+#: Largest number of Newton steps of the speed-limited least squares (a tick needs 3 to 6).
+SPEED_ITERATIONS = 30
+
+#: ``(eigenvalues, eigenvectors, largest eigenvalue, Tikhonov term or None)`` of a Hessian.
+Conditioning = tuple[FloatArray, FloatArray, float, "float | None"]
+
+
+class LeastSquares:
+    """Equation (1) for one controller: ``min 1/2 q^T H q - g^T q`` over the solved columns.
+
+    Args:
+        config: the controller's configuration.
+        n_grippers: G.
+    """
+
+    def __init__(self, config: ControllerConfig, n_grippers: int) -> None:
+        self.config = config
+        self.n_grippers = n_grippers
+        g = n_grippers
+        self.translation = np.add.outer(6 * np.arange(g), np.arange(3)).ravel()
+        self.columns = np.arange(6 * g) if config.rotation == "full" else self.translation
+        self.rotation = np.setdiff1d(np.arange(6 * g), self.translation)
+        self.speed_mu: FloatArray | None = None  # the speed limit's multipliers of the last tick
+        # its metric over the solved columns: an angular velocity counts at the lever arm
+        # rotation_length (at least the clamp's 1/20 m/rad): with 1/20 a rotation looked ten times
+        # cheaper than the model trusts it, and under sensing noise the limited answer spun the
+        # grippers (measured: 3.7 rad/s)
+        c = max(config.rotation_speed_weight, config.rotation_length)
+        per = len(self.columns) // g
+        metric = np.tile([1.0, 1.0, 1.0] + [c * c] * 3, g)[self.columns]
+        self.speed_metric = (per, metric, np.repeat(np.arange(g), per))
+
+    def reset(self) -> None:
+        """Forget the speed limit's multipliers (a warm start)."""
+        self.speed_mu = None
+
+    def matrices(self, hess: FloatArray, grad: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Hessian (with the rotation weight of ``rotation_length``) and gradient of the least squares.
+
+        Over all 6G columns, or over the 3G translation columns when ``rotation="none"``.
+        """
+        cfg = self.config
+        if cfg.rotation_length > 0 and cfg.rotation != "none":
+            # + s_g l^2 |w_g|^2 per gripper, s_g the mean of its translation diagonal
+            hess = hess.copy()
+            diag = np.diagonal(hess)
+            s_g = diag[self.translation].reshape(self.n_grippers, 3).mean(axis=1)
+            hess[self.rotation, self.rotation] += cfg.rotation_length**2 * np.repeat(s_g, 3)
+        if cfg.rotation == "none":
+            hess = hess[np.ix_(self.translation, self.translation)]
+            grad = grad[self.translation]
+        return hess, grad
+
+    def conditioning(self, hess: FloatArray) -> Conditioning:
+        """Eigen-decomposition of ``hess`` and the Tikhonov term when it is ill-conditioned.
+
+        Returns ``(lam, vec, lam_max, delta)``: ``delta = (damping sigma_max)^2`` when
+        ``sigma_min / sigma_max`` is below ``damping_threshold``, else None.
+        """
+        cfg = self.config
+        lam, vec = np.linalg.eigh(hess)
+        lam_max = float(lam[-1]) if lam.size else 0.0
+        delta = None
+        if lam_max > 1e-300 and np.sqrt(max(float(lam[0]), 0.0) / lam_max) < cfg.damping_threshold:
+            delta = (cfg.damping**2) * lam_max
+        return lam, vec, lam_max, delta
+
+    def exact(
+        self, hess: FloatArray, grad: FloatArray, record: TickRecord, cond: Conditioning | None = None
+    ) -> FloatArray:
+        """Pseudo-inverse answer ``(J^T W J)^+ J^T W b``, damped when ill-conditioned."""
+        lam, vec, lam_max, delta = self.conditioning(hess) if cond is None else cond
+        if lam_max <= 1e-300:
+            return np.zeros(len(grad))
+        if delta is not None:
+            record.damped = True
+            return vec @ ((vec.T @ grad) / (np.maximum(lam, 0.0) + delta))
+        return vec @ ((vec.T @ grad) / lam)
+
+    def speed_limited(
+        self, hess: FloatArray, grad: FloatArray, exact: FloatArray, cond: Conditioning, record: TickRecord
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """The least-squares answer within each gripper's speed ball (``speed_limit="trust-region"``).
+
+        ``min 1/2 q^T H q - g^T q`` s.t. ``|[v_g, c w_g]| <= max_speed`` per gripper, with
+        ``c = max(rotation_speed_weight, rotation_length)`` (m/rad): the
+        optimality conditions are ``(H + sum_g mu_g D_g) q = g`` with one multiplier
+        ``mu_g >= 0`` per gripper, positive only for grippers at the limit.  Newton steps on
+        ``1/|q_g|_D - 1/max_speed`` (the secular equation of trust-region methods, nearly linear
+        in ``mu``) find them in a few 6G x 6G solves.  Unlike the clamp, which scales a too-fast
+        answer as a whole, the limited answer keeps the motion that matters most: a heavily
+        weighted row (an over-stretched pair) is served first.
+
+        Returns:
+            ``(q, mu)`` with ``mu`` (n,) the diagonal added to the Hessian, or ``(exact, None)``
+            when the answer is within the limit, the clamp is configured, or rotation is
+            ``"discard"`` (the solved and applied columns differ).
+        """
+        cfg = self.config
+        if cfg.speed_limit != "trust-region" or cfg.rotation == "discard":
+            return exact, None
+        per, d, owner = self.speed_metric
+        vmax = cfg.max_speed
+
+        def norms(q: FloatArray) -> FloatArray:
+            return np.sqrt((d * q * q).reshape(self.n_grippers, per).sum(axis=1))
+
+        n = norms(exact)
+        if np.all(n <= vmax * (1.0 + 1e-12)):
+            return exact, None
+        record.limited = np.zeros(self.n_grippers, dtype=bool)
+        _, _, lam_max, delta = cond
+        base = hess + (delta or 0.0) * np.eye(len(hess))
+        # warm start from the last limited tick: consecutive ticks need nearly the same multipliers
+        mu = self.speed_mu.copy() if self.speed_mu is not None and np.any(self.speed_mu > 0) else np.zeros(n.shape)
+        for _ in range(SPEED_ITERATIONS):  # Newton on the secular equation, all grippers at once
+            inverse = np.linalg.inv(base + np.diag(mu[owner] * d))  # 6G x 6G, SPD: one call, two uses
+            q = inverse @ grad
+            n = norms(q)
+            active = (n > vmax) | (mu > 0)
+            if np.all(np.abs(n - vmax)[mu > 0] <= 1e-10 * vmax) and np.all(n <= vmax * (1.0 + 1e-10)):
+                break
+            # dq/dmu_g = -M^-1 D_g q: one right-hand side per gripper
+            rhs = np.zeros((len(q), self.n_grippers))
+            rhs[np.arange(len(q)), owner] = d * q
+            dq = -(inverse @ rhs)
+            dn = np.einsum("i,i,ig->g", d, q, dq * (owner[:, None] == np.arange(self.n_grippers))) / n
+            phi, dphi = 1.0 / n - 1.0 / vmax, -dn / n**2
+            step = np.where(dphi > 0, mu - phi / np.where(dphi > 0, dphi, 1.0), 2.0 * mu + 1e-12 * lam_max)
+            mu = np.where(active, np.maximum(step, 0.0), mu)
+        self.speed_mu = mu
+        record.limited = (n >= vmax * (1.0 - 1e-9)) | (mu > 0)
+        return q, mu[owner] * d
+
+    def qp_hessian(self, hess: FloatArray, record: TickRecord, cond: Conditioning | None = None) -> FloatArray:
+        """The Hessian a QP solver gets: damped exactly as pinv mode, else with ``eps I``."""
+        _, _, lam_max, delta = self.conditioning(hess) if cond is None else cond
+        if lam_max <= 1e-300:
+            return np.zeros_like(hess)
+        if delta is not None:
+            record.damped = True
+            return hess + delta * np.eye(len(hess))
+        return hess + self.config.qp_regularization * lam_max * np.eye(len(hess))
+
+    def reduce(self, x: FloatArray) -> FloatArray:
+        """The applied columns of a least-squares answer: its translation part for ``"discard"``."""
+        return x[self.translation] if self.config.rotation == "discard" else x
+
+    def clamped(self, x: FloatArray) -> FloatArray:
+        """The speed clamp of :meth:`_clamp` applied to an answer over the solved columns."""
+        twists = np.zeros((self.n_grippers, 6))
+        twists.reshape(-1)[self.columns] = x
+        self.clamp(twists)
+        return twists.reshape(-1)[self.columns]
+
+    def clamp(self, twists: FloatArray) -> FloatArray:
+        """Scale each twist so that ``|[v, rotation_speed_weight w]| <= max_speed`` (in place)."""
+        cfg = self.config
+        c2 = cfg.rotation_speed_weight**2
+        norm = np.sqrt((twists * twists) @ np.array([1.0, 1.0, 1.0, c2, c2, c2]))  # one product, no reductions
+        factor = np.minimum(1.0, cfg.max_speed / np.maximum(norm, 1e-300))
+        twists *= factor[:, None]
+        return factor < 1.0
+
+    def bounds(self) -> tuple[FloatArray, FloatArray]:
+        cfg = self.config
+        one = np.array([cfg.max_speed] * 3 + [cfg.max_speed / cfg.rotation_speed_weight] * 3)
+        ub = np.tile(one, self.n_grippers)[self.columns]
+        return -ub, ub
+
+    def bound_labels(self) -> list[str]:
+        names = ("vx", "vy", "vz", "wx", "wy", "wz")
+        every = [f"speed[{g}].{names[k]}" for g in range(self.n_grippers) for k in range(6)]
+        return [every[c] for c in self.columns]
