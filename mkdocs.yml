@@ -44,6 +44,11 @@ nav:
   - API reference:
       - api/index.md
       - Controller: api/controller.md
+      - Tick: api/tick.md
+      - Models: api/models.md
+      - Formulations: api/formulations.md
+      - Least squares: api/least_squares.md
+      - Limits: api/limits.md
       - Configuration: api/config.md
       - Jacobian: api/jacobian.md
       - Stretching: api/stretching.md

@@ -34,6 +34,7 @@ from .config import ControllerConfig
 from .controller import FORMULATIONS, MODES, Command, Controller
 from .diagnostics import prediction_error
 from .errors import DrQPError, InvalidInputError, NoSolutionFound, SolverNotAvailableError
+from .formulations import ConstrainedQP, PaperQP, Pinv
 from .geometry import (
     all_pairs,
     baseline_pairs,
@@ -45,6 +46,8 @@ from .geometry import (
     rest_distances,
 )
 from .jacobian import diminishing_rigidity_jacobian, point_jacobian, skew
+from .limits import CollisionLimit, Limit, Rows, SpeedLimit, StretchLimit
+from .models import DiminishingRigidity, Model
 from .noise import PAPER_NOISE_FRACTION, add_sensing_noise, box_muller
 from .qp import (
     SOLVER_LICENSES,
@@ -64,10 +67,22 @@ from .stretching import (
     stretching_rates,
 )
 from .symmetry import SymmetryPlane, SymmetryTask
+from .tick import Tick
 
 __version__ = "0.3.0"
 
 __all__ = [
+    "Tick",
+    "Model",
+    "DiminishingRigidity",
+    "Limit",
+    "Rows",
+    "SpeedLimit",
+    "CollisionLimit",
+    "StretchLimit",
+    "Pinv",
+    "PaperQP",
+    "ConstrainedQP",
     "PairFilter",
     "baseline_pairs",
     "filter_factor",

@@ -1,0 +1,111 @@
+"""dr_qp.controller: the Controller's seams (any model, any limit) and the Command it returns."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import dr_qp
+from dr_qp.limits import Rows
+
+from .conftest import make_grid, poses_at
+
+MODES = [
+    ("pinv", None, "paper"),
+    ("qp", "quadprog", "paper"),
+    ("qp", "quadprog", "constrained"),
+    ("qp", "osqp", "constrained"),
+]
+
+
+def _scene():
+    rest = make_grid(6, 6)
+    rng = np.random.default_rng(3)
+    points = rest + rng.normal(0.0, 0.0005, rest.shape)
+    velocity = rng.normal(0.0, 0.002, rest.shape)  # slow: far from the speed limit
+    nodes = [[0], [35]]
+    poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.005])
+    return rest, nodes, points, poses, velocity
+
+
+class Stiffer(dr_qp.DiminishingRigidity):
+    """A model whose points move twice as far per unit twist: every twist must halve."""
+
+    def normal_equations(self, points, origins, weights, target):
+        hess, grad = super().normal_equations(points, origins, weights, target)
+        return 4.0 * hess, 2.0 * grad
+
+    def point_rows(self, points, origins, index):
+        return 2.0 * super().point_rows(points, origins, index)
+
+    def jacobian(self, points, origins):
+        return 2.0 * super().jacobian(points, origins)
+
+    def predict(self, points, origins, twists):
+        return 2.0 * super().predict(points, origins, twists)
+
+
+@pytest.mark.parametrize("mode, solver, formulation", MODES)
+def test_any_model_drives_every_mode_and_formulation(mode, solver, formulation):
+    rest, nodes, points, poses, velocity = _scene()
+    base = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation)
+    twice = dr_qp.Controller(rest, nodes, mode=mode, solver=solver, formulation=formulation, model=Stiffer(14, 14))
+    a = base.step(points, poses, velocity)
+    b = twice.step(points, poses, velocity)
+    assert not a.clamped.any()
+    np.testing.assert_allclose(b.twists, a.twists / 2.0, rtol=0, atol=1e-7 * np.abs(a.twists).max())
+    np.testing.assert_allclose(twice.jacobian(points, poses), 2.0 * base.jacobian(points, poses))
+
+
+class NoClimbing:
+    """A limit the library does not have: gripper 0 may not move up (``vz <= 0``)."""
+
+    def rows(self, tick):
+        row = np.zeros((1, 6 * tick.n_grippers))
+        row[0, 2] = 1.0
+        return Rows(row, np.zeros(1), ("workspace[0]",))
+
+
+def test_a_new_limit_is_a_new_class_and_nothing_else():
+    rest, nodes, points, poses, _ = _scene()
+    up = np.tile([0.0, 0.0, 0.05], (36, 1))
+    free = dr_qp.Controller(rest, nodes, mode="qp", solver="quadprog", formulation="constrained")
+    held = dr_qp.Controller(
+        rest, nodes, mode="qp", solver="quadprog", formulation="constrained", limits=[*free.limits, NoClimbing()]
+    )
+    assert free.step(points, poses, up).twists[0, 2] > 1e-3
+    cmd = held.step(points, poses, up)
+    assert cmd.twists[0, 2] <= 1e-9 and "workspace[0]" in cmd.active_rows
+    assert cmd.twists[1, 2] > 1e-3  # the other gripper still climbs
+
+
+def test_the_default_limits_are_collision_and_stretching():
+    rest, nodes, *_ = _scene()
+    ctrl = dr_qp.Controller(rest, nodes, mode="qp", solver="quadprog", formulation="constrained")
+    assert [type(limit).__name__ for limit in ctrl.limits] == ["CollisionLimit", "StretchLimit"]
+
+
+@pytest.mark.parametrize(
+    "kwargs, argument", [({"model": "rigid"}, "model"), ({"limits": [object()]}, "limits")], ids=["model", "limits"]
+)
+def test_a_model_or_limit_of_the_wrong_kind_is_named(kwargs, argument):
+    rest, nodes, *_ = _scene()
+    with pytest.raises(dr_qp.InvalidInputError) as info:
+        dr_qp.Controller(rest, nodes, **kwargs)
+    assert info.value.argument == argument
+
+
+def test_the_command_carries_its_frozen_tick():
+    rest, nodes, points, poses, velocity = _scene()
+    cmd = dr_qp.Controller(rest, nodes).step(points, poses, velocity)
+    tick = cmd.tick
+    assert isinstance(tick, dr_qp.Tick)
+    assert tick.hessian.shape == (12, 12) and tick.gradient.shape == (12,)
+    assert tick.pair_ratio.shape == tick.pair_length.shape and tick.n_grippers == 2
+    np.testing.assert_array_equal(tick.points, points)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        tick.gamma = np.ones(2)  # type: ignore[misc]
+    assert set(cmd.timings) >= {"stretching", "jacobian", "collision", "build", "solve", "total"}
+    assert cmd.total_time >= cmd.solve_time >= 0.0

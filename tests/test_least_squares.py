@@ -1,0 +1,49 @@
+"""dr_qp.least_squares: equation (1)'s exact and speed-limited answers."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import dr_qp
+from dr_qp.least_squares import LeastSquares
+from dr_qp.tick import TickRecord
+
+
+def _spd(rng, n=12, cond=1e2):
+    q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    return q @ np.diag(np.geomspace(1.0, 1.0 / cond, n)) @ q.T
+
+
+def test_the_exact_answer_solves_the_normal_equations_and_damping_switches_on_when_singular():
+    rng = np.random.default_rng(0)
+    ls = LeastSquares(dr_qp.ControllerConfig.paper(), 2)
+    h, g = _spd(rng), rng.normal(size=12)
+    record = TickRecord()
+    np.testing.assert_allclose(h @ ls.exact(h, g, record), g, atol=1e-10)
+    assert not record.damped
+    singular = _spd(rng, cond=1e12)
+    ls.exact(singular, g, record)
+    assert record.damped
+
+
+def test_the_speed_limited_answer_puts_the_too_fast_gripper_on_its_ball_only():
+    rng = np.random.default_rng(1)
+    ls = LeastSquares(dr_qp.ControllerConfig(), 2)
+    h = np.zeros((12, 12))  # two grippers that do not share points: independent blocks
+    h[:6, :6], h[6:, 6:] = _spd(rng, 6), _spd(rng, 6)
+    g = h @ np.concatenate([np.full(6, 1.0), np.full(6, 1e-3)])  # gripper 0 far too fast, gripper 1 slow
+    cond = ls.conditioning(h)
+    record = TickRecord()
+    q, mu = ls.speed_limited(h, g, ls.exact(h, g, record, cond), cond, record)
+    per, metric, _ = ls.speed_metric
+    speeds = np.sqrt((metric * q * q).reshape(2, per).sum(axis=1))
+    assert abs(speeds[0] - 0.2) <= 1e-9 and speeds[1] < 0.2
+    assert list(record.limited) == [True, False] and mu is not None
+    np.testing.assert_allclose((h + np.diag(mu)) @ q, g, atol=1e-10)  # the optimality condition
+
+
+def test_the_clamp_scales_a_twist_onto_the_ball():
+    ls = LeastSquares(dr_qp.ControllerConfig(), 1)
+    twists = np.array([[0.3, 0.4, 0.0, 0.0, 0.0, 0.0]])
+    assert ls.clamp(twists).tolist() == [True]
+    np.testing.assert_allclose(np.linalg.norm(twists[0, :3]), 0.2)
