@@ -21,7 +21,7 @@ from scipy.spatial import ConvexHull
 
 from ._validation import FloatArray, as_array, as_points, as_quaternion, as_scalar
 from .errors import InvalidInputError
-from .jacobian import point_jacobian
+from .jacobian import _rigid_point_jacobian
 
 __all__ = [
     "Obstacle",
@@ -422,20 +422,25 @@ def avoid_obstacle(qdot: Any, point_jac: Any, push_velocity: Any, gamma: float) 
     gamma = as_scalar("gamma", gamma, minimum=0.0)
     if gamma > 1.0:
         raise InvalidInputError("gamma", "a number in [0, 1]", repr(gamma))
-    return _avoid(q, jp, xp, gamma)
-
-
-def _avoid(q: FloatArray, jp: FloatArray, xp: FloatArray, gamma: float) -> FloatArray:
-    """Unchecked equation (2) (``J_p`` has full row rank: its left block is I3)."""
-    jp_pinv = jp.T @ np.linalg.inv(jp @ jp.T)
-    projected = jp_pinv @ xp + q - jp_pinv @ (jp @ q)
+    lever = _rigid_lever(jp)
+    # a rigid J_p (what point_jacobian gives, and what the controller uses): the closed form the
+    # controller calls; any other J_p of full row rank: the pseudo-inverse formula
+    projected = _avoid_rigid(q, lever, xp) if lever is not None else _project(q, jp, xp)
     return gamma * projected + (1.0 - gamma) * q
 
 
-def _rigid_point_jacobian(r: FloatArray) -> FloatArray:
-    """Unchecked ``[I3 | -[r]x]`` (3, 6) for the lever arm ``r = p - o`` (3,)."""
-    rx, ry, rz = r.tolist()
-    return np.array([[1.0, 0.0, 0.0, 0.0, rz, -ry], [0.0, 1.0, 0.0, -rz, 0.0, rx], [0.0, 0.0, 1.0, ry, -rx, 0.0]])
+def _rigid_lever(jp: FloatArray) -> FloatArray | None:
+    """``r`` if ``jp`` is ``[I3 | -[r]x]`` (to round-off), else None."""
+    r = np.array([jp[1, 5], -jp[0, 5], jp[0, 4]])
+    if np.allclose(jp, _rigid_point_jacobian(r), rtol=0.0, atol=1e-15):
+        return r
+    return None
+
+
+def _project(q: FloatArray, jp: FloatArray, xp: FloatArray) -> FloatArray:
+    """Unchecked projection ``J_p^+ xp + (I - J_p^+ J_p) q`` for a ``J_p`` of full row rank."""
+    jp_pinv = jp.T @ np.linalg.inv(jp @ jp.T)
+    return jp_pinv @ xp + q - jp_pinv @ (jp @ q)
 
 
 def _avoid_rigid(q: FloatArray, r: FloatArray, xp: FloatArray) -> FloatArray:
@@ -443,8 +448,8 @@ def _avoid_rigid(q: FloatArray, r: FloatArray, xp: FloatArray) -> FloatArray:
 
     ``J_p^+ xp + (I - J_p^+ J_p) q = q + J_p^T (J_p J_p^T)^-1 (xp - J_p q)`` with
     ``J_p q = v + w x r``, ``J_p J_p^T = (1 + |r|^2) I - r r^T`` whose inverse is
-    ``(I + r r^T) / (1 + |r|^2)``, and ``J_p^T y = [y, r x y]``: what :func:`_avoid` computes
-    with gamma 1, in a few float operations instead of an inverse and four products.
+    ``(I + r r^T) / (1 + |r|^2)``, and ``J_p^T y = [y, r x y]``: what :func:`_project` computes,
+    in a few float operations instead of an inverse and four products.
 
     Args:
         q: (6,) twist ``[v, w]``, or (3,) a translation-only twist (then ``J_p = I3`` and the
@@ -466,8 +471,3 @@ def _avoid_rigid(q: FloatArray, r: FloatArray, xp: FloatArray) -> FloatArray:
     return np.array(
         [vx + yx, vy + yy, vz + yz, wx + (ry * yz - rz * yy), wy + (rz * yx - rx * yz), wz + (rx * yy - ry * yx)]
     )
-
-
-def gripper_point_jacobian(proximity_result: Proximity, gripper_position: FloatArray) -> FloatArray:
-    """(3, 6) ``J_p`` of the gripper's nearest point for a proximity result."""
-    return point_jacobian(proximity_result.point_on_gripper, gripper_position)

@@ -25,9 +25,10 @@ from scipy.sparse.csgraph import connected_components
 
 from . import qp as qpmod
 from ._validation import FloatArray, IntArray
-from .collision import _avoid_rigid, _rigid_point_jacobian
+from .collision import _avoid_rigid
 from .config import ControllerConfig
 from .errors import NoSolutionFound
+from .jacobian import _rigid_point_jacobian
 from .least_squares import Conditioning, LeastSquares
 from .limits import Limit, SpeedLimit, assemble
 from .tick import Tick, TickRecord

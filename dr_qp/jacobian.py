@@ -113,7 +113,14 @@ def point_jacobian(point: Any, gripper_position: Any) -> FloatArray:
     """
     p = as_array("point", point, (3,))
     o = as_array("gripper_position", gripper_position, (3,))
-    return np.hstack([np.eye(3), -skew(p - o)])
+    return _rigid_point_jacobian(p - o)
+
+
+def _rigid_point_jacobian(r: FloatArray) -> FloatArray:
+    """Unchecked ``[I3 | -[r]x]`` (3, 6) for the lever arm ``r = p - o`` (3,): the kernel of
+    :func:`point_jacobian` and of the controller's equation (2)."""
+    rx, ry, rz = r.tolist()
+    return np.array([[1.0, 0.0, 0.0, 0.0, rz, -ry], [0.0, 1.0, 0.0, -rz, 0.0, rx], [0.0, 0.0, 1.0, ry, -rx, 0.0]])
 
 
 def normal_equations(

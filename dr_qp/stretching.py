@@ -34,7 +34,6 @@ from .jacobian import fill_jacobian, rigidity_weights
 __all__ = [
     "stretching_correction",
     "stretch_ratios",
-    "overstretched",
     "separation_rows",
     "stretching_rates",
     "noise_baseline",
@@ -46,11 +45,6 @@ __all__ = [
 def stretch_ratios(points: FloatArray, pairs: IntArray, rest_lengths: FloatArray) -> FloatArray:
     """Current over rest length (P,) of each pair; unchecked."""
     return np.linalg.norm(points[pairs[:, 1]] - points[pairs[:, 0]], axis=1) / rest_lengths
-
-
-def overstretched(points: FloatArray, pairs: IntArray, rest_lengths: FloatArray, threshold: float) -> IntArray:
-    """Indices of the pairs whose ratio exceeds ``threshold``; unchecked."""
-    return np.flatnonzero(stretch_ratios(points, pairs, rest_lengths) > threshold)
 
 
 def _correction(
