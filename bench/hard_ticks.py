@@ -1,6 +1,6 @@
 """The hard-tick battery: starts that leave the constrained QP no easy answer, for every solver.
 
-``python -m bench.hard_ticks`` prints the table, ``--out docs/generated/hard_ticks_table.md``
+``python -m dr_qp_bench.hard_ticks`` prints the table, ``--out docs/generated/hard_ticks_table.md``
 writes it for the docs (the tests in ``tests/test_hard_ticks.py`` assert what it shows).  Each case is one tick of the constrained formulation on a 6 x 6 cloth (5 cm spacing) held
 at two opposite corners, the defaults of :class:`dr_qp.ControllerConfig` otherwise:
 
@@ -208,7 +208,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m bench.hard_ticks", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m dr_qp_bench.hard_ticks", description=__doc__.splitlines()[0])
     parser.add_argument("--solver", action="append", help="a solver (repeatable; default: all installed)")
     parser.add_argument("--out", help="also write the table to this file")
     args = parser.parse_args(argv)

@@ -1,4 +1,4 @@
-"""Peak memory of a process that runs only the controller (``python -m bench.memory --n 100``).
+"""Peak memory of a process that runs only the controller (``python -m dr_qp_bench.memory --n 100``).
 
 Run as a subprocess by ``dr-qp bench``: it imports dr_qp and the benchmark scene (no pybullet),
 builds the scene's inputs, then, with ``tracemalloc`` on, builds one controller per mode and

@@ -1,15 +1,15 @@
 """``dr-qp bench``: the controller tick against the pybullet step and a straightforward implementation.
 
-One run, one machine, identical inputs (:func:`bench.scenes.make_scene`) for every measurement:
+One run, one machine, identical inputs (:func:`dr_qp_bench.scenes.make_scene`) for every measurement:
 
 * the controller tick, total and parts (``Command.timings``: jacobian, stretching, collision,
   build, solve, total), in pinv mode, as the paper QP and as the constrained QP with every
   installed solver, for each cloth size;
-* the straightforward NumPy implementation of pinv mode (:mod:`bench.naive`), checked to give
+* the straightforward NumPy implementation of pinv mode (:mod:`dr_qp_bench.naive`), checked to give
   the same twists as pinv mode;
 * one ``stepSimulation`` of the same cloth hanging from four grippers (``dt = 1/240`` s, the
-  substeps of ``sim.cloth.required_substeps``);
-* the peak memory of a process that runs only the controller (:mod:`bench.memory`).
+  substeps of ``dr_qp_sim.cloth.required_substeps``);
+* the peak memory of a process that runs only the controller (:mod:`dr_qp_bench.memory`).
 
 Controller times are medians over ``--ticks`` ticks after a warm-up; the configurations of a
 size are measured in interleaved rounds, so that a slow spell of the machine hits all of them
@@ -302,10 +302,9 @@ def _measure_naive(scene: Scene, pairs: np.ndarray, pinv: np.ndarray, budget: fl
 def _measure_sim(n: int, budget: float, max_steps: int) -> dict[str, Any]:
     try:
         import pybullet as p
-
-        from sim.cloth import ClothSpec, default_grasp_radius, make_cloth, required_substeps
-        from sim.grippers import Gripper
-        from sim.world import close_world, make_world
+        from dr_qp_sim.cloth import ClothSpec, default_grasp_radius, make_cloth, required_substeps
+        from dr_qp_sim.grippers import Gripper
+        from dr_qp_sim.world import close_world, make_world
     except ImportError as exc:  # the harness is optional for the controller's benchmark
         return {"skipped": f"pybullet harness not importable: {exc}"}
     spec = ClothSpec(n=n)

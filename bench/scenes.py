@@ -4,10 +4,10 @@ Every measurement of a run (every mode, every solver, the straightforward implem
 the very same arrays from :func:`make_scene`, so the numbers are comparable.
 
 The scene (units m, s), for an ``n x n`` cloth of side 0.5 m hanging in the x-z plane with its
-top edge at z = 1 (the geometry of ``sim.cloth``, node ``row * n + col``):
+top edge at z = 1 (the geometry of ``dr_qp_sim.cloth``, node ``row * n + col``):
 
 * two autonomous grippers at the top-right and bottom-right corners, each grasping the nodes
-  within ``max(2.5 cm, 1.05 spacings)`` of its corner (``sim.cloth.default_grasp_radius``);
+  within ``max(2.5 cm, 1.05 spacings)`` of its corner (``dr_qp_sim.cloth.default_grasp_radius``);
   the plane of symmetry x = 0 is halfway between them and the user's corners;
 * the sensed state: the rest grid sagged out of plane (a 2 cm bulge along y and a 3 mm droop,
   zero at the edges so the four corners stay where the grippers hold them), the user's side
@@ -47,25 +47,25 @@ __all__ = [
 
 SIDE = 0.5
 TOP = 1.0
-#: Gripper orientation ``(x, y, z, w)`` of ``sim.grippers.FACING_CLOTH`` (90 degrees about x).
+#: Gripper orientation ``(x, y, z, w)`` of ``dr_qp_sim.grippers.FACING_CLOTH`` (90 degrees about x).
 FACING_CLOTH = (float(np.sqrt(0.5)), 0.0, 0.0, float(np.sqrt(0.5)))
 #: Length over rest length of the over-stretched pairs.
 STRETCH = 1.12
-#: Gain of the symmetry task, 1/s (``sim.experiment.FoldConfig.gain``).
+#: Gain of the symmetry task, 1/s (``dr_qp_sim.experiment.FoldConfig.gain``).
 GAIN = 1.0 / 0.03
 #: Fractions (row, col) of the grid where a horizontal structural pair is over-stretched.
 _STRETCHED_AT = ((0.3, 0.6), (0.3, 0.85), (0.5, 0.7), (0.7, 0.6), (0.7, 0.85), (0.9, 0.75))
 
 
 def grid_points(n: int, side: float = SIDE, top: float = TOP) -> np.ndarray:
-    """Rest positions (n*n, 3) of ``sim.cloth.grid_points``: ``(-side/2 + col s, 0, top - row s)``."""
+    """Rest positions (n*n, 3) of ``dr_qp_sim.cloth.grid_points``: ``(-side/2 + col s, 0, top - row s)``."""
     s = side / (n - 1)
     rows, cols = np.divmod(np.arange(n * n), n)
     return np.column_stack([-0.5 * side + cols * s, np.zeros(n * n), top - rows * s]).astype(np.float64)
 
 
 def grasp_radius(n: int, side: float = SIDE) -> float:
-    """``sim.cloth.default_grasp_radius``: 2.5 cm and at least 1.05 node spacings, m."""
+    """``dr_qp_sim.cloth.default_grasp_radius``: 2.5 cm and at least 1.05 node spacings, m."""
     return max(0.025, 1.05 * side / (n - 1))
 
 

@@ -29,7 +29,7 @@ FIGURES = ("fold.png", "symmetry.png")
 
 def run_fold(out: Path, extra: list[str]) -> None:
     """Run ``dr-qp fold`` from the checkout, writing into ``out``."""
-    command = [sys.executable, "-m", "sim.cli", "fold", "--out", str(out), "--no-gif", "--quiet", *extra]
+    command = [sys.executable, "-m", "dr_qp_cli", "fold", "--out", str(out), "--no-gif", "--quiet", *extra]
     done = subprocess.run(command, cwd=ROOT, check=False)
     if done.returncode == 2:  # the run finished but the fold did not succeed: the caption says so
         print("dr-qp fold: the fold did not succeed (see metrics.json)", file=sys.stderr)

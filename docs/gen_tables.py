@@ -10,7 +10,7 @@ without the claim's terms, in every mode, and the over-stretch scenario with the
 and four times it.  It rewrites ``docs/generated/phase_table.md`` and
 ``docs/generated/ablation_table.md`` (included by docs/folding.md) and
 ``docs/generated/tables.json`` with the numbers.  With ``--probe`` it measures the model's
-prediction gains (:mod:`sim.probe`) for the cloth before and after the jaw grasp and with a
+prediction gains (:mod:`dr_qp_sim.probe`) for the cloth before and after the jaw grasp and with a
 bending spring, and rewrites ``docs/generated/probe_table.md``.
 """
 
@@ -37,7 +37,7 @@ def _run(job: tuple[str, dict[str, Any]]) -> tuple[str, dict[str, Any]]:
     """One fold run in a worker process; returns its key and the metrics that the tables use."""
     key, kwargs = job
     sys.path.insert(0, str(ROOT))
-    from sim.experiment import FoldConfig, run_fold
+    from dr_qp_sim.experiment import FoldConfig, run_fold
 
     mode = kwargs.pop("mode")
     with open(os.devnull, "w") as null, contextlib.redirect_stderr(null):
@@ -170,8 +170,8 @@ PROBES = (
 def _probe(job: tuple[str, dict[str, Any], int]) -> tuple[str, dict[str, float]]:
     label, kwargs, nodes = job
     sys.path.insert(0, str(ROOT))
-    from sim.experiment import FoldConfig
-    from sim.probe import probe_model
+    from dr_qp_sim.experiment import FoldConfig
+    from dr_qp_sim.probe import probe_model
 
     with open(os.devnull, "w") as null, contextlib.redirect_stderr(null):
         result = probe_model(FoldConfig(nodes=nodes, **kwargs), (0.5, 2.5))

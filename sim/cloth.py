@@ -508,7 +508,7 @@ def _index_map(raw: FloatArray, rest: FloatArray, tol: float) -> IntArray | None
 
 
 def make_cloth(client: int, spec: ClothSpec | None = None, *, check_stability: bool = True) -> Cloth:
-    """Load the cloth into a world made by :func:`sim.world.make_world`.
+    """Load the cloth into a world made by :func:`dr_qp_sim.world.make_world`.
 
     The world must already be a deformable world with gravity set (``make_world`` /
     ``reset_world`` do both): pybullet reads gravity when the cloth is loaded.
@@ -534,13 +534,13 @@ def make_cloth(client: int, spec: ClothSpec | None = None, *, check_stability: b
         raise InvalidInputError(
             "substeps",
             f"at least {need} internal steps per dt = {dt:.6g} s for this cloth (make_world(dt, substeps={need}), "
-            "sim.cloth.required_substeps; explicit springs explode above k h^2 / m_node ~ 1.2)",
+            "dr_qp_sim.cloth.required_substeps; explicit springs explode above k h^2 / m_node ~ 1.2)",
             f"{substeps}, which make k h^2 / m_node = {stability_ratio(spec, dt, substeps):.2f}",
         )
     gz = p.getPhysicsEngineParameters(physicsClientId=client)["gravityAccelerationZ"]
     if gz == 0.0:
         raise InvalidInputError(
-            "client", "a world with gravity set (sim.world.reset_world) before the cloth loads", "gravity 0"
+            "client", "a world with gravity set (dr_qp_sim.world.reset_world) before the cloth loads", "gravity 0"
         )
     rest = grid_points(spec.n, spec.side, spec.top)
     faces = grid_faces(spec.n, spec.diagonals)

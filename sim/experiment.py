@@ -3,7 +3,7 @@
 Per control tick: sense the cloth (simulation mesh + Box-Muller noise), build the symmetry
 targets, call the ``dr_qp`` controller (pinv or QP, any formulation and solver), apply the
 twists to the autonomous grippers over the simulator steps of the tick, and step the world.
-The user follows the storyboard of :mod:`sim.user`.  The controller sees only the noisy cloth,
+The user follows the storyboard of :mod:`dr_qp_sim.user`.  The controller sees only the noisy cloth,
 its own grippers' poses and the obstacles, never the user's grippers.
 
 :func:`run_fold` returns a :class:`FoldResult` and, given a folder, writes ``metrics.json``,
@@ -79,9 +79,9 @@ class FoldConfig:
     """Everything a fold run depends on.  Units: m, s.
 
     Attributes:
-        scenario: ``"fold"`` (the paper's storyboard, :class:`sim.user.UserScript`) or
+        scenario: ``"fold"`` (the paper's storyboard, :class:`dr_qp_sim.user.UserScript`) or
             ``"overstretch"`` (the user pulls its side further than the cloth allows,
-            :class:`sim.user.OverstretchScript`).
+            :class:`dr_qp_sim.user.OverstretchScript`).
         nodes: nodes per cloth side (the reference scene: 45; default 25 runs a fold in well
             under a minute on two cores).
         side: cloth side, m (reference 0.5).
@@ -110,14 +110,14 @@ class FoldConfig:
             seeds 100 to 119 (25 x 25, pinv; docs' folding page): with 20 the run without noise
             met every limit (14: the move to the plane ended at 6.6 %, above 6 %), and the corners
             ended together in 38 of 40 noisy runs (14: 29 of 40).
-        cloth: overrides of :class:`sim.cloth.ClothSpec` (default: none).
+        cloth: overrides of :class:`dr_qp_sim.cloth.ClothSpec` (default: none).
         robot: ``"controller"`` (dr_qp drives the autonomous grippers) or a baseline that knows
             what the controller may not, the user's grippers: ``"mirror"`` moves each autonomous
             gripper to the mirror image of the user gripper holding the mirror of its corner (how
             much symmetry the grasps themselves allow), ``"follow"`` moves it by the same
             displacement as that user gripper, ``"still"`` keeps it where it is.
         corner_grasp: how each gripper holds its corner at the start: ``"jaw"`` (the nodes inside
-            the gripper box's 3 x 3 cm footprint over the corner, :func:`sim.cloth.jaw_width`;
+            the gripper box's 3 x 3 cm footprint over the corner, :func:`dr_qp_sim.cloth.jaw_width`;
             4 nodes at 25 x 25, 9 at 45 x 45) or ``"radius"`` (every node within 2.5 cm of the
             corner, the harness before the jaw grasp: 3 nodes at 25 x 25).
         phase_time: duration of a moving phase, s (the paper's 4.5 s).
@@ -292,7 +292,7 @@ def run_fold(
             run leaves ``out`` as it was and writes its metrics to
             :func:`incomplete_metrics_path`.  False writes straight into ``out``, a failed run's
             metrics and figures included (a sweep worker's fresh folder).
-        hook: optional :data:`TickHook`, called every control tick (used by :mod:`sim.probe`);
+        hook: optional :data:`TickHook`, called every control tick (used by :mod:`dr_qp_sim.probe`);
             raising :class:`StopRun` ends the run early, which is recorded (``stopped``) and
             not an error.
 

@@ -256,7 +256,7 @@ class Gripper:
         cloth : Cloth
         radius : float, optional
             Grasp every node within this distance (m) of the gripper origin, on the cloth's
-            current positions.  Default :func:`sim.cloth.default_grasp_radius`.
+            current positions.  Default :func:`dr_qp_sim.cloth.default_grasp_radius`.
         nodes : array_like of int, optional
             Grasp exactly these grid nodes instead.
 

@@ -1,9 +1,9 @@
 """The fold with a person as the user, at the keyboard and mouse of the Bullet window.
 
 The person moves the two user grippers (mouse drag: translation in the cloth plane; keys:
-rotation, grasp and release, see :data:`sim.user.HELP_LINE`); the autonomous grippers preserve
+rotation, grasp and release, see :data:`dr_qp_sim.user.HELP_LINE`); the autonomous grippers preserve
 symmetry exactly as in the scripted run.  The mapping from events to motion is the pure
-function :func:`sim.user.interactive_input`; this module only wires it to a GUI session, so it
+function :func:`dr_qp_sim.user.interactive_input`; this module only wires it to a GUI session, so it
 needs a display and is not run by the tests.
 """
 

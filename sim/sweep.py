@@ -10,7 +10,7 @@ and ``seeds`` runs per cell (seeds ``seed_start .. seed_start + seeds - 1``; a c
 noise is deterministic and runs once, with the first seed).  It comes from the command line, from a
 TOML file (``--grid FILE``, keys as the options, see ``examples/sweep.toml``), or both (the
 command line wins).  Runs execute on a local process pool (default) or on Ray
-(``--backend ray``); each run is deterministic given its :class:`~sim.experiment.FoldConfig`, so
+(``--backend ray``); each run is deterministic given its :class:`~dr_qp_sim.experiment.FoldConfig`, so
 both give the same numbers.
 
 Output folder ``DIR``:
@@ -152,7 +152,7 @@ class Grid:
     """A sweep's grid.  Units: noise m, phase_time s.
 
     Attributes:
-        modes: command-line mode names (:data:`sim.experiment.MODE_CHOICES`).
+        modes: command-line mode names (:data:`dr_qp_sim.experiment.MODE_CHOICES`).
         solvers: QP solver names (qp modes only; pinv runs once per cell).
         noise: sensing-noise standard deviations per coordinate, m.
         obstacle: obstacle off (False) / on (True).

@@ -42,7 +42,7 @@ from typing import Any
 __all__ = ["init_worker", "execute", "run_fold_runner", "failure_record", "DEFAULT_RUNNER", "THREAD_VARIABLES"]
 
 #: Runner used when a task names none: ``run_fold`` with the task's config.
-DEFAULT_RUNNER = "sim.sweep_worker:run_fold_runner"
+DEFAULT_RUNNER = "dr_qp_sim.sweep_worker:run_fold_runner"
 
 #: Thread-pool sizes set to 1 in local worker processes (unless already set in the environment).
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")

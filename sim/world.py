@@ -7,8 +7,8 @@ Time stepping.  One call of ``stepSimulation`` advances the world by ``dt`` (the
 sees this step); pybullet splits it into ``substeps`` internal steps of ``h = dt / substeps``
 (``setPhysicsEngineParameter(numSubSteps=...)``).  The cloth's springs are explicit, so ``h``
 must keep ``k h^2 / m_node`` below about 1 (measured: stable at 1.2, unstable from 1.5);
-:func:`sim.cloth.required_substeps` gives the smallest count that keeps it at 0.75 or below,
-and :func:`sim.cloth.make_cloth` refuses a world whose step is too long for the cloth.
+:func:`dr_qp_sim.cloth.required_substeps` gives the smallest count that keeps it at 0.75 or below,
+and :func:`dr_qp_sim.cloth.make_cloth` refuses a world whose step is too long for the cloth.
 
 Defaults: ``DEFAULT_DT = 1/240`` s (pybullet's own step; a 100 Hz controller acts every 2 or 3
 steps, or set ``dt = 1/200`` and act every second step) and ``DEFAULT_SUBSTEPS = 7``, what the

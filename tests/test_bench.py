@@ -11,12 +11,12 @@ import json
 
 import numpy as np
 import pytest
+from dr_qp_bench.naive import NaiveController
+from dr_qp_bench.run import render_tables
+from dr_qp_bench.scenes import STRETCH, make_scene
+from dr_qp_cli import main
 
 import dr_qp
-from bench.naive import NaiveController
-from bench.run import render_tables
-from bench.scenes import STRETCH, make_scene
-from sim.cli import main
 
 
 @pytest.fixture(scope="module")

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dr_qp_bench import hard_ticks
 
 import dr_qp
-from bench import hard_ticks
 
 SOLVERS = dr_qp.available_solvers()
 

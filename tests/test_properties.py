@@ -17,11 +17,11 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from dr_qp_bench.hard_ticks import rows_can_hold
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import dr_qp
-from bench.hard_ticks import rows_can_hold
 
 from .conftest import random_instance
 from .test_solvers import TWIST_TOL

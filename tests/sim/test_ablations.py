@@ -12,8 +12,7 @@ the table at 25 x 25 in every mode).
 from __future__ import annotations
 
 import pytest
-
-from sim.experiment import FoldConfig, run_fold
+from dr_qp_sim.experiment import FoldConfig, run_fold
 
 D_MIN = 0.005  # ControllerConfig.min_distance, m
 

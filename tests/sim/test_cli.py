@@ -17,8 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-
-from sim.cli import main
+from dr_qp_cli import main
 
 BAD = {
     "negative nodes": (["fold", "--nodes", "-3"], "nodes"),
@@ -71,7 +70,7 @@ def test_a_run_that_fails_at_its_start_leaves_the_previous_run_as_it_was(tmp_pat
 def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
-        [sys.executable, "-m", "sim.cli", *argv],
+        [sys.executable, "-m", "dr_qp_cli", *argv],
         cwd=cwd,
         env=env,
         stdout=subprocess.PIPE,

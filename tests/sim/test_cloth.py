@@ -8,8 +8,7 @@ import tempfile
 import numpy as np
 import pybullet as p
 import pytest
-
-from sim.cloth import (
+from dr_qp_sim.cloth import (
     STABILITY_LIMIT,
     ClothSpec,
     _index_map,
@@ -23,8 +22,8 @@ from sim.cloth import (
     structural_pairs,
     write_obj,
 )
-from sim.grippers import Gripper
-from sim.world import DEFAULT_DT, DEFAULT_SUBSTEPS, close_world, make_world, step_parameters
+from dr_qp_sim.grippers import Gripper
+from dr_qp_sim.world import DEFAULT_DT, DEFAULT_SUBSTEPS, close_world, make_world, step_parameters
 
 N_SMALL = 15
 DT = DEFAULT_DT

@@ -8,11 +8,9 @@ from pathlib import Path
 import imageio.v2 as imageio
 import numpy as np
 import pytest
-
-import dr_qp
-from sim import experiment
-from sim.experiment import FoldConfig, SimulationBlowUp, run_fold
-from sim.user import (
+from dr_qp_sim import experiment
+from dr_qp_sim.experiment import FoldConfig, SimulationBlowUp, run_fold
+from dr_qp_sim.user import (
     KEY_IS_DOWN,
     KEY_WAS_TRIGGERED,
     MOUSE_BUTTON_EVENT,
@@ -22,6 +20,8 @@ from sim.user import (
     interactive_input,
     smooth_profile,
 )
+
+import dr_qp
 
 SMALL = {"nodes": 15, "gif": True, "frame_period": 0.25}
 
@@ -99,7 +99,7 @@ def test_small_fold_writes_valid_images(small_run: tuple[experiment.FoldResult, 
 def test_blow_up_stops_the_run_and_still_writes_what_was_recorded(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from sim.cloth import Cloth
+    from dr_qp_sim.cloth import Cloth
 
     real = Cloth.positions
     calls = {"n": 0}
@@ -181,7 +181,7 @@ def test_interactive_mapping_is_a_pure_function_of_the_events() -> None:
 def test_command_line_keeps_the_folds_settings_and_adds_the_ablations() -> None:
     """``dr-qp fold`` runs the same configuration as ``FoldConfig()`` (an earlier version replaced
     the fold's k = 20 /m by the library's 14 whenever no ablation flag was given)."""
-    from sim.cli import build_parser, fold_config_from_args
+    from dr_qp_cli import build_parser, fold_config_from_args
 
     plain = fold_config_from_args(build_parser().parse_args(["fold"]))
     assert plain == FoldConfig()

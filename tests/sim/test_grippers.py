@@ -7,10 +7,8 @@ from collections.abc import Iterator
 import numpy as np
 import pybullet as p
 import pytest
-from scipy.spatial.transform import Rotation
-
-from sim.cloth import Cloth, ClothSpec, make_cloth, required_substeps
-from sim.grippers import (
+from dr_qp_sim.cloth import Cloth, ClothSpec, make_cloth, required_substeps
+from dr_qp_sim.grippers import (
     AUTONOMOUS_RGBA,
     DEFAULT_HALF_EXTENTS,
     FACING_CLOTH,
@@ -18,7 +16,8 @@ from sim.grippers import (
     Gripper,
     move_towards,
 )
-from sim.world import DEFAULT_DT, close_world, make_world
+from dr_qp_sim.world import DEFAULT_DT, close_world, make_world
+from scipy.spatial.transform import Rotation
 
 DT = DEFAULT_DT
 SPEC = ClothSpec(n=15)
@@ -198,7 +197,7 @@ def test_release_removes_exactly_its_anchors_and_the_corner_falls(client: int, c
     released = bl.release()
     assert corner in released.tolist()
     assert not bl.is_grasping and bl.anchor_ids == [] and len(bl.grasped_nodes) == 0
-    # the other grippers' anchors may be re-created under new ids (see sim.grippers._remove_anchors)
+    # the other grippers' anchors may be re-created under new ids (see dr_qp_sim.grippers._remove_anchors)
     remaining = {a for g in grippers.values() for a in g.anchor_ids}
     assert _constraint_ids(client) == before | remaining
     assert len(remaining) == len(ours) - len(released_ids)

@@ -2,7 +2,7 @@
 
 Tolerance.  pybullet's convex shapes carry a collision margin that rounds edges and corners
 (1 mm; boxes and cylinders: inside the shape; convex hulls: outside, which
-``sim.obstacles.shrink_convex`` takes back).  Faces, spheres and capsules agree to a few
+``dr_qp_sim.obstacles.shrink_convex`` takes back).  Faces, spheres and capsules agree to a few
 micrometres; towards an edge or a corner pybullet's distance is longer, by at most
 ``(sqrt(3) - 1) x 1 mm = 0.73 mm`` at a corner.  FCL's own capsule distance (GJK) is off by up to
 0.1 mm.  The test allows 1 mm for a sphere probe everywhere and 0.05 mm where the nearest feature
@@ -17,13 +17,13 @@ import fcl
 import numpy as np
 import pybullet as p
 import pytest
+from dr_qp_sim.cloth import ClothSpec, make_cloth, required_substeps
+from dr_qp_sim.grippers import Gripper
+from dr_qp_sim.obstacles import CONVEX_MARGIN, create_obstacle, shrink_convex
+from dr_qp_sim.world import DEFAULT_DT, close_world, make_world
 from scipy.spatial.transform import Rotation
 
 from dr_qp.collision import Box, Capsule, ConvexMesh, Cylinder, GripperShape, Sphere, proximity
-from sim.cloth import ClothSpec, make_cloth, required_substeps
-from sim.grippers import Gripper
-from sim.obstacles import CONVEX_MARGIN, create_obstacle, shrink_convex
-from sim.world import DEFAULT_DT, close_world, make_world
 
 PROBE_RADIUS = 0.01  # m
 CENTRE = np.array([0.1, 0.2, 0.3])

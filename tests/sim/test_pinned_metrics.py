@@ -16,8 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
-from sim.experiment import FoldConfig, run_fold
+from dr_qp_sim.experiment import FoldConfig, run_fold
 
 PINNED = Path(__file__).resolve().parents[1] / "data" / "pinned"
 RUNS: dict[str, dict[str, Any]] = {

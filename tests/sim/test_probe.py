@@ -5,9 +5,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from sim.experiment import FoldConfig, StopRun, run_fold
-from sim.probe import probe_model
+from dr_qp_sim.experiment import FoldConfig, StopRun, run_fold
+from dr_qp_sim.probe import probe_model
 
 
 def test_a_stopped_run_is_recorded_as_stopped_not_failed() -> None:

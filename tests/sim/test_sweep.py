@@ -18,9 +18,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
-from sim.cli import build_parser, main
-from sim.sweep import (
+from dr_qp_cli import build_parser, main
+from dr_qp_sim.sweep import (
     RESULT_FIELDS,
     Grid,
     RayNotAvailableError,
@@ -31,7 +30,7 @@ from sim.sweep import (
     settings_from_args,
     wilson_interval,
 )
-from sim.sweep_backends import make_backend
+from dr_qp_sim.sweep_backends import make_backend
 
 TINY = {
     "modes": ("pinv", "qp-constrained"),

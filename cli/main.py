@@ -1,7 +1,7 @@
 """The ``dr-qp`` command line: ``dr-qp fold``, ``dr-qp bench``, ``dr-qp sweep``, ``dr-qp probe``.
 
-Each subcommand's options live beside the code that runs it (``sim.experiment`` for the
-fold, ``bench.run`` for the benchmarks, ``sim.sweep`` for sweeps); this module only
+Each subcommand's options live beside the code that runs it (``dr_qp_sim.experiment`` for the
+fold, ``dr_qp_bench.run`` for the benchmarks, ``dr_qp_sim.sweep`` for sweeps); this module only
 dispatches.
 
 Exit status: 0 done (for ``fold``: the fold succeeded), 1 the run failed, 2 a bad argument (one
@@ -41,7 +41,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_fold(sub: argparse._SubParsersAction) -> None:
-    from .experiment import FoldConfig
+    from dr_qp_sim.experiment import FoldConfig
 
     d = FoldConfig()
     fold = sub.add_parser("fold", help="run the collaborative cloth fold of the paper (Fig. 1)")
@@ -97,12 +97,12 @@ def _add_fold(sub: argparse._SubParsersAction) -> None:
 
 
 def fold_config_from_args(args: argparse.Namespace) -> Any:
-    """The :class:`sim.experiment.FoldConfig` of ``dr-qp fold``'s arguments.
+    """The :class:`dr_qp_sim.experiment.FoldConfig` of ``dr-qp fold``'s arguments.
 
     The fold's own controller settings (``FoldConfig().controller``) are kept; the ablation flags
     add to them.
     """
-    from .experiment import FoldConfig
+    from dr_qp_sim.experiment import FoldConfig
 
     controller: dict[str, Any] = dict(FoldConfig().controller)
     if args.no_stretching:
@@ -130,7 +130,7 @@ def check_out(out: Path) -> None:
     """Raise :class:`UsageError` unless results can be written to the folder ``out``.
 
     The parent folder is created, and a temporary folder is made and removed in it: a run writes
-    its outputs there first (see :func:`sim.experiment.write_outputs_atomically`).
+    its outputs there first (see :func:`dr_qp_sim.experiment.write_outputs_atomically`).
     """
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out: {out} exists and is not a folder")
@@ -160,11 +160,11 @@ def _fold_preflight(args: argparse.Namespace) -> Any:
 
 
 def _run_fold(args: argparse.Namespace) -> int:
-    from .experiment import incomplete_metrics_path, run_fold
+    from dr_qp_sim.experiment import incomplete_metrics_path, run_fold
 
     cfg = _fold_preflight(args)
     if args.interactive:
-        from .interactive import run_interactive
+        from dr_qp_sim.interactive import run_interactive
 
         return run_interactive(cfg, args.out)
     kept = f"{args.out} is as it was; what was recorded is in {incomplete_metrics_path(args.out)}"
@@ -203,16 +203,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_fold(sub)
     try:
-        from bench.run import add_parser as add_bench
+        from dr_qp_bench.run import add_parser as add_bench
     except ImportError:  # pragma: no cover - bench/ is part of the source tree
         add_bench = None
     if add_bench is not None:
         add_bench(sub)
-    from .probe import add_parser as add_probe
+    from dr_qp_sim.probe import add_parser as add_probe
 
     add_probe(sub)
     try:
-        from .sweep import add_parser as add_sweep
+        from dr_qp_sim.sweep import add_parser as add_sweep
     except ImportError:
         add_sweep = None
     if add_sweep is not None:
@@ -222,7 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``dr-qp``: the exit status (see the module's docstring)."""
-    from ._quiet import import_pybullet_muted
+    from dr_qp_sim._quiet import import_pybullet_muted
 
     import_pybullet_muted()  # the parser reads the fold's defaults, whose module imports pybullet
     parser = build_parser()
