@@ -30,7 +30,7 @@ from dr_qp_sim.sweep import (
     settings_from_args,
     wilson_interval,
 )
-from dr_qp_sim.sweep_backends import make_backend
+from dr_qp_sim.sweep.backends import make_backend
 
 TINY = {
     "modes": ("pinv", "qp-constrained"),

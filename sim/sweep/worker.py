@@ -42,7 +42,7 @@ from typing import Any
 __all__ = ["init_worker", "execute", "run_fold_runner", "failure_record", "DEFAULT_RUNNER", "THREAD_VARIABLES"]
 
 #: Runner used when a task names none: ``run_fold`` with the task's config.
-DEFAULT_RUNNER = "dr_qp_sim.sweep_worker:run_fold_runner"
+DEFAULT_RUNNER = "dr_qp_sim.sweep.worker:run_fold_runner"
 
 #: Thread-pool sizes set to 1 in local worker processes (unless already set in the environment).
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
@@ -64,7 +64,7 @@ def init_worker(quiet: bool = True) -> None:
     except (ValueError, OSError):  # pragma: no cover - not the main thread / no signals
         pass
     if quiet:
-        from ._quiet import import_pybullet_muted
+        from .._quiet import import_pybullet_muted
 
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 1)
@@ -78,7 +78,7 @@ def run_fold_runner(config: Any, out: Path) -> dict[str, Any]:
     Raises whatever the fold raises (its metrics, with ``error``, and figures are written to
     the fresh ``out`` first: ``keep_previous=False``).
     """
-    from .experiment import run_fold
+    from ..experiment import run_fold
 
     return run_fold(config, out, progress=False, keep_previous=False).metrics
 
@@ -126,7 +126,7 @@ def execute(task: dict[str, Any]) -> dict[str, Any]:
         with warnings.catch_warnings(record=True) as caught:  # kept with the run, off the terminal
             warnings.simplefilter("always")
             try:
-                from .experiment import FoldConfig
+                from ..experiment import FoldConfig
 
                 config = FoldConfig(**task["config"])
                 metrics = _resolve(task.get("runner"))(config, tmp)
@@ -144,7 +144,7 @@ def execute(task: dict[str, Any]) -> dict[str, Any]:
     except BaseException as exc:  # reading the outputs failed; still report
         record.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
     finally:
-        from .experiment import incomplete_metrics_path
+        from ..experiment import incomplete_metrics_path
 
         shutil.rmtree(tmp, ignore_errors=True)
         incomplete_metrics_path(tmp).unlink(missing_ok=True)
@@ -166,7 +166,7 @@ def _read_metrics(folder: Path) -> dict[str, Any] | None:
     """The metrics a failed run wrote before raising, if any."""
     import json
 
-    from .experiment import incomplete_metrics_path
+    from ..experiment import incomplete_metrics_path
 
     for path in (incomplete_metrics_path(folder), folder / "metrics.json"):
         try:

@@ -1,6 +1,6 @@
 """Where a sweep's runs execute: a local process pool, or Ray (a local instance or a cluster).
 
-A backend takes tasks (see :mod:`dr_qp_sim.sweep_worker`) and yields one record per task, in the
+A backend takes tasks (see :mod:`dr_qp_sim.sweep.worker`) and yields one record per task, in the
 order the runs finish, so the caller can write each result as soon as it exists.  A backend
 never raises for one run: a run's exception comes back as a failed record from the worker,
 and a worker process that dies (segfault, out-of-memory kill) becomes a failed record too.
@@ -19,7 +19,7 @@ from typing import Any
 
 import dr_qp
 
-from .sweep_worker import execute, failure_record, init_worker
+from .worker import execute, failure_record, init_worker
 
 __all__ = ["SweepError", "RayNotAvailableError", "LocalBackend", "RayBackend", "make_backend", "BACKENDS"]
 
