@@ -69,8 +69,10 @@ def blas_threads() -> dict[str, int]:
 
 
 def set_blas_threads(n: int | dict[str, int]) -> dict[str, int]:
-    """Set every loaded OpenBLAS to ``n`` threads (or to ``n[file name]``, as :func:`blas_threads`
-    returns them); returns the counts afterwards."""
+    """Set every loaded OpenBLAS to ``n`` threads and return the counts afterwards.
+
+    ``n`` is a count, or a dict by library file name as :func:`blas_threads` returns them.
+    """
     for path, lib in _libraries():
         count = n.get(path.rsplit("/", 1)[-1]) if isinstance(n, dict) else n
         set_ = _function(lib, _SET)

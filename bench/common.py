@@ -6,7 +6,7 @@ from pathlib import Path
 
 DEFAULT_SIZES = (15, 25, 45, 70, 100)
 QUICK_SIZES = (7, 9)
-REFERENCE_N = 45  # the reference scene of DESIGN.md 2
+REFERENCE_N = 45  # the reference scene of the reference scene (docs/folding.md)
 DT = 1.0 / 240.0  # simulator step, s
 ROOT = Path(__file__).resolve().parents[1]
 DOCS_DIR = ROOT / "docs" / "generated"

@@ -208,6 +208,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m dr_qp_bench.hard_ticks``: print (and with ``--out`` write) the battery's table."""
     parser = argparse.ArgumentParser(prog="python -m dr_qp_bench.hard_ticks", description=__doc__.splitlines()[0])
     parser.add_argument("--solver", action="append", help="a solver (repeatable; default: all installed)")
     parser.add_argument("--out", help="also write the table to this file")

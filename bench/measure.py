@@ -215,7 +215,17 @@ def _measure_memory(n: int, ticks: int, solvers: list[str]) -> dict[str, Any]:
     parent = peak_rss_mb()
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    cmd = [sys.executable, "-m", "dr_qp_bench.memory", "--n", str(n), "--ticks", str(ticks), "--solvers", ",".join(solvers)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "dr_qp_bench.memory",
+        "--n",
+        str(n),
+        "--ticks",
+        str(ticks),
+        "--solvers",
+        ",".join(solvers),
+    ]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
     if proc.returncode != 0:
         return {"error": proc.stderr.strip()[-2000:] or f"exit status {proc.returncode}"}

@@ -46,6 +46,7 @@ def peak_rss_mb() -> float | None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the controller-only process and print its peak memory as JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=100, help="nodes per cloth side")
     parser.add_argument("--ticks", type=int, default=20, help="ticks per controller")

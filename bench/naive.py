@@ -1,6 +1,6 @@
 """The straightforward NumPy implementation of pinv mode: what a user would otherwise write.
 
-It follows the paper and DESIGN.md section 1 line by line, with no attention to speed:
+It follows the paper and docs/theory.md line by line, with no attention to speed:
 
 * the dense (3N, 6G) diminishing-rigidity Jacobian, assembled block by block in Python loops
   over points and grippers;

@@ -85,6 +85,7 @@ class Scene:
 
     @property
     def n_points(self) -> int:
+        """Number of points N."""
         return len(self.rest)
 
 

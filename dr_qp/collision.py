@@ -86,6 +86,7 @@ class Obstacle:
         return self.position - r, self.position + r
 
     def bounding_radius(self) -> float:  # pragma: no cover - overridden
+        """Radius of a sphere about the origin of the shape that contains it, m."""
         raise NotImplementedError
 
 
@@ -102,10 +103,12 @@ class Box(Obstacle):
         object.__setattr__(self, "half_extents", he)
 
     def fcl_geometry(self) -> Any:
+        """The shape as an FCL geometry."""
         sides = 2.0 * self.half_extents  # fcl.Box takes full side lengths
         return fcl.Box(*sides)
 
     def bounding_radius(self) -> float:
+        """Radius of a sphere about the origin of the shape that contains it, m."""
         return float(np.linalg.norm(self.half_extents))
 
 
@@ -119,9 +122,11 @@ class Sphere(Obstacle):
         object.__setattr__(self, "radius", as_scalar("radius", self.radius, minimum=0.0, strict=True))
 
     def fcl_geometry(self) -> Any:
+        """The shape as an FCL geometry."""
         return fcl.Sphere(self.radius)
 
     def bounding_radius(self) -> float:
+        """Radius of a sphere about the origin of the shape that contains it, m."""
         return self.radius
 
 
@@ -142,9 +147,11 @@ class Cylinder(_Round):
     """Cylinder of ``radius`` m and total ``length`` m along its local z axis."""
 
     def fcl_geometry(self) -> Any:
+        """The shape as an FCL geometry."""
         return fcl.Cylinder(self.radius, self.length)
 
     def bounding_radius(self) -> float:
+        """Radius of a sphere about the origin of the shape that contains it, m."""
         return float(np.hypot(self.radius, 0.5 * self.length))
 
 
@@ -153,9 +160,11 @@ class Capsule(_Round):
     """Capsule: a segment of ``length`` m along local z swept by a sphere of ``radius`` m."""
 
     def fcl_geometry(self) -> Any:
+        """The shape as an FCL geometry."""
         return fcl.Capsule(self.radius, self.length)
 
     def bounding_radius(self) -> float:
+        """Radius of a sphere about the origin of the shape that contains it, m."""
         return self.radius + 0.5 * self.length
 
 
@@ -181,11 +190,13 @@ class ConvexMesh(Obstacle):
         object.__setattr__(self, "faces", _outward_faces(v, hull))
 
     def fcl_geometry(self) -> Any:
+        """The shape as an FCL geometry."""
         faces = self.faces  # type: ignore[attr-defined]
         flat = np.hstack([np.full((len(faces), 1), 3), faces]).ravel().astype(np.int32)
         return fcl.Convex(self.vertices, len(faces), flat)
 
     def bounding_radius(self) -> float:
+        """Radius of a sphere about the origin of the shape that contains it, m."""
         return float(np.max(np.linalg.norm(self.vertices, axis=1)))
 
 
@@ -208,7 +219,7 @@ def _outward_faces(vertices: FloatArray, hull: ConvexHull) -> np.ndarray:
 class GripperShape:
     """Collision shape of a gripper in its own frame: a box of ``half_extents`` (3,) m.
 
-    Default 15 x 15 x 5 mm half-extents: the reference scene's small box grippers (DESIGN.md 2).
+    Default 15 x 15 x 5 mm half-extents: the reference scene's small box grippers (the reference scene, docs/folding.md).
     """
 
     half_extents: tuple[float, float, float] = (0.015, 0.015, 0.005)
@@ -233,6 +244,7 @@ class GripperShape:
         return obj
 
     def bounding_radius(self) -> float:
+        """Radius of a sphere about the origin of the shape that contains it, m."""
         return float(np.linalg.norm(self.half_extents))
 
 
@@ -327,7 +339,9 @@ class ObstacleSet:
         """Indices of obstacles whose bounding box is within ``max_distance`` of a sphere.
 
         Args:
-            position: (3,) sphere centre, m.  radius: sphere radius, m.  max_distance: m.
+            position: (3,) sphere centre, m.
+            radius: sphere radius, m.
+            max_distance: largest gap to a bounding box, m.
         """
         gap = np.maximum(self._lower - position, 0.0) + np.maximum(position - self._upper, 0.0)
         return np.flatnonzero(np.linalg.norm(gap, axis=1) - radius <= max_distance)
@@ -339,7 +353,8 @@ class ObstacleSet:
 
         Args:
             gripper: python-fcl object of the gripper at its pose.
-            position: (3,) gripper origin, m.  radius: gripper bounding radius, m.
+            position: (3,) gripper origin, m.
+            radius: gripper bounding radius, m.
             max_distance: obstacles farther than this (m) are skipped.
 
         Returns:

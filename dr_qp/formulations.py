@@ -67,8 +67,9 @@ class Formulation(Protocol):
 
 
 class QPRunner:
-    """Calls the QP solver for a controller: explicit tolerances, warm starts, the tick's time
-    limit and the configured fallback.
+    """Calls the QP solver for a controller.
+
+    With explicit tolerances, warm starts, the tick's time limit and the configured fallback.
 
     Args:
         solver: a solver name (:func:`dr_qp.qp.resolve_solver`).
@@ -304,8 +305,10 @@ class ConstrainedQP:
         record: TickRecord,
         fallback: Fallback,
     ) -> tuple[FloatArray, FloatArray]:
-        """The QP with hard rows; when they cannot all hold, with each row relaxed by its least
-        violation (``least_violation``, then ``constrained_relaxed``).
+        """The QP with hard rows, or with each row relaxed by its least violation.
+
+        The rows are relaxed when they cannot all hold (``least_violation``, then
+        ``constrained_relaxed``).
 
         Returns:
             The answer (n,) and the right-hand sides (m,) it was solved with.

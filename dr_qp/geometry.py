@@ -71,7 +71,8 @@ def grid_edge_pairs(rows: int, cols: int, diagonals: bool = False) -> IntArray:
     """4-neighbour pairs of a row-major grid (node ``r * cols + c``), optionally with both diagonals.
 
     Args:
-        rows, cols: grid size (>= 1 each).
+        rows: number of grid rows (>= 1).
+        cols: number of grid columns (>= 1).
         diagonals: also pair (r, c) with (r+1, c+1) and (r+1, c-1).
 
     Returns:

@@ -54,8 +54,10 @@ def fill_jacobian(
 
     Args:
         out: (3N, 6G) array to fill (every entry is written).
-        points: (N, 3).  gripper_positions: (G, 3).
-        w_trans, w_rot: (N, G) ``exp(-k_trans d)`` and ``exp(-k_rot d)``.
+        points: (N, 3), m.
+        gripper_positions: (G, 3), m.
+        w_trans: (N, G) ``exp(-k_trans d)``.
+        w_rot: (N, G) ``exp(-k_rot d)``.
     """
     n, g = w_trans.shape
     j4 = out.reshape(n, 3, g, 6)
@@ -117,8 +119,10 @@ def point_jacobian(point: Any, gripper_position: Any) -> FloatArray:
 
 
 def _rigid_point_jacobian(r: FloatArray) -> FloatArray:
-    """Unchecked ``[I3 | -[r]x]`` (3, 6) for the lever arm ``r = p - o`` (3,): the kernel of
-    :func:`point_jacobian` and of the controller's equation (2)."""
+    """Unchecked ``[I3 | -[r]x]`` (3, 6) for the lever arm ``r = p - o`` (3,).
+
+    The kernel of :func:`point_jacobian` and of the controller's equation (2).
+    """
     rx, ry, rz = r.tolist()
     return np.array([[1.0, 0.0, 0.0, 0.0, rz, -ry], [0.0, 1.0, 0.0, -rz, 0.0, rx], [0.0, 0.0, 1.0, ry, -rx, 0.0]])
 

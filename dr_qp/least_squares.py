@@ -178,14 +178,3 @@ class LeastSquares:
         factor = np.minimum(1.0, cfg.max_speed / np.maximum(norm, 1e-300))
         twists *= factor[:, None]
         return factor < 1.0
-
-    def bounds(self) -> tuple[FloatArray, FloatArray]:
-        cfg = self.config
-        one = np.array([cfg.max_speed] * 3 + [cfg.max_speed / cfg.rotation_speed_weight] * 3)
-        ub = np.tile(one, self.n_grippers)[self.columns]
-        return -ub, ub
-
-    def bound_labels(self) -> list[str]:
-        names = ("vx", "vy", "vz", "wx", "wy", "wz")
-        every = [f"speed[{g}].{names[k]}" for g in range(self.n_grippers) for k in range(6)]
-        return [every[c] for c in self.columns]

@@ -255,7 +255,8 @@ def build_constrained_problem(
         reference: (n,) the unconstrained least-squares answer ``x_ref`` (``H x_ref = g``).
         G: (m, n) inequality rows (collision dampers, stretching), m may be 0.
         h: (m,) their right-hand sides.
-        lb, ub: (n,) speed bounds.
+        lb: (n,) lower speed bounds.
+        ub: (n,) upper speed bounds.
         solver: the solver it is meant for.
     """
     has_rows = len(h) > 0
@@ -295,7 +296,8 @@ def build_least_violation_problem(
     Args:
         G: (m, n) rows, m > 0.
         h: (m,) right-hand sides.
-        lb, ub: (n,) speed bounds.
+        lb: (n,) lower speed bounds.
+        ub: (n,) upper speed bounds.
         solver: the solver it is meant for.
         hessian: (n, n) the task's Hessian, or None.
         reference: (n,) the task's answer without rows, or None.

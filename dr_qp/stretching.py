@@ -146,7 +146,8 @@ def separation_rows(
         gripper_positions: (G, 3) gripper origins, m.
         distances: (N, G) rest distances (:func:`dr_qp.rest_distances`), m.
         pairs: (P, 2) node index pairs (distinct points now).
-        k_trans, k_rot: rigidity decays, 1/m.
+        k_trans: translational rigidity decay, 1/m.
+        k_rot: rotational rigidity decay, 1/m.
 
     Returns:
         (P, 6G) rows.

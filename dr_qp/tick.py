@@ -1,5 +1,8 @@
-"""One control tick's state: what the sensors and the model say (:class:`Tick`, frozen, computed
-once) and what the tick did (:class:`TickRecord`, filled by the formulation)."""
+"""One control tick's state.
+
+What the sensors and the model say (:class:`Tick`, frozen, computed once) and what the tick did
+(:class:`TickRecord`, filled by the formulation).
+"""
 
 from __future__ import annotations
 

@@ -63,7 +63,7 @@ first second (hanging still / one gripper moving at 0.2 m/s), ``positions()`` ex
     45     12        3.1 %              7.6 %                   57 / 71
     =====  ========  =================  ======================  ==================
 
-(k = 200 gave 1.3 %, 2.4 % and 4.6 % with the grasp radius; 40 gave 18 %, DESIGN.md 4.)
+(k = 200 gave 1.3 %, 2.4 % and 4.6 % with the grasp radius; 40 gave 18 %, docs/folding.md, the simulator.)
 ``positions()`` (``getMeshData``) costs 0.05, 0.16 and 0.6 ms.  The cost of one internal step
 grows faster than the node count (0.25, 0.86, 4.8 ms): the implicit damping solve iterates more
 on finer grids.  A cloth folded onto its bottom corners (all its weight on two grasps)
@@ -118,22 +118,22 @@ STABILITY_LIMIT: float = 0.75
 class ClothSpec:
     """Parameters of the hanging cloth.
 
-    Attributes
+    Attributes:
     ----------
     side : float
-        Side length L of the square, m.  Reference scene: 0.5 m (DESIGN.md 2).
+        Side length L of the square, m.  Reference scene: 0.5 m (the reference scene, docs/folding.md).
     n : int
         Nodes per side (n x n nodes).  Default 25 (a fast scene); the reference used 45.
     mass : float
-        Total mass, kg, spread evenly over the nodes.  Reference: 0.1 kg (DESIGN.md 2).
+        Total mass, kg, spread evenly over the nodes.  Reference: 0.1 kg (the reference scene, docs/folding.md).
     top : float
         Height of the top edge, m.
     elastic_stiffness : float
         Per-link spring stiffness k, N/m (``springElasticStiffness``).  200 keeps the
         structural stretch of a cloth hanging from its four corners below 5 % (measured, see
-        the module docstring); 40 stretched 18 % (DESIGN.md 4).
+        the module docstring); 40 stretched 18 % (docs/folding.md, the simulator).
     damping_stiffness : float
-        Per-link damping, N s/m (``springDampingStiffness``; 0 explodes, DESIGN.md 4).
+        Per-link damping, N s/m (``springDampingStiffness``; 0 explodes, docs/folding.md, the simulator).
     damp_all_directions : bool
         Damp the full relative velocity of linked nodes (``springDampingAllDirections``); off,
         the hanging cloth keeps swinging for many seconds.
@@ -147,7 +147,7 @@ class ClothSpec:
         large for a 0.5 m cloth with 2 cm node spacing).
     self_collision : bool
         Cloth-cloth collision (``useSelfCollision``); off by default: it costs about 7 times
-        the step time at 40 x 40 nodes (DESIGN.md 4).
+        the step time at 40 x 40 nodes (docs/folding.md, the simulator).
     diagonals : {"mirrored", "uniform"}
         Triangulation (:func:`grid_faces`).  ``"uniform"`` (all diagonals one way) is only for
         showing what the mirrored mesh buys: settled asymmetry 0.15 to 1 % of the side instead
@@ -201,7 +201,7 @@ class ClothSpec:
 def grid_points(n: int, side: float = 0.5, top: float = 1.0) -> FloatArray:
     """Rest positions of the ``n x n`` grid, node ``row * n + col``.
 
-    Returns
+    Returns:
     -------
     ndarray, shape (n*n, 3)
         ``(-side/2 + col s, 0, top - row s)`` in m, ``s = side / (n - 1)``.
@@ -226,7 +226,7 @@ def grid_faces(n: int, diagonals: str = "mirrored") -> IntArray:
     diagonals : {"mirrored", "uniform"}
         ``"uniform"`` splits every square along ``a-e`` (not symmetric; for comparisons only).
 
-    Returns
+    Returns:
     -------
     ndarray of int, shape (2 (n-1)^2, 3)
         Vertex indices of each triangle, counter-clockwise seen from -y (the same winding for
@@ -260,7 +260,7 @@ def mesh_edges(faces: IntArray) -> IntArray:
     ----------
     faces : ndarray of int, shape (F, 3)
 
-    Returns
+    Returns:
     -------
     ndarray of int, shape (E, 2)
         Each edge once, as ``(low, high)``, sorted.
@@ -274,7 +274,7 @@ def mesh_edges(faces: IntArray) -> IntArray:
 def structural_pairs(n: int) -> IntArray:
     """4-neighbour pairs of the grid: horizontal then vertical neighbours.
 
-    Returns
+    Returns:
     -------
     ndarray of int, shape (2 n (n-1), 2)
         ``(i, j)`` with ``i < j``; rest length ``side / (n - 1)`` each.
@@ -288,7 +288,7 @@ def structural_pairs(n: int) -> IntArray:
 def mirror_nodes(n: int) -> IntArray:
     """Index of each node's mirror image across x = 0: ``(r, c) -> (r, n-1-c)``.
 
-    Returns
+    Returns:
     -------
     ndarray of int, shape (n*n,)
     """
@@ -326,7 +326,7 @@ def required_substeps(spec: ClothSpec, dt: float, limit: float = STABILITY_LIMIT
     limit : float
         Largest allowed ratio (default :data:`STABILITY_LIMIT`).
 
-    Returns
+    Returns:
     -------
     int
         ``>= 1``.
@@ -350,7 +350,7 @@ def jaw_width(spec: ClothSpec, half_extents: Any = (0.015, 0.015, 0.005)) -> flo
 def default_grasp_radius(spec: ClothSpec) -> float:
     """Grasp radius for a corner gripper, m: 2.5 cm, and at least 1.05 node spacings.
 
-    The reference grasped all nodes within 1.5 to 3 cm (DESIGN.md 2).  2.5 cm takes the corner
+    The reference grasped all nodes within 1.5 to 3 cm (the reference scene, docs/folding.md).  2.5 cm takes the corner
     and its two 4-neighbours at n = 25 (s = 2.08 cm) and six nodes at n = 45; at n = 15
     (s = 3.6 cm) the floor of 1.05 s takes the corner and its two neighbours.
     """
@@ -365,7 +365,7 @@ class Cloth:
 
     Build it with :func:`make_cloth`.
 
-    Attributes
+    Attributes:
     ----------
     client : int
         pybullet client id.
@@ -425,7 +425,7 @@ class Cloth:
         ----------
         pairs : array_like of int, shape (P, 2)
 
-        Returns
+        Returns:
         -------
         ndarray, shape (P,)
             m.
@@ -441,7 +441,7 @@ class Cloth:
     def positions(self) -> FloatArray:
         """Current node positions, node i = grid node i.
 
-        Returns
+        Returns:
         -------
         ndarray, shape (N, 3)
             m, world frame.
@@ -452,7 +452,7 @@ class Cloth:
     def stretch(self, positions: FloatArray | None = None, pairs: Any = None) -> FloatArray:
         """Length ratio ``current / rest`` of node pairs (default: the structural pairs).
 
-        Returns
+        Returns:
         -------
         ndarray, shape (P,)
         """
@@ -523,7 +523,7 @@ def make_cloth(client: int, spec: ClothSpec | None = None, *, check_stability: b
         Raise ``ValueError`` if the world's internal step is too long for the springs
         (:func:`stability_ratio` above 1); the message names the substeps needed.
 
-    Returns
+    Returns:
     -------
     Cloth
     """

@@ -235,6 +235,7 @@ class FoldResult:
 
     @property
     def success(self) -> bool:
+        """Whether the fold succeeded (``metrics["success"]``)."""
         return bool(self.metrics.get("success"))
 
 
@@ -333,8 +334,11 @@ def run_fold(
 
 
 def incomplete_metrics_path(out: str | Path) -> Path:
-    """Where a failed or interrupted run into ``out`` writes what it recorded: ``<out>.incomplete-metrics.json``
-    beside the folder (``runs/fold`` -> ``runs/fold.incomplete-metrics.json``), never inside it."""
+    """Where a failed or interrupted run into ``out`` writes what it recorded.
+
+    ``<out>.incomplete-metrics.json`` beside the folder (``runs/fold`` ->
+    ``runs/fold.incomplete-metrics.json``), never inside it.
+    """
     out = Path(out)
     return out.parent / f"{out.name}.incomplete-metrics.json"
 

@@ -6,7 +6,7 @@ coupling: the cloth never pushes the gripper back).  Move it smoothly (:meth:`Gr
 or :func:`move_towards`), never by large one-step jumps: the anchors pull the grasped nodes
 across the jump in a single step and the cloth around them rings.
 
-Conventions (DESIGN.md 1): poses ``[x, y, z, qx, qy, qz, qw]`` (m, quaternion ``(x, y, z, w)``),
+Conventions (docs/theory.md): poses ``[x, y, z, qx, qy, qz, qw]`` (m, quaternion ``(x, y, z, w)``),
 twists ``[vx, vy, vz, wx, wy, wz]`` in the world frame: linear velocity of the gripper origin
 (m/s) and angular velocity (rad/s).
 
@@ -48,7 +48,7 @@ IntArray = NDArray[np.intp]
 
 DEFAULT_HALF_EXTENTS: tuple[float, float, float] = (0.015, 0.015, 0.005)
 """Half-extents (x, y, z) of the gripper box in its own frame, m: the reference's 15 x 15 x 5 mm
-(DESIGN.md 2), equal to ``dr_qp.collision.GripperShape()``; thin side along local z."""
+(the reference scene, docs/folding.md), equal to ``dr_qp.collision.GripperShape()``; thin side along local z."""
 
 FACING_CLOTH: tuple[float, float, float, float] = (float(np.sqrt(0.5)), 0.0, 0.0, float(np.sqrt(0.5)))
 """Orientation ``(x, y, z, w)`` that turns the box's thin local z onto world -y, the normal of the
@@ -113,7 +113,7 @@ class Gripper:
     name : str
         Label for reports.
 
-    Attributes
+    Attributes:
     ----------
     body_id : int
         pybullet body id.
@@ -260,12 +260,12 @@ class Gripper:
         nodes : array_like of int, optional
             Grasp exactly these grid nodes instead.
 
-        Returns
+        Returns:
         -------
         ndarray of int, shape (K,)
             The grasped grid nodes.
 
-        Raises
+        Raises:
         ------
         ValueError
             No node within ``radius``.
@@ -303,7 +303,7 @@ class Gripper:
     def release(self) -> IntArray:
         """Remove exactly the anchors this gripper created.
 
-        Returns
+        Returns:
         -------
         ndarray of int, shape (K,)
             The nodes that were released (empty if none).
@@ -415,7 +415,7 @@ def move_towards(
     tolerance : float
         Distance (m) and angle (rad) under which the target counts as reached.
 
-    Returns
+    Returns:
     -------
     bool
         Whether the gripper is at the target after this step.

@@ -28,7 +28,7 @@ for every shape.
 Cloth contact.  With ``cloth=...`` an obstacle does not touch the cloth unless
 ``cloth_contact=True`` (``setCollisionFilterPair``).  The obstacles of the fold experiment stand
 in the way of the autonomous *grippers*, which the controller steers around them through FCL;
-contact with the cloth would change the task, and costs time (DESIGN.md 4: contact multiplies
+contact with the cloth would change the task, and costs time (docs/folding.md, the simulator: contact multiplies
 the step time by 5 to 7; here a 5 cm sphere pressed 1 cm into a hanging 15 x 15 cloth doubled
 it).  Cloth contact itself is stable with the default cloth (that sphere: the cloth wraps it at
 the 2 mm collision margin, node speeds stay below 0.6 m/s, stretch 1.1 %); turn it on for
@@ -83,7 +83,7 @@ def shrink_convex(vertices: np.ndarray, margin: float) -> np.ndarray:
     margin : float
         Inward offset, m.
 
-    Returns
+    Returns:
     -------
     ndarray, shape (W, 3)
         Vertices of the shrunken hull; the original hull's vertices if it is too thin to shrink.
@@ -135,7 +135,7 @@ def create_obstacle(
     cloth_contact : bool
         Let the cloth collide with the obstacle (default off: see the module docstring).
 
-    Returns
+    Returns:
     -------
     int
         pybullet body id.

@@ -132,8 +132,10 @@ def probe_model(
         config: the fold to replay (noise is set to 0; default ``FoldConfig()``).
         times: probe times, s (within the first fold for the default storyboard).
         duration: probe window, s (a multiple of the control period).
-        speed: size of a translation probe, m/s.  angular_speed: of a rotation probe, rad/s.
-        grippers: which autonomous grippers to probe.  axes: which components (:data:`AXES`).
+        speed: size of a translation probe, m/s.
+        angular_speed: size of a rotation probe, rad/s.
+        grippers: which autonomous grippers to probe.
+        axes: which components (:data:`AXES`).
         progress: print a line per probe.
 
     Returns:

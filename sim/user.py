@@ -3,7 +3,7 @@
 Scripted user (reproducible; tests and benchmarks use it).  The cloth hangs in the x-z plane,
 the user holds the two left corners (x < 0) with grippers ``A`` (top-left) and ``B``
 (bottom-left), the autonomous grippers the two right corners.  The storyboard of the paper's
-Fig. 1 (DESIGN.md section 2):
+Fig. 1 (the reference scene, docs/folding.md):
 
 1. ``fold``: B carries the bottom-left corner up onto the top-left corner along a half ellipse
    that bulges a quarter of the side towards +y (the cloth folds towards the viewer), then holds.
@@ -56,7 +56,9 @@ def smooth_profile(length: float, duration: float, ramp: float) -> Callable[[flo
     """Arc length travelled at time t: trapezoidal speed with cosine ramps.
 
     Args:
-        length: path length, m.  duration: time to travel it, s.  ramp: ramp time, s
+        length: path length, m.
+        duration: time to travel it, s.
+        ramp: ramp time, s
             (clipped to half the duration).
 
     Returns:

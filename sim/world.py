@@ -73,7 +73,7 @@ def make_world(
     gravity : float
         Gravity along z in m/s^2.
 
-    Returns
+    Returns:
     -------
     int
         The pybullet client id; pass it to every other function of this package.
@@ -90,7 +90,7 @@ def reset_world(
 ) -> None:
     """Empty the world and make it a deformable world with gravity and the time step set.
 
-    The order matters (DESIGN.md 4): ``resetSimulation(RESET_USE_DEFORMABLE_WORLD)`` first, then
+    The order matters (docs/folding.md, the simulator): ``resetSimulation(RESET_USE_DEFORMABLE_WORLD)`` first, then
     gravity, and only then load a cloth; the reset also zeroes gravity (it keeps the step).
 
     Parameters

@@ -66,7 +66,8 @@ def random_instance(
 ) -> Instance:
     """A random tick: 6x6 to 10x10 grid, 2-3 grippers grasping 1-3 nodes each, random weights
     and point velocities; with ``obstacle`` a sphere above one gripper whose gap to the gripper's
-    box lies in ``obstacle_gap`` (m), so that gamma = exp(-1000 (gap - 0.005)) is in (0, 1]."""
+    box lies in ``obstacle_gap`` (m), so that gamma = exp(-1000 (gap - 0.005)) is in (0, 1].
+    """
     rng = np.random.default_rng(seed)
     rows, cols = (int(v) for v in rng.integers(6, 11, size=2))
     rest = make_grid(rows, cols)

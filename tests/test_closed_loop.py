@@ -77,8 +77,9 @@ LOOP_IDS = ["pinv", "qp-paper-osqp", "qp-constrained-osqp"]
 @pytest.mark.parametrize("motion", list(MOTIONS))
 @pytest.mark.parametrize("mode, formulation", LOOPS, ids=LOOP_IDS)
 def test_symmetry_error_is_driven_down(mode, formulation, motion):
-    """Applying the translation part of each answer (rotation="discard", DESIGN.md's best
-    tracking): the error falls from its 2.3 to 2.6 mm peak to below 1e-11 m (measured)."""
+    """Applying the translation part of each answer (rotation="discard", the reference's best
+    tracking): the error falls from its 2.3 to 2.6 mm peak to below 1e-11 m (measured).
+    """
     errors, stretch, speeds, origins = _run(MOTIONS[motion], mode, formulation, rotation="discard")
     peak = errors.max()
     assert peak > 1e-3  # the user really broke the symmetry (peak 2.3 and 2.6 mm)
@@ -93,7 +94,8 @@ def test_symmetry_error_is_driven_down(mode, formulation, motion):
 def test_symmetry_error_with_the_papers_full_twists(mode, formulation):
     """The paper's equations (the preset, full twists without a weight on rotation): the answers
     lean on rotations whose effect the "true" cloth (k_rot = 20, not 14) does not follow, which
-    leaves a steady residual.  Measured: 96.4 % below the peak for the two-phase motion."""
+    leaves a steady residual.  Measured: 96.4 % below the peak for the two-phase motion.
+    """
     errors, stretch, speeds, _ = _run(_two_phase, mode, formulation, config=dr_qp.ControllerConfig.paper())
     peak = errors.max()
     assert peak > 1e-3
@@ -108,7 +110,8 @@ def test_symmetry_error_with_the_papers_full_twists(mode, formulation):
 def test_default_six_dof_twists_remove_the_error(mode, formulation, motion):
     """The defaults (6-DoF twists with the rotation weight of ``rotation_length``) do not lean on
     the rotations the "true" cloth does not follow: the error ends 0.3 % (two-phase) and 0.6 %
-    (fold) of its peak, against 3.6 % and 7.0 % with the paper's equations (measured)."""
+    (fold) of its peak, against 3.6 % and 7.0 % with the paper's equations (measured).
+    """
     errors, stretch, speeds, _ = _run(MOTIONS[motion], mode, formulation)
     paper, _, _, _ = _run(MOTIONS[motion], mode, formulation, config=dr_qp.ControllerConfig.paper())
     assert errors[-1] <= 0.01 * errors.max(), f"final {errors[-1]:.3g} m, peak {errors.max():.3g} m"

@@ -64,7 +64,8 @@ def _rect_distance_2d(centre, yaw, point):
 
 def _axis_box_distance(position, rotation: Rotation):
     """Distance from the z axis to the gripper box: the line-to-convex-set distance is convex in
-    the line parameter t, so a bounded scalar minimisation gives it to round-off."""
+    the line parameter t, so a bounded scalar minimisation gives it to round-off.
+    """
     res = minimize_scalar(
         lambda t: _point_box_distance(np.array([0.0, 0.0, t]), position, rotation)[0],
         bounds=(position[2] - 0.1, position[2] + 0.1),
@@ -222,7 +223,8 @@ def _reference_distance(ob, centre_local, rot_local, rng):
     """min over the gripper box of the exact point-to-obstacle distance: a convex function
     minimised over box coordinates (L-BFGS-B from the centre and from a random start).
 
-    Returns the distance and the nearest gripper point (obstacle frame)."""
+    Returns the distance and the nearest gripper point (obstacle frame).
+    """
     f = _shape_distance(ob)
     runs = [
         minimize(
@@ -390,7 +392,8 @@ def test_obstacle_pushes_gripper_away(mode, formulation, gap):
     """A box just below gripper 1 and a task that drives the cloth down into it.
 
     Equation (2) and the damper row act on the gripper's point nearest to the obstacle (FCL's
-    witness point p) along the normal n: n^T J_p q is what must rise."""
+    witness point p) along the normal n: n^T J_p q is what must rise.
+    """
     rest = make_grid(6, 6)
     nodes = [[0], [35]]
     positions = rest[[0, 35]] + [0.0, 0.0, 0.005]

@@ -52,7 +52,8 @@ DEGENERATE_TOL = {"clarabel": 3e-5, "piqp": 3e-4, "daqp": 1e-9, "quadprog": 1e-9
 @pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
 def test_no_target_on_a_stretched_cloth_gives_zero_twists_with_the_papers_term(cloth, mode, solver, formulation):
     """The paper's stretching term lives in the task's rows and is weighted out with them; the
-    constrained QP has stretching rows, which hold at q = 0 (the preset's rows ask for no more)."""
+    constrained QP has stretching rows, which hold at q = 0 (the preset's rows ask for no more).
+    """
     rest, points, velocity = cloth
     points = points * [1.2, 1.0, 1.0]
     nodes = [[0, 1], [35]]
@@ -72,7 +73,8 @@ def test_no_target_on_a_stretched_cloth_gives_zero_twists_with_the_papers_term(c
 @pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
 def test_no_target_on_a_stretched_cloth_the_grippers_give_way(cloth, mode, solver, formulation):
     """The defaults' stretching rows have a weight of their own: with every task weight 0 the
-    grippers still move so that the over-stretched pairs shorten (as the model predicts it)."""
+    grippers still move so that the over-stretched pairs shorten (as the model predicts it).
+    """
     rest, points, velocity = cloth
     points = points * [1.2, 1.0, 1.0]
     nodes = [[0, 1], [35]]
@@ -111,7 +113,8 @@ def _unreachable_cases():
 @pytest.mark.parametrize("k, mode, solver, formulation", list(_unreachable_cases()))
 def test_nearly_unreachable_targets_are_clamped(cloth, k, mode, solver, formulation):
     """The weighted nodes move by exp(-k 0.05 m) or less per unit twist, so equation (1) asks for
-    very fast twists; the command must stay finite and within the speed limit."""
+    very fast twists; the command must stay finite and within the speed limit.
+    """
     rest, points, velocity = cloth
     nodes = [[0, 1], [35]]
     poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.005])
@@ -152,7 +155,8 @@ BIG_ANSWER_TOL = {
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_the_qp_returns_pinvs_clamped_twist_for_any_size_of_answer(cloth, preset, k, formulation, solver):
     """Equation (1)'s answer is ~1e20 m/s at k = 1e3: the QP still returns pinv's clamped twist
-    (before: the +-1e4 box bound, and osqp returned a box corner, +-0.115 in every component)."""
+    (before: the +-1e4 box bound, and osqp returned a box corner, +-0.115 in every component).
+    """
     rest, points, velocity = cloth
     nodes = [[0, 1], [35]]
     poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.005])
@@ -180,7 +184,8 @@ def _dense(m):
 @pytest.mark.parametrize("mode, solver, formulation", MODES, ids=MODE_IDS)
 def test_two_grippers_at_the_same_place_holding_the_same_nodes(cloth, mode, solver, formulation):
     """Identical columns: J^T W J is singular, damping switches on, the answer is split evenly
-    (the paper preset, whose Tikhonov answer is checked against the explicit Jacobian)."""
+    (the paper preset, whose Tikhonov answer is checked against the explicit Jacobian).
+    """
     rest, points, velocity = cloth
     velocity = 0.01 * velocity  # slow: the clamp does not act
     nodes = [[0, 1], [0, 1], [35]]

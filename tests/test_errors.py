@@ -206,7 +206,8 @@ def test_default_solver_is_osqp_and_proxsuite_is_proxqp():
 
 def _sunk(solver, **params):
     """Gripper 1 sunk 20 mm into a box; the damper row asks it to leave at (d - d_min) / T =
-    25 mm / 1 ms = 25 m/s, with every twist component bounded by 1 mm/s."""
+    25 mm / 1 ms = 25 m/s, with every twist component bounded by 1 mm/s.
+    """
     rest = make_grid(6, 6)
     nodes = [[0], [35]]
     positions = rest[[0, 35]] + [0.0, 0.0, 0.005]
@@ -239,7 +240,8 @@ def test_a_gripper_sunk_into_an_obstacle_leaves_at_the_speed_limit(solver):
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_contradictory_rows_are_relaxed_not_raised(solver):
     """Two boxes squeeze gripper 1 from below and above, both within d_min: the rows cannot both
-    hold.  Each gives way by its least violation; the Command says which rows did and by how much."""
+    hold.  Each gives way by its least violation; the Command says which rows did and by how much.
+    """
     ctrl, (points, poses, velocity), box = _sunk(solver)
     top = dr_qp.Box(position=poses[1, :3] + [0.0, 0.0, 0.005 + 0.002 + 0.05], half_extents=[0.05, 0.05, 0.05])
     with warnings.catch_warnings():
@@ -258,7 +260,8 @@ def test_contradictory_rows_are_relaxed_not_raised(solver):
 
 def test_a_failing_solver_raises_no_solution_found_with_the_problem(setup):
     """osqp stopped after one iteration finds no solution for the paper formulation's least
-    squares: NoSolutionFound carries the solver, the QP's label, the problem and the status."""
+    squares: NoSolutionFound carries the solver, the QP's label, the problem and the status.
+    """
     rest, nodes, poses, _ = setup
     velocity = np.tile([0.05, 0.0, 0.0], (N, 1))
     ctrl = dr_qp.Controller(rest, nodes, mode="qp", solver="osqp", solver_options={"max_iter": 1})
@@ -275,7 +278,8 @@ def test_a_failing_solver_raises_no_solution_found_with_the_problem(setup):
 def test_a_failing_solver_still_gives_a_constrained_command():
     """The same osqp, constrained, gripper 1 sunk into a box: the hard QP and the least
     violation fail, and the command is still one that violates the rows no more than stopping
-    would; the rows it does not hold are reported."""
+    would; the rows it does not hold are reported.
+    """
     ctrl, (points, poses, velocity), box = _sunk("osqp", solver_options={"max_iter": 1})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -166,7 +166,8 @@ def test_bad_input_names_the_argument(call, name):
 
 def test_neighbour_pairs_leave_no_point_without_a_pair_on_a_graded_mesh() -> None:
     """Spacing doubling across the mesh (0.5 to 1 cm): a global radius left half the points
-    without a pair; the local spacing gives every point one."""
+    without a pair; the local spacing gives every point one.
+    """
     xs = np.cumsum(np.concatenate([[0.0], np.linspace(0.005, 0.01, 20)]))
     gx, gz = np.meshgrid(xs, xs)
     rest = np.stack([gx.ravel(), np.zeros(gx.size), gz.ravel()], axis=1)

@@ -1,5 +1,6 @@
 """The hard-tick battery (bench/hard_ticks.py) for every installed solver: always a command, no
-NaN, within the speed limit, and the constrained QP's rows hold whenever they can."""
+NaN, within the speed limit, and the constrained QP's rows hold whenever they can.
+"""
 
 from __future__ import annotations
 
@@ -38,7 +39,8 @@ def test_the_battery_has_both_kinds_of_tick():
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_no_clamp_after_the_qp_undoes_a_retreat(solver):
     """Pulled along the box at the speed limit while inside d_min: the twist is at the limit and
-    still retreats at (d - d_min) / T (before, the clamp after the QP left it 2.1e-5 m/s short)."""
+    still retreats at (d - d_min) / T (before, the clamp after the QP left it 2.1e-5 m/s short).
+    """
     case = hard_ticks.make_case("inside d_min at speed")
     ctrl = dr_qp.Controller(case.rest, [[0], [35]], mode="qp", solver=solver, formulation="constrained")
     cmd = ctrl.step(case.points, case.poses, case.velocity, case.weights, obstacles=case.obstacles)

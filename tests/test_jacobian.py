@@ -158,7 +158,8 @@ def test_normal_equations_property(seed, n, g, k_trans, k_rot):
 @pytest.mark.parametrize("stretched", [False, True], ids=["relaxed", "stretched"])
 def test_pinv_mode_is_the_weighted_pseudo_inverse(stretched):
     """The paper preset: qdot = (W^1/2 J)^+ W^1/2 (Pdot + Pdot_s), with tiny velocities so that
-    the clamp is idle."""
+    the clamp is idle.
+    """
     rng, rest, nodes, points, origins = _cloth(seed=3, noise=0.0003)
     if stretched:
         points = points * [1.15, 1.0, 1.0]  # x edges 15 % long: the stretching term acts
@@ -196,7 +197,8 @@ def test_unweighted_pinv_mode_is_the_papers_formula():
 def test_default_pinv_mode_is_the_regularised_least_squares(stretched):
     """The defaults: min |W^1/2 (J q - Pdot)|^2 + omega |R q - a|^2 + sum_g s_g l^2 |w_g|^2, with the
     rate rows R = u^T (J_j - J_i) and rates a = -gain (r - 1.1 l) of the pairs over the trigger,
-    omega = 100 sum(w), and s_g the mean translation diagonal of gripper g's normal equations."""
+    omega = 100 sum(w), and s_g the mean translation diagonal of gripper g's normal equations.
+    """
     rng, rest, nodes, points, origins = _cloth(seed=3, noise=0.0003)
     if stretched:
         points = points * [1.15, 1.0, 1.0]
@@ -233,7 +235,8 @@ def test_default_pinv_mode_is_the_regularised_least_squares(stretched):
 @pytest.mark.parametrize("mode", ["pinv", "qp"])
 def test_speed_clamp_caps_the_weighted_twist_norm(mode):
     """The reference's clamp (the paper preset): point speeds of 5 m/s, every twist is scaled (not
-    cut) to |[v, w/20]| = max_speed."""
+    cut) to |[v, w/20]| = max_speed.
+    """
     rng, rest, nodes, points, origins = _cloth(seed=5, noise=0.001)
     velocity = rng.normal(0.0, 5.0, points.shape)
     poses = poses_at(origins)
@@ -256,7 +259,8 @@ def test_speed_limited_least_squares_beats_the_clamp(mode):
     """The default: equation (1) solved within each gripper's speed ball |[v, c w]| <= max_speed,
     c = rotation_length = 0.5 m/rad.  Every twist ends on its ball, and the regularised residual
     is smaller than that of the clamped answer scaled into the same ball; with a slow request both
-    are the unlimited answer."""
+    are the unlimited answer.
+    """
     rng, rest, nodes, points, origins = _cloth(seed=5, noise=0.001)
     velocity = rng.normal(0.0, 5.0, points.shape)
     poses = poses_at(origins)

@@ -65,7 +65,8 @@ def test_baseline_pairs_are_straight_chains_that_cover_the_grid() -> None:
 
 def test_sensing_noise_does_not_fire_the_stretching_term_at_rest() -> None:
     """A 25 x 25 cloth at rest sensed with the paper's noise: a neighbour pair's length has 8.5 %
-    noise, so the plain 1.1 trigger fires at random; told the noise, the controller does not."""
+    noise, so the plain 1.1 trigger fires at random; told the noise, the controller does not.
+    """
     rest = _grid(25)
     nodes = [[0, 1, 25, 26], [23, 24, 48, 49]]
     naive = dr_qp.Controller(rest, nodes, mode="qp", solver="daqp", formulation="constrained")
@@ -79,7 +80,8 @@ def test_sensing_noise_does_not_fire_the_stretching_term_at_rest() -> None:
 @pytest.mark.parametrize("factor", [1, 4])
 def test_real_overstretch_still_fires_under_noise(factor: int) -> None:
     """The same cloth stretched 15 % along x, below the allowed 1.2: with the noise handled, the
-    term and the rows fire on every tick once the filter has settled."""
+    term and the rows fire on every tick once the filter has settled.
+    """
     rest = _grid(25)
     nodes = [[0, 1, 25, 26], [23, 24, 48, 49]]
     stretched = rest * [1.15, 1.0, 1.0]

@@ -1,5 +1,6 @@
 """dr_qp.qp: solver options checked at the boundary, a bounded time per solve, and only the
-solver's own failures turned into NoSolutionFound."""
+solver's own failures turned into NoSolutionFound.
+"""
 
 from __future__ import annotations
 
@@ -118,7 +119,8 @@ def test_solver_time_limit_must_be_a_positive_time(value):
 
 def _the_tick_that_blocked_proxqp():
     """The k = 1e3 least squares as dr_qp built it before its answer was scaled: the solver saw
-    a linear term of ~1e20 and proxqp ran its 10,000 outer iterations (~70 s here)."""
+    a linear term of ~1e20 and proxqp ran its 10,000 outer iterations (~70 s here).
+    """
     rest, nodes, points, poses, velocity = _tick()
     weights = np.ones(36)
     weights[[0, 1, 35]] = 0.0
@@ -132,7 +134,8 @@ def _the_tick_that_blocked_proxqp():
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_the_tick_that_blocked_proxqp_ends_within_its_limit(solver):
     """Not a timing benchmark: a guard against a hang.  Every solver returns or raises
-    NoSolutionFound; none runs on (proxqp stops at its outer-iteration cap, ~1.3 s here)."""
+    NoSolutionFound; none runs on (proxqp stops at its outer-iteration cap, ~1.3 s here).
+    """
     problem = _the_tick_that_blocked_proxqp()
     start = time.perf_counter()
     with warnings.catch_warnings():

@@ -153,7 +153,8 @@ def test_constrained_stretch_rows_hold(solver):
     """The last column of the cloth pulled 8 mm out (its edges to the next column 16 % long) and
     driven further out: every pair over the trigger may lengthen at most at
     ``gain (stretch_limit l - r)`` (or must shorten at the speed limit, if that is less), so these
-    pairs (over the 1.15 limit) must shorten."""
+    pairs (over the 1.15 limit) must shorten.
+    """
     cfg = dr_qp.ControllerConfig()
     worst = -np.inf
     n_active = 0

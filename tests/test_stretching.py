@@ -61,7 +61,8 @@ def test_sums_to_zero_and_shortens_an_isolated_stretched_pair():
 
 def test_every_over_stretched_pair_shortens_when_pulled_uniformly():
     """Uniform 20 % stretch along x: every x edge over the trigger; the correction moves its two
-    ends towards each other (to first order each pair shortens or, inside, keeps its length)."""
+    ends towards each other (to first order each pair shortens or, inside, keeps its length).
+    """
     rest, pairs, lengths = _grid_pairs()
     points = rest * [1.2, 1.0, 1.0]
     out = dr_qp.stretching_correction(points, pairs, lengths, 1.1)
@@ -103,7 +104,8 @@ def test_correction_sums_to_zero_for_any_points_and_pairs(points, data, threshol
 
 def test_controller_stretching_gain_scales_the_term():
     """pinv mode is linear in b = Pdot + gain * Pdot_s (the paper's form, in the task's rows) and
-    in the rates' gain (the default form): gain 2 doubles the stretching part."""
+    in the rates' gain (the default form): gain 2 doubles the stretching part.
+    """
     rest = make_grid(6, 6)
     nodes = [[0, 1], [34, 35]]
     rng = np.random.default_rng(7)
@@ -129,7 +131,8 @@ def test_controller_stretching_gain_scales_the_term():
 
 def test_rates_term_is_linear_in_its_rates():
     """The rates form adds omega R^T R to the Hessian (gain-independent) and omega R^T a to the
-    gradient, a linear in the gain: the answer is affine in the gain."""
+    gradient, a linear in the gain: the answer is affine in the gain.
+    """
     rest = make_grid(6, 6)
     nodes = [[0, 1], [34, 35]]
     points = rest * [1.2, 1.0, 1.0]

@@ -68,6 +68,7 @@ class LocalBackend:
         self.context = mp.get_context("spawn")
 
     def describe(self) -> str:
+        """One line on where the runs execute."""
         return f"local process pool, {self.workers} workers (spawn)"
 
     def run(self, tasks: Iterable[dict[str, Any]]) -> Iterator[dict[str, Any]]:
@@ -119,8 +120,10 @@ class LocalBackend:
             pool.shutdown(wait=True)
 
     def _isolated(self, tasks: list[dict[str, Any]]) -> Iterator[dict[str, Any]]:
-        """Run each task alone in a fresh process (up to ``workers`` at once): a death is then
-        that run's, and its exit code is known."""
+        """Run each task alone in a fresh process (up to ``workers`` at once).
+
+        A death is then that run's, and its exit code is known.
+        """
         from multiprocessing.connection import wait as wait_readable
 
         todo = list(tasks)
@@ -205,6 +208,7 @@ class RayBackend:
         self._ray = _import_ray()
 
     def describe(self) -> str:
+        """One line on where the runs execute."""
         where = f"cluster at {self.address}" if self.address else f"local instance, {self.workers} CPUs"
         return f"ray ({where})"
 

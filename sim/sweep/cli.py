@@ -66,9 +66,11 @@ def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry point of ``dr-qp sweep``: 0 when every run is recorded (failed runs included),
-    2 on a usage error (a bad grid, an unusable output folder, another sweep on it, Ray
-    missing), 130 when interrupted."""
+    """Entry point of ``dr-qp sweep``; returns the exit status.
+
+    0 when every run is recorded (failed runs included), 2 on a usage error (a bad grid, an
+    unusable output folder, another sweep on it, Ray missing), 130 when interrupted.
+    """
     try:
         settings = settings_from_args(args)
         grid = grid_from_settings(settings)

@@ -49,8 +49,11 @@ class RunSpec:
 
 
 def run_id_for(config: FoldConfig) -> str:
-    """Stable id of a run: readable slug + 10 hex digits of a hash of every FoldConfig field that
-    affects the result (all but ``gif`` and ``gui``), e.g. ``qp-paper-osqp-noise0.00125-obs1-n15-s3-1a2b3c4d5e``."""
+    """Stable id of a run.
+
+    A readable slug and 10 hex digits of a hash of every FoldConfig field that affects the result
+    (all but ``gif`` and ``gui``), e.g. ``qp-paper-osqp-noise0.00125-obs1-n15-s3-1a2b3c4d5e``.
+    """
     params = {k: v for k, v in asdict(config).items() if k not in _OUTPUT_ONLY}
     digest = hashlib.sha1(json.dumps(params, sort_keys=True, default=repr).encode()).hexdigest()[:10]
     solver = config.solver if config.mode == "qp" else None

@@ -196,8 +196,10 @@ def plot_success_vs_noise(summary: Mapping[str, Any], path: Path) -> None:
 def plot_symmetry_error(
     summary: Mapping[str, Any], rows: Mapping[str, Mapping[str, str]], grid: Grid, path: Path
 ) -> None:
-    """Final symmetry error (% of the side) of the completed runs: a box per mode (and solver) and
-    noise level, with the runs drawn over it."""
+    """Plot the final symmetry error (% of the side) of the completed runs.
+
+    A box per mode (and solver) and noise level, with the runs drawn over it.
+    """
     noise = list(grid.noise)
     series, panels = _series(summary), _panels(summary)
     colours = [f"C{k % 10}" for k in range(len(series))]

@@ -180,7 +180,8 @@ def test_interactive_mapping_is_a_pure_function_of_the_events() -> None:
 
 def test_command_line_keeps_the_folds_settings_and_adds_the_ablations() -> None:
     """``dr-qp fold`` runs the same configuration as ``FoldConfig()`` (an earlier version replaced
-    the fold's k = 20 /m by the library's 14 whenever no ablation flag was given)."""
+    the fold's k = 20 /m by the library's 14 whenever no ablation flag was given).
+    """
     from dr_qp_cli import build_parser, fold_config_from_args
 
     plain = fold_config_from_args(build_parser().parse_args(["fold"]))

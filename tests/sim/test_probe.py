@@ -23,7 +23,8 @@ def test_a_stopped_run_is_recorded_as_stopped_not_failed() -> None:
 
 def test_probe_gains_separate_translation_from_rotation() -> None:
     """Hanging cloth, top-right gripper: the cloth follows a translation of its grasp much more
-    than the rigid-body rotation columns predict for a rotation about an in-plane axis."""
+    than the rigid-body rotation columns predict for a rotation about an in-plane axis.
+    """
     result = probe_model(FoldConfig(nodes=11), times=(0.3,), duration=0.05, grippers=(0,), axes=("vx", "vz", "wx"))
     gains = result.gains[0.3][0]
     assert all(math.isfinite(v) for v in gains.values())

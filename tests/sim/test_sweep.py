@@ -278,7 +278,8 @@ def test_a_run_that_raises_is_recorded_as_failed(tmp_path: Path) -> None:
 
 def fake_fold(config: Any, out: Path) -> dict[str, Any]:
     """Test runner (imported by the worker processes): seed 1 kills its worker process, seed 2
-    raises, the others return made-up metrics at once."""
+    raises, the others return made-up metrics at once.
+    """
     if config.seed == 1:
         os._exit(3)
     if config.seed == 2:
