@@ -51,12 +51,21 @@ def _pages() -> list[Path]:
     return pages
 
 
+_SNIPPET = re.compile(r'^--8<-- "(?P<path>[^"]+)"[ \t]*$', re.MULTILINE)
+
+
 def python_blocks(text: str) -> list[tuple[int, str]]:
-    """``(first line number of the code, dedented code)`` of every python block of a page."""
+    """``(first line number of the code, dedented code)`` of every python block of a page.
+
+    A block that includes a file (``--8<-- "examples/x.py"``, as the docs build does) runs that
+    file's code.
+    """
     blocks = []
     for match in _BLOCK.finditer(text):
         line = text.count("\n", 0, match.start("body")) + 1
-        blocks.append((line, textwrap.dedent(match.group("body"))))
+        body = textwrap.dedent(match.group("body"))
+        body = _SNIPPET.sub(lambda m: (ROOT / m.group("path")).read_text(encoding="utf-8"), body)
+        blocks.append((line, body))
     return blocks
 
 
