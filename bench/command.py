@@ -37,7 +37,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "bench",
         help="time the controller tick (every mode and solver), the pybullet step and a naive implementation",
-        description=__doc__.splitlines()[0],
+        description="The controller tick against the pybullet step and a straightforward implementation.",
     )
     p.add_argument(
         "--sizes",
