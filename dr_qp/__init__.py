@@ -69,7 +69,7 @@ from .stretching import (
 from .symmetry import SymmetryPlane, SymmetryTask
 from .tick import Tick
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"
 
 __all__ = [
     "Tick",

@@ -259,6 +259,13 @@ class ConstrainedQP:
         self.runner = runner
         self.limits = list(limits)
         self.speed = speed
+        # constant for a controller: the speed box, its labels and the clamp's metric
+        self._bounds = speed.bounds(least_squares.n_grippers, least_squares.columns)
+        cfg = least_squares.config
+        self._per = len(least_squares.columns) // least_squares.n_grippers
+        self._metric = np.tile([1.0] * 3 + [cfg.rotation_speed_weight**2] * 3, least_squares.n_grippers)[
+            least_squares.columns
+        ]
 
     def solve(self, tick: Tick, record: TickRecord) -> FloatArray:
         """The constrained QP (relaxed if it must be), its answer within the speed ball."""
@@ -276,7 +283,7 @@ class ConstrainedQP:
             if not np.any(h_eff):  # no point has a target: keep still unless a row says otherwise
                 h_eff = np.eye(len(h_eff))
             rows, rhs, labels = assemble(self.limits, tick, ls.columns, cfg.max_speed)
-            lb, ub, bound_labels = self.speed.bounds(ls.n_grippers, ls.columns)
+            lb, ub, bound_labels = self._bounds
             scale = _scale(h_eff) or 1.0
         record.n_rows = len(rhs)
 
@@ -348,16 +355,9 @@ class ConstrainedQP:
             record.least_violation_only = True
             return x1, relaxed
 
-    def _speed_ball(self) -> tuple[int, FloatArray]:
-        """Columns per gripper and the clamp's metric over the solved columns."""
-        ls, cfg = self.ls, self.ls.config
-        per = len(ls.columns) // ls.n_grippers
-        metric = np.tile([1.0] * 3 + [cfg.rotation_speed_weight**2] * 3, ls.n_grippers)[ls.columns]
-        return per, metric
-
     def _speeds(self, q: FloatArray) -> FloatArray:
-        per, metric = self._speed_ball()
-        return np.sqrt((metric * q * q).reshape(self.ls.n_grippers, per).sum(axis=1))
+        """Each gripper's ``|[v, rotation_speed_weight w]|`` of the solved columns ``q``."""
+        return np.sqrt((self._metric * q * q).reshape(self.ls.n_grippers, self._per).sum(axis=1))
 
     def _into_speed_ball(
         self, x: FloatArray, rows: FloatArray, rhs: FloatArray, lb: FloatArray, ub: FloatArray, record: TickRecord
@@ -374,7 +374,7 @@ class ConstrainedQP:
         other), the clamp acts and ``Command.relaxed_rows`` reports the rows it undoes.
         """
         n_grippers, vmax = self.ls.n_grippers, self.ls.config.max_speed
-        per, metric = self._speed_ball()
+        per, metric = self._per, self._metric
         if np.all(self._speeds(x) <= vmax * (1.0 + 1e-12)):
             return x
         x0 = np.zeros_like(x)

@@ -7,8 +7,6 @@ What the sensors and the model say (:class:`Tick`, frozen, computed once) and wh
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -95,11 +93,23 @@ class TickRecord:
     least_violation_only: bool = False
     limited: Any = None
 
-    @contextmanager
-    def timed(self, stage: str) -> Iterator[None]:
-        """Add the seconds the ``with`` block takes to ``timings[stage]``."""
-        start = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.timings[stage] = self.timings.get(stage, 0.0) + time.perf_counter() - start
+    def timed(self, stage: str) -> _Stage:
+        """A ``with`` block whose seconds are added to ``timings[stage]``."""
+        return _Stage(self.timings, stage)
+
+
+class _Stage:
+    """The timer of :meth:`TickRecord.timed` (a class, not a generator: it runs several times a tick)."""
+
+    __slots__ = ("timings", "stage", "start")
+
+    def __init__(self, timings: dict[str, float], stage: str) -> None:
+        self.timings = timings
+        self.stage = stage
+        self.start = 0.0
+
+    def __enter__(self) -> None:
+        self.start = time.perf_counter()
+
+    def __exit__(self, *exc: object) -> None:
+        self.timings[self.stage] = self.timings.get(self.stage, 0.0) + time.perf_counter() - self.start
