@@ -344,46 +344,48 @@ class Controller:
         obstacle_set = self._obstacles(obstacles)
         origins = poses[:, :3]
 
-        with record.timed("stretching"):
-            diff = x.take(self._pair_j, axis=0) - x.take(self._pair_i, axis=0)
-            if self._pair_filter is not None:  # noisy sensing: low-pass the pair vectors (P, 3), not the points
-                diff = self._pair_filter.update(diff)
-            length = np.sqrt(np.einsum("ij,ij->i", diff, diff))  # 3x faster than norm(axis=1) on (P, 3)
-            ratio = length / self.rest_lengths
-            on = cfg.stretching_avoidance
-            hit = np.flatnonzero(ratio > cfg.stretching_threshold) if on else np.zeros(0, np.intp)
-            term = on and cfg.stretching_gain > 0 and hit.size > 0
-            term = term and (self.mode == "pinv" or self.formulation == "paper" or cfg.constrained_stretching_term)
-            separation = None
-            if hit.size and ((term and cfg.stretching_form == "rates") or self.formulation == "constrained"):
-                unit = diff[hit] / length[hit, None]
-                ends = np.concatenate([self._pair_i[hit], self._pair_j[hit]])
-                separation = pair_separation_rows(self.model.point_rows(x, origins, ends), unit)  # (H, 6G)
-            target = vel
-            if term and cfg.stretching_form == "paper":
-                target = vel.copy()
-                excess = cfg.stretching_gain * (length[hit] - self.rest_lengths[hit])
-                _correction(self.n_points, diff[hit], excess, self._pair_i[hit], self._pair_j[hit], out=target)
+        t0 = time.perf_counter()  # the three stages timed inline: this runs every tick
+        diff = x.take(self._pair_j, axis=0) - x.take(self._pair_i, axis=0)
+        if self._pair_filter is not None:  # noisy sensing: low-pass the pair vectors (P, 3), not the points
+            diff = self._pair_filter.update(diff)
+        length = np.sqrt(np.einsum("ij,ij->i", diff, diff))  # 3x faster than norm(axis=1) on (P, 3)
+        ratio = length / self.rest_lengths
+        on = cfg.stretching_avoidance
+        hit = np.flatnonzero(ratio > cfg.stretching_threshold) if on else np.zeros(0, np.intp)
+        term = on and cfg.stretching_gain > 0 and hit.size > 0
+        term = term and (self.mode == "pinv" or self.formulation == "paper" or cfg.constrained_stretching_term)
+        separation = None
+        if hit.size and ((term and cfg.stretching_form == "rates") or self.formulation == "constrained"):
+            unit = diff[hit] / length[hit, None]
+            ends = np.concatenate([self._pair_i[hit], self._pair_j[hit]])
+            separation = pair_separation_rows(self.model.point_rows(x, origins, ends), unit)  # (H, 6G)
+        target = vel
+        if term and cfg.stretching_form == "paper":
+            target = vel.copy()
+            excess = cfg.stretching_gain * (length[hit] - self.rest_lengths[hit])
+            _correction(self.n_points, diff[hit], excess, self._pair_i[hit], self._pair_j[hit], out=target)
 
-        with record.timed("jacobian"):
-            hessian, gradient = self.model.normal_equations(x, origins, w, target)
-            if term and cfg.stretching_form == "rates" and separation is not None:
-                # each over-stretched pair's own row: u^T (J_j - J_i) q = -gain (r - threshold l)
-                rates = -cfg.stretching_gain * (length[hit] - cfg.stretching_threshold * self.rest_lengths[hit])
-                total = float(w.sum())
-                weight = cfg.stretching_weight * (total if total > 0 else 1.0)
-                hessian = hessian + weight * (separation.T @ separation)
-                gradient = gradient + weight * (separation.T @ rates)
+        t1 = time.perf_counter()
+        hessian, gradient = self.model.normal_equations(x, origins, w, target)
+        if term and cfg.stretching_form == "rates" and separation is not None:
+            # each over-stretched pair's own row: u^T (J_j - J_i) q = -gain (r - threshold l)
+            rates = -cfg.stretching_gain * (length[hit] - cfg.stretching_threshold * self.rest_lengths[hit])
+            total = float(w.sum())
+            weight = cfg.stretching_weight * (total if total > 0 else 1.0)
+            hessian = hessian + weight * (separation.T @ separation)
+            gradient = gradient + weight * (separation.T @ rates)
 
-        with record.timed("collision"):
-            prox = self._proximities(poses, obstacle_set)
-            nearest = [p[0] if p else None for p in prox]
-            dist = np.array([np.inf if p is None else p.distance for p in nearest])
-            gamma = gamma_of(dist, cfg.beta, cfg.min_distance)
-            if not cfg.collision_avoidance:  # ablation: distances are still measured and reported
-                gamma = np.zeros_like(gamma)
-                nearest = [None] * len(nearest)
-                prox = [[] for _ in prox]
+        t2 = time.perf_counter()
+        prox = self._proximities(poses, obstacle_set)
+        nearest = [p[0] if p else None for p in prox]
+        dist = np.array([np.inf if p is None else p.distance for p in nearest])
+        gamma = gamma_of(dist, cfg.beta, cfg.min_distance)
+        if not cfg.collision_avoidance:  # ablation: distances are still measured and reported
+            gamma = np.zeros_like(gamma)
+            nearest = [None] * len(nearest)
+            prox = [[] for _ in prox]
+        t3 = time.perf_counter()
+        record.timings.update(stretching=t1 - t0, jacobian=t2 - t1, collision=t3 - t2)
 
         return Tick(
             points=x,
@@ -397,8 +399,8 @@ class Controller:
             pair_ratio=ratio,
             stretched=hit,
             separation=separation,
-            proximities=tuple(tuple(p) for p in prox),
-            nearest=tuple(nearest),
+            proximities=prox,
+            nearest=nearest,
             distance=dist,
             gamma=gamma,
             hessian=hessian,

@@ -7,6 +7,7 @@ What the sensors and the model say (:class:`Tick`, frozen, computed once) and wh
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,8 +57,8 @@ class Tick:
     pair_ratio: FloatArray
     stretched: IntArray
     separation: FloatArray | None
-    proximities: tuple[tuple[Proximity, ...], ...]
-    nearest: tuple[Proximity | None, ...]
+    proximities: Sequence[Sequence[Proximity]]
+    nearest: Sequence[Proximity | None]
     distance: FloatArray
     gamma: FloatArray
     hessian: FloatArray
