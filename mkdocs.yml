@@ -46,6 +46,7 @@ nav:
       - Controller: api/controller.md
       - Tick: api/tick.md
       - Models: api/models.md
+      - Bandits: api/bandits.md
       - Formulations: api/formulations.md
       - Least squares: api/least_squares.md
       - Limits: api/limits.md

@@ -15,6 +15,7 @@ sensing noise so that 6-DoF grippers work on a floppy, noisily sensed object.
     (2, 6)
 """
 
+from .bandits import KFMANB, ModelSelector, UCB1Normal, reference_arms
 from .collision import (
     Box,
     Capsule,
@@ -47,7 +48,7 @@ from .geometry import (
 )
 from .jacobian import diminishing_rigidity_jacobian, point_jacobian, skew
 from .limits import CollisionLimit, Limit, Rows, SpeedLimit, StretchLimit
-from .models import DiminishingRigidity, Model
+from .models import AdaptiveJacobian, DiminishingRigidity, LeastSquaresWindow, Model
 from .noise import PAPER_NOISE_FRACTION, add_sensing_noise, box_muller
 from .qp import (
     SOLVER_LICENSES,
@@ -75,6 +76,12 @@ __all__ = [
     "Tick",
     "Model",
     "DiminishingRigidity",
+    "AdaptiveJacobian",
+    "LeastSquaresWindow",
+    "UCB1Normal",
+    "KFMANB",
+    "ModelSelector",
+    "reference_arms",
     "Limit",
     "Rows",
     "SpeedLimit",

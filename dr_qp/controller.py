@@ -72,6 +72,8 @@ class Command:
         problems: the ``qpsolvers.Problem`` of each QP solved this tick, by label.
         tick: the :class:`dr_qp.Tick` the command was computed from (points, pair geometry,
             proximities, the least-squares terms).
+        model: the model that acted, e.g. ``"DiminishingRigidity(k_trans=14, k_rot=14)"`` (for
+            a :class:`dr_qp.bandits.ModelSelector`, the arm the bandit picked).
     """
 
     twists: FloatArray
@@ -93,6 +95,7 @@ class Command:
     timings: dict[str, float] = field(default_factory=dict)
     problems: dict[str, Any] = field(default_factory=dict)
     tick: Tick | None = None
+    model: str = ""
 
     @property
     def build_time(self) -> float:
@@ -108,6 +111,28 @@ class Command:
     def total_time(self) -> float:
         """Seconds for the whole tick."""
         return self.timings.get("total", 0.0)
+
+
+MODEL_NAMES = ("dr", "adaptive", "least-squares", "bandit")
+
+
+def _make_model(model: Any, config: ControllerConfig) -> Any:
+    """The model object for ``Controller(model=...)``: an object, None (``"dr"``) or a name."""
+    if model is None or isinstance(model, str):
+        name = "dr" if model is None else check_choice("model", model, MODEL_NAMES)
+        from .bandits import KFMANB, ModelSelector, reference_arms
+        from .models import AdaptiveJacobian, LeastSquaresWindow
+
+        k = (config.k_trans, config.k_rot)
+        if name == "dr":
+            return DiminishingRigidity(*k)
+        if name == "adaptive":
+            return AdaptiveJacobian(1e-6, *k)
+        if name == "least-squares":
+            return LeastSquaresWindow(None, *k)
+        arms = reference_arms()
+        return ModelSelector(arms, KFMANB(len(arms), rng=0))
+    return model
 
 
 class Controller:
@@ -133,9 +158,12 @@ class Controller:
         geodesic: use geodesic rest distances (needs ``edges``).
         gripper_shapes: a :class:`GripperShape` for all grippers or one per gripper (default
             15 x 15 x 5 mm half-extent boxes).
-        model: the deformation model (:mod:`dr_qp.models`); default
-            ``DiminishingRigidity(config.k_trans, config.k_rot)``.  Any model works in every
-            mode and formulation.
+        model: the deformation model (:mod:`dr_qp.models`), or one of the names ``"dr"``
+            (the default: ``DiminishingRigidity(config.k_trans, config.k_rot)``), ``"adaptive"``
+            (``AdaptiveJacobian(1e-6)`` from that), ``"least-squares"`` (``LeastSquaresWindow()``)
+            or ``"bandit"`` (the reference 60 arms with KF-MANB, seed 0:
+            :func:`dr_qp.bandits.reference_arms`).  Any model works in every mode and
+            formulation; a learning one learns from consecutive steps (see ``applied_twists``).
         limits: the constrained formulation's limits (:mod:`dr_qp.limits`); default
             ``[CollisionLimit(config), StretchLimit(config, pairs, rest_lengths)]``.  The speed
             bounds are always there.
@@ -206,7 +234,7 @@ class Controller:
         self._fcl = [s.fcl_object() for s in self.gripper_shapes]
         self._radius = np.array([s.bounding_radius() for s in self.gripper_shapes])
 
-        self.model: Model = DiminishingRigidity(self.config.k_trans, self.config.k_rot) if model is None else model
+        self.model: Model = _make_model(model, self.config)
         if not isinstance(self.model, Model):
             raise InvalidInputError("model", "a dr_qp.models.Model (e.g. DiminishingRigidity)", type(model).__name__)
         self.model.bind(self.distances)
@@ -221,6 +249,7 @@ class Controller:
             if not isinstance(limit, Limit):
                 raise InvalidInputError("limits", "dr_qp.limits.Limit objects (with rows(tick))", type(limit).__name__)
         self._formulation = self._make_formulation()
+        self._previous: tuple[FloatArray, FloatArray] | None = None  # last tick's points and twists
         self._obstacle_key: tuple[int, ...] = ()
         self._influence = self.config.influence_distance()
         self._obstacle_set = ObstacleSet(())
@@ -254,6 +283,7 @@ class Controller:
         if self._runner is not None:
             self._runner.reset()
         self._least_squares.reset()
+        self._previous = None
         if self._pair_filter is not None:
             self._pair_filter.reset()
 
@@ -277,6 +307,7 @@ class Controller:
         point_velocity: Any,
         weights: Any = None,
         obstacles: Sequence[Obstacle] | ObstacleSet = (),
+        applied_twists: Any = None,
     ) -> Command:
         """One control tick.
 
@@ -286,6 +317,10 @@ class Controller:
             point_velocity: (N, 3) desired point velocity ``Pdot``, m/s.
             weights: (N,) non-negative row weights (0: no target), or None for all ones.
             obstacles: dr_qp obstacles (or an :class:`ObstacleSet`) the grippers must avoid.
+            applied_twists: (G, 6) what the grippers did since the last step, if not the twists
+                that step commanded (a robot that saturated, a gripper the user moved).  A
+                learning model learns from the points' motion between consecutive steps and
+                these twists over ``config.control_period``.
 
         Returns:
             A :class:`Command` with the twists (G, 6) and what the tick did.
@@ -295,11 +330,12 @@ class Controller:
         limit = cfg.solver_time_limit
         record = TickRecord(deadline=None if limit is None else t_start + limit)
         record.limited = np.zeros(self.n_grippers, dtype=bool)
-        tick = self._tick(points, gripper_poses, point_velocity, weights, obstacles, record)
+        tick = self._tick(points, gripper_poses, point_velocity, weights, obstacles, record, applied_twists)
         q = self._formulation.solve(tick, record)
         twists = np.zeros((self.n_grippers, 6))
         twists.reshape(-1)[self._least_squares.columns] = q
         clamped = self._least_squares.clamp(twists) | record.limited
+        self._previous = (tick.points, twists)
         timings = record.timings
         timings["total"] = time.perf_counter() - t_start
         for key in ("build", "solve"):
@@ -324,6 +360,7 @@ class Controller:
             timings=timings,
             problems=record.problems,
             tick=tick,
+            model=repr(self.model),
         )
 
     def _tick(
@@ -334,11 +371,17 @@ class Controller:
         weights: Any,
         obstacles: Sequence[Obstacle] | ObstacleSet,
         record: TickRecord,
+        applied_twists: Any = None,
     ) -> Tick:
         """Validate a tick's input and compute what the formulation reads."""
         cfg = self.config
         x = as_points("points", points, self.n_points)
         poses = self._poses(gripper_poses)
+        if applied_twists is not None:
+            applied_twists = as_array("applied_twists", applied_twists, (self.n_grippers, 6))
+        if self._previous is not None:  # what the last tick's twists did: a learning model learns
+            before, commanded = self._previous
+            self.model.observe(before, x, commanded if applied_twists is None else applied_twists, cfg.control_period)
         vel = as_points("point_velocity", point_velocity, self.n_points)
         w = self._weights(weights)
         obstacle_set = self._obstacles(obstacles)
@@ -354,11 +397,6 @@ class Controller:
         hit = np.flatnonzero(ratio > cfg.stretching_threshold) if on else np.zeros(0, np.intp)
         term = on and cfg.stretching_gain > 0 and hit.size > 0
         term = term and (self.mode == "pinv" or self.formulation == "paper" or cfg.constrained_stretching_term)
-        separation = None
-        if hit.size and ((term and cfg.stretching_form == "rates") or self.formulation == "constrained"):
-            unit = diff[hit] / length[hit, None]
-            ends = np.concatenate([self._pair_i[hit], self._pair_j[hit]])
-            separation = pair_separation_rows(self.model.point_rows(x, origins, ends), unit)  # (H, 6G)
         target = vel
         if term and cfg.stretching_form == "paper":
             target = vel.copy()
@@ -366,7 +404,13 @@ class Controller:
             _correction(self.n_points, diff[hit], excess, self._pair_i[hit], self._pair_j[hit], out=target)
 
         t1 = time.perf_counter()
+        # the normal equations first: a model that picks among arms picks this tick's arm here
         hessian, gradient = self.model.normal_equations(x, origins, w, target)
+        separation = None
+        if hit.size and ((term and cfg.stretching_form == "rates") or self.formulation == "constrained"):
+            unit = diff[hit] / length[hit, None]
+            ends = np.concatenate([self._pair_i[hit], self._pair_j[hit]])
+            separation = pair_separation_rows(self.model.point_rows(x, origins, ends), unit)  # (H, 6G)
         if term and cfg.stretching_form == "rates" and separation is not None:
             # each over-stretched pair's own row: u^T (J_j - J_i) q = -gain (r - threshold l)
             rates = -cfg.stretching_gain * (length[hit] - cfg.stretching_threshold * self.rest_lengths[hit])

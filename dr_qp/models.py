@@ -24,7 +24,7 @@ import numpy as np
 from ._validation import FloatArray, IntArray, as_scalar
 from .jacobian import fill_jacobian, normal_equations, rigidity_weights
 
-__all__ = ["Model", "DiminishingRigidity"]
+__all__ = ["Model", "DiminishingRigidity", "AdaptiveJacobian", "LeastSquaresWindow"]
 
 
 @runtime_checkable
@@ -111,3 +111,130 @@ class DiminishingRigidity:
 
     def observe(self, points_before: FloatArray, points_after: FloatArray, twists: FloatArray, dt: float) -> None:
         """Nothing: the diminishing-rigidity model does not learn."""
+
+
+class _ExplicitJacobian:
+    """A model that keeps its Jacobian J (3N, 6G) as an array, started from diminishing rigidity.
+
+    Memory O(N G); the normal equations cost O(N G^2) per tick.
+    """
+
+    def __init__(self, k_trans: float = 14.0, k_rot: float = 14.0) -> None:
+        self.initial = DiminishingRigidity(k_trans, k_rot)
+        self.J: FloatArray | None = None
+
+    def bind(self, distances: FloatArray) -> None:
+        """Bind the initial model and forget any learned Jacobian."""
+        self.initial.bind(distances)
+        self.J = None
+
+    def _current(self, points: FloatArray, origins: FloatArray) -> FloatArray:
+        if self.J is None:  # the first tick: the diminishing-rigidity Jacobian there
+            self.J = self.initial.jacobian(points, origins)
+        return self.J
+
+    def normal_equations(
+        self, points: FloatArray, origins: FloatArray, weights: FloatArray, target: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """``J^T W J`` and ``J^T W b`` from the stored J."""
+        jac = self._current(points, origins)
+        weighted = jac * np.repeat(weights, 3)[:, None]
+        return weighted.T @ jac, weighted.T @ target.ravel()
+
+    def point_rows(self, points: FloatArray, origins: FloatArray, index: IntArray) -> FloatArray:
+        """The stored rows of the points ``index``: (K, 3, 6G)."""
+        jac = self._current(points, origins)
+        return jac.reshape(len(points), 3, -1)[index]
+
+    def jacobian(self, points: FloatArray, origins: FloatArray) -> FloatArray:
+        """A copy of the stored J."""
+        return self._current(points, origins).copy()
+
+    def predict(self, points: FloatArray, origins: FloatArray, twists: FloatArray) -> FloatArray:
+        """``J qdot`` (N, 3)."""
+        return (self._current(points, origins) @ twists.ravel()).reshape(-1, 3)
+
+
+class AdaptiveJacobian(_ExplicitJacobian):
+    """Broyden's update of a Jacobian that starts as the diminishing-rigidity one.
+
+    After every tick, with ``dq`` (6G,) the applied gripper motion (twists times the period, m
+    and rad) and ``dP`` (3N,) the sensed motion of the points (m):
+
+        ``J <- J + eta (dP - J dq) dq^T / (dq^T dq)``,
+
+    skipped when ``dq^T dq < 1e-20``.  ``eta`` is dimensionless, the fraction of the rank-one
+    correction taken per tick: 1 makes ``J dq = dP`` hold exactly after the update (Broyden's
+    method), 1e-6 (the reference code's default) moves J a millionth of the way per tick, so
+    that noise over a tick barely moves it.  O(N G) per update; no N x N array.
+
+    Args:
+        eta: the step fraction, in (0, 1].
+        k_trans: decay of the initial diminishing-rigidity Jacobian, 1/m.
+        k_rot: its rotational decay, 1/m.
+    """
+
+    def __init__(self, eta: float = 1e-6, k_trans: float = 14.0, k_rot: float = 14.0) -> None:
+        super().__init__(k_trans, k_rot)
+        self.eta = as_scalar("eta", eta, minimum=0.0, strict=True)
+
+    def __repr__(self) -> str:
+        """``AdaptiveJacobian(eta=...)``."""
+        return f"AdaptiveJacobian(eta={self.eta:g})"
+
+    def observe(self, points_before: FloatArray, points_after: FloatArray, twists: FloatArray, dt: float) -> None:
+        """Broyden's update with ``dq = twists dt`` and ``dP = points_after - points_before``."""
+        if self.J is None:
+            return
+        dq = twists.ravel() * dt
+        norm2 = float(dq @ dq)
+        if norm2 < 1e-20:
+            return
+        dp = (points_after - points_before).ravel()
+        self.J += np.outer((self.eta / norm2) * (dp - self.J @ dq), dq)
+
+
+class LeastSquaresWindow(_ExplicitJacobian):
+    """The Jacobian that best explains the last motions: ``J = dP_buf pinv(dQ_buf)``.
+
+    The buffer holds the last ``window`` ticks (default ``6G + 10``) whose applied motion has
+    ``dq^T dq >= 1e-6`` (m^2, rad^2: motions too small to tell the columns apart are skipped).
+    Until it holds 6G motions (enough to determine every column) the model is the
+    diminishing-rigidity one.
+
+    Args:
+        window: ticks kept, or None for ``6G + 10``.
+        k_trans: decay of the diminishing-rigidity model used until then, 1/m.
+        k_rot: its rotational decay, 1/m.
+    """
+
+    def __init__(self, window: int | None = None, k_trans: float = 14.0, k_rot: float = 14.0) -> None:
+        super().__init__(k_trans, k_rot)
+        if window is not None and (isinstance(window, bool) or not isinstance(window, int) or window < 1):
+            from .errors import InvalidInputError
+
+            raise InvalidInputError("window", "None or a number of ticks >= 1", repr(window))
+        self.window = window
+        self._dp: list[FloatArray] = []
+        self._dq: list[FloatArray] = []
+
+    def __repr__(self) -> str:
+        """``LeastSquaresWindow(window=...)``."""
+        return f"LeastSquaresWindow(window={self.window})"
+
+    def bind(self, distances: FloatArray) -> None:
+        """Bind the initial model and empty the buffer."""
+        super().bind(distances)
+        self._dp, self._dq = [], []
+
+    def observe(self, points_before: FloatArray, points_after: FloatArray, twists: FloatArray, dt: float) -> None:
+        """Add the tick's motion to the buffer and refit J once it holds 6G motions."""
+        dq = twists.ravel() * dt
+        if float(dq @ dq) < 1e-6:
+            return
+        size = self.window or (len(dq) + 10)
+        self._dp.append((points_after - points_before).ravel())
+        self._dq.append(dq)
+        del self._dp[:-size], self._dq[:-size]
+        if len(self._dq) >= len(dq):
+            self.J = np.array(self._dp).T @ np.linalg.pinv(np.array(self._dq).T)

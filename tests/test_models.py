@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import dr_qp
 
@@ -51,3 +52,85 @@ def test_the_model_does_not_learn_and_is_a_model():
     model.observe(points, points + 0.01, np.ones((2, 6)), 0.01)
     np.testing.assert_array_equal(model.jacobian(points, origins), before)
     assert isinstance(model, dr_qp.Model) and "k_trans=12" in repr(model)
+
+
+def _one_point():
+    """One point 0.1 m from one gripper: J is 3 x 6."""
+    rest = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    d = dr_qp.rest_distances(rest, [np.array([0])])
+    return rest, d
+
+
+def test_broyden_update_by_hand():
+    rest, d = _one_point()
+    model = dr_qp.AdaptiveJacobian(eta=0.25, k_trans=10.0, k_rot=10.0)
+    model.bind(d)
+    origins = rest[[0]]
+    j0 = model.jacobian(rest, origins)  # the diminishing-rigidity start
+    dt = 0.01
+    twists = np.array([[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])  # dq = [0.01, 0, 0, 0, 0, 0]
+    moved = rest + [[0.0, 0.0, 0.0], [0.004, 0.002, 0.0]]
+    model.observe(rest, moved, twists, dt)
+    # only column 0 changes: J[:, 0] += eta (dP - J[:, 0] dt) / dt
+    expected = j0.copy()
+    dp = (moved - rest).ravel()
+    expected[:, 0] += 0.25 * (dp - j0[:, 0] * dt) / dt
+    np.testing.assert_allclose(model.jacobian(rest, origins), expected, atol=1e-15)
+    model.observe(rest, moved, np.full((1, 6), 1e-12), dt)  # dq^T dq = 6e-28 < 1e-20: skipped
+    np.testing.assert_allclose(model.jacobian(rest, origins), expected, atol=1e-15)
+
+
+def test_a_full_broyden_step_explains_the_motion():
+    rest, d = _one_point()
+    model = dr_qp.AdaptiveJacobian(eta=1.0)
+    model.bind(d)
+    origins = rest[[0]]
+    model.jacobian(rest, origins)
+    twists = np.array([[0.1, -0.2, 0.05, 0.3, 0.0, -0.1]])
+    moved = rest + np.random.default_rng(0).normal(0.0, 0.001, rest.shape)
+    model.observe(rest, moved, twists, 0.02)
+    np.testing.assert_allclose(model.predict(rest, origins, twists) * 0.02, moved - rest, atol=1e-15)
+
+
+def _synthetic_object(seed=0):
+    """A linear object whose true Jacobian is not the model's: the diminishing-rigidity one of a
+    stiffer cloth (k = 6) with its rotation columns a fifth of it.
+    """
+    rest = make_grid(4, 4)
+    nodes = [np.array([0]), np.array([15])]
+    d = dr_qp.rest_distances(rest, nodes)
+    truth = dr_qp.DiminishingRigidity(6.0, 6.0)
+    truth.bind(d)
+    origins = rest[[0, 15]] + [0.0, 0.0, 0.005]
+    j_true = truth.jacobian(rest, origins)
+    j_true[:, [3, 4, 5, 9, 10, 11]] *= 0.2
+    return rest, d, origins, j_true, np.random.default_rng(seed)
+
+
+@pytest.mark.parametrize("make", [lambda: dr_qp.AdaptiveJacobian(eta=0.5), lambda: dr_qp.LeastSquaresWindow()])
+def test_a_learning_model_predicts_better_over_the_ticks(make):
+    rest, d, origins, j_true, rng = _synthetic_object()
+    model = make()
+    model.bind(d)
+    errors = []
+    for _ in range(60):
+        twists = rng.normal(0.0, 0.05, (2, 6))
+        dp = (j_true @ twists.ravel() * 0.01).reshape(-1, 3)
+        predicted = model.predict(rest, origins, twists) * 0.01
+        errors.append(dr_qp.prediction_error(predicted, dp))
+        model.observe(rest, rest + dp, twists, 0.01)
+    assert errors[0] > 0.3  # the diminishing-rigidity start is wrong here
+    assert np.mean(errors[-10:]) < 0.2 * errors[0]
+
+
+def test_the_least_squares_window_fits_a_linear_object_exactly_and_skips_tiny_motions():
+    rest, d, origins, j_true, rng = _synthetic_object(1)
+    model = dr_qp.LeastSquaresWindow(window=20)
+    model.bind(d)
+    j0 = model.jacobian(rest, origins)
+    model.observe(rest, rest, np.full((2, 6), 1e-3), 0.01)  # dq^T dq = 1.2e-9 < 1e-6: skipped
+    np.testing.assert_array_equal(model.jacobian(rest, origins), j0)
+    for _ in range(12):  # 6G motions determine every column
+        twists = rng.normal(0.0, 1.0, (2, 6))
+        model.observe(rest, rest + (j_true @ twists.ravel() * 0.01).reshape(-1, 3), twists, 0.01)
+    np.testing.assert_allclose(model.jacobian(rest, origins), j_true, atol=1e-10)

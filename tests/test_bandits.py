@@ -1,0 +1,145 @@
+"""dr_qp.bandits: the update formulas by hand, the bandits on synthetic arms, the selector in a Controller."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import dr_qp
+
+from .conftest import make_grid, poses_at
+
+
+def test_ucb1_normal_index_by_hand():
+    bandit = dr_qp.UCB1Normal(2)
+    bandit.pulls[:] = [40, 60]
+    bandit.sums[:] = [40 * 1.0, 60 * 0.5]
+    bandit.squares[:] = [40 * (1.0**2 + 0.04), 60 * (0.5**2 + 0.01)]  # variances 0.04, 0.01 (biased)
+    n = 100
+    assert all(bandit.pulls >= 8 * math.log(n + 1))  # 36.9: no arm is starved
+    var = [(40 * 0.04) / 39, (60 * 0.01) / 59]
+    index = [1.0 + math.sqrt(16 * var[0] * math.log(n) / 40), 0.5 + math.sqrt(16 * var[1] * math.log(n) / 60)]
+    assert bandit.select() == int(np.argmax(index)) == 0
+    starved = dr_qp.UCB1Normal(3)
+    starved.pulls[:] = [50, 2, 50]
+    starved.sums[:] = [50.0, 0.0, 25.0]
+    assert starved.select() == 1  # 2 < 8 ln(103)
+
+
+def test_kf_manb_update_by_hand():
+    bandit = dr_qp.KFMANB(3, rng=0)
+    bandit.update(0, 2.0)
+    q, o = 0.1, 0.01  # sigma = 1
+    v = 1e6 + q
+    assert bandit.mean[0] == pytest.approx((v * 2.0 + o * 0.0) / (v + o))
+    assert bandit.var[0] == pytest.approx(v * o / (v + o))
+    np.testing.assert_allclose(bandit.var[1:], 1e6 + q)
+    assert bandit.sigma == pytest.approx(0.9 + 0.2)
+    bandit.update(1, -0.5)
+    q2, o2 = 0.1 * 1.1**2, 0.01 * 1.1**2
+    assert bandit.var[0] == pytest.approx(v * o / (v + o) + q2)
+    assert bandit.var[1] == pytest.approx((1e6 + q + q2) * o2 / (1e6 + q + q2 + o2))
+    assert bandit.sigma == pytest.approx(0.9 * 1.1 + 0.05)
+
+
+def _regret(make, means, rounds, seed):
+    rng = np.random.default_rng(seed)
+    bandit = make(len(means), seed)
+    best, regret, pulls = max(means), [], np.zeros(len(means), int)
+    total = 0.0
+    for _ in range(rounds):
+        arm = bandit.select()
+        bandit.update(arm, float(rng.normal(means[arm], 0.05)))
+        total += best - means[arm]
+        pulls[arm] += 1
+        regret.append(total)
+    return np.array(regret), pulls
+
+
+# arm 2 is the best, by 0.1; the rewards are noisy (std 0.05) but, as a tick's drop of task error, not
+# dominated by noise (KF-MANB's observation noise, 0.01 sigma^2, assumes as much)
+MEANS = [0.1, 0.3, 0.6, 0.5, 0.2, 0.0, 0.4, 0.05]
+BANDITS = {"UCB1-Normal": lambda k, seed: dr_qp.UCB1Normal(k), "KF-MANB": lambda k, seed: dr_qp.KFMANB(k, rng=seed)}
+
+
+def test_ucb1_normal_finds_the_best_arm_and_its_regret_grows_sub_linearly():
+    finals, halves, best_pulls = [], [], []
+    for seed in range(10):
+        regret, pulls = _regret(BANDITS["UCB1-Normal"], MEANS, 4000, seed)
+        finals.append(regret[-1])
+        halves.append(regret[1999])
+        best_pulls.append(pulls[2] / pulls.sum())
+    assert np.median(best_pulls) > 0.8  # measured 0.88 over 100 seeds
+    assert np.mean(finals) < 1.3 * np.mean(halves)  # measured 1.10; linear regret would double
+
+
+def _switching(make, rounds, seed):
+    """The best arm changes half-way (arm 2 then arm 5): the share of the second half's pulls
+    that went to the new best arm.
+    """
+    rng = np.random.default_rng(seed)
+    bandit = make(len(MEANS), seed)
+    late = MEANS.copy()
+    late[2], late[5] = 0.0, 0.7
+    new_best = 0
+    for t in range(rounds):
+        means = MEANS if t < rounds // 2 else late
+        arm = bandit.select()
+        bandit.update(arm, float(rng.normal(means[arm], 0.05)))
+        new_best += t >= rounds // 2 and arm == 5
+    return new_best / (rounds - rounds // 2)
+
+
+def test_kf_manb_forgets_and_follows_a_changing_best_arm():
+    """KF-MANB's process noise (0.1 sigma^2 a tick) makes it forget: on stationary arms that costs
+    it (regret 773 against UCB1-Normal's 178 at 4,000 rounds, 100 seeds), but when the best arm
+    changes it follows, where UCB1-Normal keeps pulling the old one.
+    """
+    kf = np.median([_switching(BANDITS["KF-MANB"], 4000, seed) for seed in range(10)])
+    ucb = np.median([_switching(BANDITS["UCB1-Normal"], 4000, seed) for seed in range(10)])
+    assert kf > ucb
+
+
+def test_the_selector_drives_a_controller_and_says_which_arm_acted():
+    rest = make_grid(5, 5)
+    poses = poses_at(rest[[0, 24]] + [0.0, 0.0, 0.005])
+    ctrl = dr_qp.Controller(rest, [[0], [24]], model="bandit")
+    assert len(ctrl.model.models) == 60
+    points = rest.copy()
+    for _ in range(5):
+        cmd = ctrl.step(points, poses, 0.1 * (rest[::-1] - points))
+        points = points + 0.01 * ctrl.predict(points, poses, cmd.twists)
+        assert cmd.model.startswith("ModelSelector(arm ")
+    assert len(ctrl.model.history) == 5
+
+
+@pytest.mark.parametrize("name", ["dr", "adaptive", "least-squares", "bandit"])
+@pytest.mark.parametrize(
+    "mode, solver, formulation", [("pinv", None, "paper"), ("qp", "daqp", "paper"), ("qp", "daqp", "constrained")]
+)
+def test_every_model_name_works_in_every_mode(name, mode, solver, formulation):
+    rest = make_grid(4, 4)
+    poses = poses_at(rest[[0, 15]] + [0.0, 0.0, 0.005])
+    ctrl = dr_qp.Controller(rest, [[0], [15]], mode=mode, solver=solver, formulation=formulation, model=name)
+    for _ in range(3):
+        cmd = ctrl.step(rest, poses, np.full((16, 3), 0.01))
+    assert np.all(np.isfinite(cmd.twists)) and cmd.model
+
+
+def test_a_learning_model_learns_from_consecutive_steps_or_what_was_applied():
+    rest = make_grid(4, 4)
+    poses = poses_at(rest[[0, 15]] + [0.0, 0.0, 0.005])
+    ctrl = dr_qp.Controller(rest, [[0], [15]], model=dr_qp.AdaptiveJacobian(eta=1.0))
+    ctrl.step(rest, poses, np.full((16, 3), 0.01))
+    before = ctrl.jacobian(rest, poses)
+    applied = np.zeros((2, 6))
+    applied[0, 0] = 0.1
+    ctrl.step(rest + 0.001, poses, np.full((16, 3), 0.01), applied_twists=applied)
+    changed = np.abs(ctrl.jacobian(rest, poses) - before).max(axis=0)
+    assert changed[0] > 0 and not changed[1:].any()  # only the applied direction was learned
+    with pytest.raises(dr_qp.InvalidInputError, match="applied_twists"):
+        ctrl.step(rest, poses, np.zeros((16, 3)), applied_twists=np.zeros(3))
+    with pytest.raises(dr_qp.InvalidInputError, match="model"):
+        dr_qp.Controller(rest, [[0], [15]], model="rigid")
