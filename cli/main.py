@@ -54,6 +54,13 @@ def _add_fold(sub: argparse._SubParsersAction) -> None:
     )
     fold.add_argument("--solver", default=None, help="QP solver known to qpsolvers (default osqp)")
     fold.add_argument(
+        "--model",
+        choices=("dr", "adaptive", "least-squares", "bandit"),
+        default=d.model,
+        help="the controller's model: diminishing rigidity, adaptive (Broyden), least squares over recent "
+        "motion, or a bandit over the reference 60 arms (default %(default)s)",
+    )
+    fold.add_argument(
         "--noise", type=float, default=d.noise, help="sensing noise std per coordinate, m (paper: 0.00125)"
     )
     fold.add_argument("--seed", type=int, default=d.seed, help="seed of the noise generator (default %(default)s)")
@@ -118,6 +125,7 @@ def fold_config_from_args(args: argparse.Namespace) -> Any:
         mode=args.mode,
         formulation=args.formulation,
         solver=args.solver,
+        model=args.model,
         noise=args.noise,
         seed=args.seed,
         obstacle=args.obstacle,

@@ -87,6 +87,9 @@ class FoldConfig:
         side: cloth side, m (reference 0.5).
         mode: ``"pinv"`` or ``"qp"``.  formulation: ``"paper"`` or ``"constrained"`` (QP mode).
         solver: QP solver name (None: osqp).
+        model: the controller's model by name (``dr_qp.Controller(model=...)``): ``"dr"``
+            (diminishing rigidity with ``controller``'s k), ``"adaptive"``, ``"least-squares"``
+            or ``"bandit"`` (the reference 60 arms with KF-MANB).
         noise: sensing noise standard deviation per coordinate, m (the paper: 0.25 % of the
             side, :data:`dr_qp.PAPER_NOISE_FRACTION`).  The controller is told it
             (``ControllerConfig.sensing_noise``), as a pipeline knows its own sensor.
@@ -137,6 +140,7 @@ class FoldConfig:
     mode: str = "pinv"
     formulation: str = "paper"
     solver: str | None = None
+    model: str = "dr"
     noise: float = 0.0
     seed: int = 0
     obstacle: bool = False
@@ -179,6 +183,10 @@ class FoldConfig:
             raise dr_qp.InvalidInputError("scenario", "one of " + ", ".join(map(repr, SCENARIOS)), repr(self.scenario))
         if self.corner_grasp not in ("jaw", "radius"):
             raise dr_qp.InvalidInputError("corner_grasp", "'jaw' or 'radius'", repr(self.corner_grasp))
+        if self.model not in dr_qp.controller.MODEL_NAMES:
+            raise dr_qp.InvalidInputError(
+                "model", "one of " + ", ".join(map(repr, dr_qp.controller.MODEL_NAMES)), repr(self.model)
+            )
         if self.robot not in ROBOTS:
             raise dr_qp.InvalidInputError("robot", "one of " + ", ".join(map(repr, ROBOTS)), repr(self.robot))
         if self.symmetry_limits is not None:
@@ -571,6 +579,7 @@ def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper]) -> Contr
         mode=cfg.mode,
         formulation=cfg.formulation,
         solver=cfg.solver,
+        model=cfg.model,
         gripper_shapes=dr_qp.GripperShape(tuple(robot[0].half_extents)),
         **overrides,
     )
