@@ -33,6 +33,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--grid", type=Path, help="TOML grid file (keys as these options; options given here win)")
     p.add_argument("--modes", help=f"comma-separated modes, of {','.join(MODE_CHOICES)} (default all)")
     p.add_argument("--solvers", help="comma-separated QP solvers, qp modes only (default osqp)")
+    p.add_argument(
+        "--models", "--model", dest="models", help="comma-separated models: dr, adaptive, least-squares, bandit"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=V1,V2",
+        help="sweep a ControllerConfig parameter, e.g. --set k_trans=10,14,20 (repeatable: every combination)",
+    )
     p.add_argument("--noise", help="comma-separated sensing-noise std per coordinate, m (default 0)")
     p.add_argument("--obstacle", help="off, on or off,on (default off)")
     p.add_argument("--nodes", help=f"comma-separated nodes per cloth side, odd (default {d.nodes[0]})")
@@ -58,7 +67,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """Grid-file keys from ``--grid`` overlaid with the options given on the command line."""
     settings = load_grid_file(args.grid) if getattr(args, "grid", None) else {}
-    for key in _GRID_KEYS[:-1] + _FILE_OPTIONS:
+    for key in [k for k in _GRID_KEYS if k != "fold"] + list(_FILE_OPTIONS):
         value = getattr(args, key, None)
         if value is not None:
             settings[key] = value

@@ -17,25 +17,41 @@ from .backends import SweepError
 #: FoldConfig fields that change only what is drawn, not what is measured: not part of run_id.
 _OUTPUT_ONLY = ("gif", "gui")
 #: FoldConfig fields the grid sets itself (a ``[fold]`` table may not override them).
-_GRID_FIELDS = ("mode", "formulation", "solver", "noise", "obstacle", "nodes", "seed", "phase_time", "gif")
+_GRID_FIELDS = ("mode", "formulation", "solver", "model", "noise", "obstacle", "nodes", "seed", "phase_time", "gif")
+#: The controller's models by name (``dr_qp.Controller(model=...)``).
+MODEL_NAMES = ("dr", "adaptive", "least-squares", "bandit")
 
 # --------------------------------------------------------------------------- grid
 
 
 @dataclass(frozen=True)
 class Cell:
-    """One combination of the grid's factors; ``solver`` is None for pinv.  noise: m."""
+    """One combination of the grid's factors; ``solver`` is None for pinv.  noise: m.
+
+    ``model`` is the controller's model by name and ``params`` the controller parameters the
+    grid sets, as ``((name, value), ...)``.
+    """
 
     mode: str
     solver: str | None
     noise: float
     obstacle: bool
     nodes: int
+    model: str = "dr"
+    params: tuple[tuple[str, float], ...] = ()
+
+    @property
+    def variant(self) -> str:
+        """The model and the set parameters, e.g. ``adaptive k_trans=10``; empty for the defaults."""
+        parts = [] if self.model == "dr" else [self.model]
+        parts += [f"{k}={v:g}" for k, v in self.params]
+        return " ".join(parts)
 
     @property
     def series(self) -> str:
-        """The line a plot draws this cell on: ``pinv`` or ``qp-paper/osqp``."""
-        return self.mode if self.solver is None else f"{self.mode}/{self.solver}"
+        """The line a plot draws this cell on: ``pinv``, ``qp-paper/osqp``, ``pinv bandit``."""
+        base = self.mode if self.solver is None else f"{self.mode}/{self.solver}"
+        return f"{base} {self.variant}" if self.variant else base
 
 
 @dataclass(frozen=True)
@@ -57,7 +73,8 @@ def run_id_for(config: FoldConfig) -> str:
     params = {k: v for k, v in asdict(config).items() if k not in _OUTPUT_ONLY}
     digest = hashlib.sha1(json.dumps(params, sort_keys=True, default=repr).encode()).hexdigest()[:10]
     solver = config.solver if config.mode == "qp" else None
-    slug = f"{config.label}-{solver or 'nosolver'}-noise{config.noise:g}-obs{int(config.obstacle)}"
+    model = "" if config.model == "dr" else f"-{config.model}"
+    slug = f"{config.label}-{solver or 'nosolver'}{model}-noise{config.noise:g}-obs{int(config.obstacle)}"
     return f"{slug}-n{config.nodes}-s{config.seed}-{digest}"
 
 
@@ -78,6 +95,10 @@ class Grid:
         phase_time: FoldConfig.phase_time, s (None: FoldConfig's default).
         fold: further FoldConfig fields for every run (e.g. ``{"side": 0.5}``).
         gif: write each run's fold.gif (off by default in sweeps: it is the slow part).
+        models: the controller's models by name (:data:`MODEL_NAMES`).
+        set: controller parameters to sweep, ``{name: values}`` (``dr_qp.ControllerConfig``
+            fields, e.g. ``{"k_trans": (10, 14, 20)}``): every combination is a cell, on top
+            of the fold's own controller settings.
     """
 
     modes: tuple[str, ...] = MODE_CHOICES
@@ -90,9 +111,11 @@ class Grid:
     phase_time: float | None = None
     fold: Mapping[str, Any] = field(default_factory=dict)
     gif: bool = False
+    models: tuple[str, ...] = ("dr",)
+    set: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("modes", "solvers", "noise", "obstacle", "nodes"):
+        for name in ("modes", "solvers", "noise", "obstacle", "nodes", "models"):
             values = tuple(dict.fromkeys(getattr(self, name)))  # drop repeats, keep order
             if not values:
                 raise SweepError(f"{name}: the grid needs at least one value")
@@ -112,13 +135,31 @@ class Grid:
         if unknown:
             raise SweepError(f"[fold]: unknown FoldConfig fields {', '.join(unknown)}")
         object.__setattr__(self, "fold", dict(self.fold))
+        bad = [m for m in self.models if m not in MODEL_NAMES]
+        if bad:
+            raise SweepError(f"models: expected some of {', '.join(MODEL_NAMES)}, got {', '.join(map(repr, bad))}")
+        import dr_qp
+
+        names = set(dr_qp.ControllerConfig.field_names())
+        unknown = sorted(set(self.set) - names)
+        if unknown:
+            raise SweepError(f"set: unknown ControllerConfig parameters {', '.join(unknown)}")
+        values = {k: tuple(dict.fromkeys(v)) for k, v in self.set.items()}
+        if any(not v for v in values.values()):
+            raise SweepError("set: every parameter needs at least one value")
+        object.__setattr__(self, "set", values)
 
     def cells(self) -> list[Cell]:
         """Every cell, in the order of the grid's values."""
         out = []
-        for mode, noise, obstacle, nodes in itertools.product(self.modes, self.noise, self.obstacle, self.nodes):
+        names = list(self.set)
+        combos = [tuple(zip(names, combo)) for combo in itertools.product(*(self.set[k] for k in names))]
+        for mode, model, noise, obstacle, nodes in itertools.product(
+            self.modes, self.models, self.noise, self.obstacle, self.nodes
+        ):
             for solver in (None,) if mode == "pinv" else self.solvers:
-                out.append(Cell(mode, solver, float(noise), bool(obstacle), int(nodes)))
+                for params in combos:
+                    out.append(Cell(mode, solver, float(noise), bool(obstacle), int(nodes), model, params))
         return out
 
     def config(self, cell: Cell, seed: int) -> FoldConfig:
@@ -129,6 +170,11 @@ class Grid:
             kwargs["phase_time"] = self.phase_time
         if cell.solver is not None:
             kwargs["solver"] = cell.solver
+        if cell.model != "dr":
+            kwargs["model"] = cell.model
+        if cell.params:
+            base = self.fold.get("controller", FoldConfig().controller)
+            kwargs["controller"] = {**base, **dict(cell.params)}
         return FoldConfig.from_mode(cell.mode, **kwargs)
 
     def runs(self) -> list[RunSpec]:
@@ -206,9 +252,43 @@ def _strs(value: Any, name: str) -> tuple[str, ...]:
     return out
 
 
+def _parameter_values(value: Any) -> dict[str, tuple[float, ...]]:
+    """``{name: values}`` from a TOML table or from ``--set`` strings ``name=v1,v2``."""
+    items: list[tuple[str, Any]]
+    if isinstance(value, Mapping):
+        items = list(value.items())
+    else:
+        items = []
+        for text in _split(value) if isinstance(value, str) else list(value):
+            name, sep, values = str(text).partition("=")
+            if not sep or not name.strip():
+                raise SweepError(f"set: expected name=value[,value...], got {text!r}")
+            items.append((name.strip(), values))
+    out: dict[str, tuple[float, ...]] = {}
+    for name, values in items:
+        try:
+            out[name] = tuple(float(v) for v in _split(values))
+        except (TypeError, ValueError):
+            raise SweepError(f"set: {name}: expected numbers, got {values!r}") from None
+    return out
+
+
 #: Keys of a grid file besides the grid's own: the sweep options they set.
 _FILE_OPTIONS = ("out", "backend", "workers", "address", "retry_failed")
-_GRID_KEYS = ("modes", "solvers", "noise", "obstacle", "nodes", "seeds", "seed_start", "phase_time", "gif", "fold")
+_GRID_KEYS = (
+    "modes",
+    "solvers",
+    "models",
+    "noise",
+    "obstacle",
+    "nodes",
+    "seeds",
+    "seed_start",
+    "phase_time",
+    "gif",
+    "fold",
+    "set",
+)
 
 
 def load_grid_file(path: str | Path) -> dict[str, Any]:
@@ -238,6 +318,8 @@ def load_grid_file(path: str | Path) -> dict[str, Any]:
         )
     if "fold" in data and not isinstance(data["fold"], dict):
         raise SweepError(f"--grid: {path}: [fold] must be a table of FoldConfig fields")
+    if "set" in data and not isinstance(data["set"], dict):
+        raise SweepError(f"--grid: {path}: [set] must be a table of ControllerConfig parameters and their values")
     return data
 
 
@@ -269,6 +351,10 @@ def grid_from_settings(settings: Mapping[str, Any]) -> Grid:
         kwargs["gif"] = bool(_bools(settings["gif"], "gif")[0])
     if settings.get("fold") is not None:
         kwargs["fold"] = dict(settings["fold"])
+    if settings.get("models") is not None:
+        kwargs["models"] = _strs(settings["models"], "models")
+    if settings.get("set") is not None:
+        kwargs["set"] = _parameter_values(settings["set"])
     grid = Grid(**kwargs)
     for cell in grid.cells():  # FoldConfig's own checks (odd nodes >= 5, ...), before anything starts
         grid.config(cell, 0)

@@ -19,6 +19,7 @@ from .stats import _num, summarise
 _COLUMNS = (
     ("mode", "mode"),
     ("solver", "solver"),
+    ("variant", "model"),
     ("noise", "noise m"),
     ("obstacle", "obst"),
     ("nodes", "nodes"),
@@ -33,6 +34,12 @@ _COLUMNS = (
     ("tick", "tick ms"),
     ("failures", "failed"),
 )
+
+
+def _cell(c: Mapping[str, Any]) -> Cell:
+    """The Cell of a summary's cell."""
+    params = tuple((c.get("params") or {}).items())
+    return Cell(c["mode"], c["solver"], c["noise"], c["obstacle"], c["nodes"], c.get("model", "dr"), params)
 
 
 def _pct(value: float | None) -> str:
@@ -63,6 +70,7 @@ def _cells_text(cell: Mapping[str, Any]) -> dict[str, str]:
     return {
         "mode": cell["mode"],
         "solver": cell["solver"] or "-",
+        "variant": _cell(cell).variant or "dr",
         "noise": f"{cell['noise']:g}",
         "obstacle": "on" if cell["obstacle"] else "off",
         "nodes": str(cell["nodes"]),
@@ -89,7 +97,7 @@ def format_table(summary: Mapping[str, Any], markdown: bool = False) -> str:
         lines += ["| " + " | ".join(r[k] for k in keys) + " |" for r in rows]
         return "\n".join(lines)
     width = [max(len(h), *(len(r[k]) for r in rows)) if rows else len(h) for k, h in _COLUMNS]
-    left = {"mode", "solver", "obstacle"}
+    left = {"mode", "solver", "variant", "obstacle"}
     lines = ["  ".join(h.ljust(w) for h, w in zip(heads, width)), "  ".join("-" * w for w in width)]
     for r in rows:
         lines.append("  ".join(r[k].ljust(w) if k in left else r[k].rjust(w) for k, w in zip(keys, width)))
@@ -141,7 +149,7 @@ def _panels(summary: Mapping[str, Any]) -> list[tuple[bool, int]]:
 
 
 def _series(summary: Mapping[str, Any]) -> list[str]:
-    return list(dict.fromkeys(Cell(c["mode"], c["solver"], 0.0, False, 0).series for c in summary["cells"]))
+    return list(dict.fromkeys(_cell(c).series for c in summary["cells"]))
 
 
 def _figure(panels: int) -> tuple[Any, list[Any]]:
@@ -166,7 +174,7 @@ def plot_success_vs_noise(summary: Mapping[str, Any], path: Path) -> None:
         for k, name in enumerate(series):
             xs, ys, lo, hi = [], [], [], []
             for c in summary["cells"]:
-                cell = Cell(c["mode"], c["solver"], c["noise"], c["obstacle"], c["nodes"])
+                cell = _cell(c)
                 if cell.series != name or c["obstacle"] != obstacle or c["nodes"] != nodes or not c["runs"]:
                     continue
                 xs.append(noise.index(c["noise"]) + (k - (len(series) - 1) / 2) * width)

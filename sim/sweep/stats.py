@@ -76,6 +76,8 @@ def summarise(grid: Grid, rows: Mapping[str, Mapping[str, str]]) -> dict[str, An
             {
                 "mode": cell.mode,
                 "solver": cell.solver,
+                "model": cell.model,
+                "params": dict(cell.params),
                 "noise": cell.noise,
                 "obstacle": cell.obstacle,
                 "nodes": cell.nodes,

@@ -24,6 +24,7 @@ from dr_qp_sim.sweep import (
     Grid,
     RayNotAvailableError,
     SweepError,
+    format_table,
     grid_from_settings,
     read_results,
     run_sweep,
@@ -305,3 +306,38 @@ def test_a_dying_worker_or_a_raising_run_does_not_stop_the_sweep(tmp_path: Path)
     assert cell["runs"] == 5 and cell["successes"] == 3 and cell["failures"] == 2
     assert cell["final_symmetry_error_pct"]["median"] == pytest.approx(4.0)
     assert not (tmp_path / "die" / ".scratch").exists()  # the dead worker's temporary folder is removed
+
+
+def test_models_and_controller_parameters_are_axes_of_the_grid(tmp_path: Path) -> None:
+    grid = grid_from_settings(
+        {"modes": "pinv", "models": "dr,bandit", "set": ["k_trans=10,20"], "nodes": 7, "seeds": 1}
+    )
+    cells = grid.cells()
+    assert [(c.model, c.params) for c in cells] == [
+        ("dr", (("k_trans", 10.0),)),
+        ("dr", (("k_trans", 20.0),)),
+        ("bandit", (("k_trans", 10.0),)),
+        ("bandit", (("k_trans", 20.0),)),
+    ]
+    configs = [grid.config(c, 0) for c in cells]
+    assert [c.model for c in configs] == ["dr", "dr", "bandit", "bandit"]
+    assert [c.controller["k_trans"] for c in configs] == [10.0, 20.0, 10.0, 20.0]
+    assert all(c.controller["k_rot"] == 20.0 for c in configs)  # the fold's own setting stays
+    assert len({r.run_id for r in grid.runs()}) == 4 and "-bandit-" in grid.runs()[-1].run_id
+    assert cells[3].series == "pinv bandit k_trans=20"
+    with pytest.raises(SweepError, match="unknown ControllerConfig parameters"):
+        grid_from_settings({"set": {"k_tran": [1.0]}})
+    with pytest.raises(SweepError, match="models"):
+        grid_from_settings({"models": "rigid"})
+
+
+def test_a_sweep_over_models_records_the_model_and_parameters(tmp_path: Path) -> None:
+    grid = Grid(
+        modes=("pinv",), models=("dr", "adaptive"), set={"k_trans": (14.0,)}, nodes=(7,), seeds=1, phase_time=1.0
+    )
+    result = run_sweep(grid, tmp_path / "models", workers=2, progress=False)
+    rows = _rows(tmp_path / "models" / "results.csv")
+    assert sorted(r["model"] for r in rows) == ["adaptive", "dr"] and all(r["params"] == "k_trans=14.0" for r in rows)
+    assert [c["model"] for c in result.summary["cells"]] == ["dr", "adaptive"]
+    table = format_table(result.summary)
+    assert "adaptive k_trans=14" in table
