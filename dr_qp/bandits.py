@@ -24,7 +24,7 @@ from ._validation import FloatArray, IntArray
 from .errors import InvalidInputError
 from .models import AdaptiveJacobian, DiminishingRigidity, Model
 
-__all__ = ["UCB1Normal", "KFMANB", "ModelSelector", "reference_arms"]
+__all__ = ["UCB1Normal", "KFMANB", "ModelSelector", "reference_arms", "arm_answers"]
 
 
 def _n_arms(n_arms: Any) -> int:
@@ -178,3 +178,85 @@ class ModelSelector:
         """Every arm observes the tick."""
         for model in self.models:
             model.observe(points_before, points_after, twists, dt)
+
+
+def arm_answers(
+    models: Sequence[Model],
+    points: FloatArray,
+    origins: FloatArray,
+    weights: FloatArray,
+    target: FloatArray,
+    rotation_length: float = 0.5,
+) -> FloatArray:
+    """Every arm's answer to equation (1) on one tick: (A, 6G) twists, batched over the arms.
+
+    The weighted least squares of the task ``min |W^1/2 (J q - b)|^2 + sum_g s_g l^2 |w_g|^2``
+    (the controller's rotation weight, ``l = rotation_length``), without the stretching rows and
+    the speed limit; what KF-MANDB compares and what a log of the arms records.  The
+    diminishing-rigidity arms share their distances and exponentials: one product over the
+    points gives the normal equations of all of them (O(N G^2 K), K distinct gains), and the
+    small systems are solved in one batched call.  Other models give their normal equations one
+    by one.
+
+    Args:
+        models: the arms (bound to the object).
+        points: (N, 3) sensed points, m.
+        origins: (G, 3) gripper positions, m.
+        weights: (N,) row weights.
+        target: (N, 3) desired point velocities, m/s.
+        rotation_length: the controller's ``rotation_length``, m.
+
+    Returns:
+        (A, 6G) the arms' twists ``[v, w]`` per gripper, m/s and rad/s.
+    """
+    from .jacobian import _assembly_maps
+
+    n, g = len(points), len(origins)
+    hess = np.empty((len(models), 6 * g, 6 * g))
+    grad = np.empty((len(models), 6 * g))
+    # exactly the library's model (a subclass may change its Jacobian): the batched path
+    pairs = [
+        (i, m) for i, m in enumerate(models) if isinstance(m, DiminishingRigidity) and type(m) is DiminishingRigidity
+    ]
+    dr = [i for i, _ in pairs]
+    dr_set = set(dr)
+    if pairs:
+        k_t = sorted({m.k_trans for _, m in pairs})
+        k_r = sorted({m.k_rot for _, m in pairs})
+        by_t = {k: next(m for _, m in pairs if m.k_trans == k) for k in k_t}
+        by_r = {k: next(m for _, m in pairs if m.k_rot == k) for k in k_r}
+        r = np.ascontiguousarray(points.T)[None, :, :] - origins[:, :, None]  # (G, 3, N)
+        rows = np.concatenate(
+            [np.concatenate([by_t[k].w_trans.T for k in k_t])]
+            + [(r * by_r[k].w_rot.T[:, None, :]).reshape(3 * g, n) for k in k_r]
+            + [target.T]
+        )
+        nt, width = len(k_t) * g, len(rows)
+        product = (rows[:-3] * weights) @ rows.T  # one product for every gain
+        h_idx, h_sign, g_idx, g_sign = _assembly_maps(g)
+        # each arm's (4G, 4G + 3) block of the product, gathered for all arms at once
+        a = np.array([k_t.index(m.k_trans) * g for _, m in pairs])
+        b = np.array([nt + k_r.index(m.k_rot) * 3 * g for _, m in pairs])
+        sel = np.concatenate([a[:, None] + np.arange(g), b[:, None] + np.arange(3 * g)], axis=1)  # (D, 4G)
+        cols = np.concatenate([sel, np.broadcast_to(np.arange(width - 3, width), (len(dr), 3))], axis=1)
+        flat = product[sel[:, :, None], cols[:, None, :]].reshape(len(dr), -1)
+        flat = np.concatenate([flat, np.zeros((len(dr), 1))], axis=1)
+        hess[dr] = (flat[:, h_idx[0]] * h_sign[0] + flat[:, h_idx[1]] * h_sign[1]).reshape(len(dr), 6 * g, 6 * g)
+        grad[dr] = flat[:, g_idx[0]] * g_sign[0] + flat[:, g_idx[1]] * g_sign[1]
+    for i, model in enumerate(models):
+        if i not in dr_set:
+            hess[i], grad[i] = model.normal_equations(points, origins, weights, target)
+    # the rotation weight s_g l^2 |w_g|^2, s_g the mean of gripper g's translation diagonal
+    diag = np.diagonal(hess, axis1=1, axis2=2).reshape(len(models), g, 6)
+    s = diag[:, :, :3].mean(axis=2)  # (A, G)
+    rot = np.zeros((len(models), g, 6))
+    rot[:, :, 3:] = (rotation_length**2 * s)[:, :, None]
+    hess = hess + np.einsum("aj,jk->ajk", rot.reshape(len(models), 6 * g), np.eye(6 * g))
+    # the controller's exact answer, damped as it is when ill-conditioned (damping_threshold
+    # 1e-4, damping 1e-3 of the largest singular value: ControllerConfig's defaults)
+    lam, vec = np.linalg.eigh(hess)
+    lam_max = np.maximum(lam[:, -1], 1e-300)
+    ill = np.sqrt(np.maximum(lam[:, 0], 0.0) / lam_max) < 1e-4
+    denominator = np.where(ill[:, None], np.maximum(lam, 0.0) + (1e-3**2) * lam_max[:, None], lam)
+    coef = np.einsum("ajk,aj->ak", vec, grad) / denominator
+    return np.einsum("ajk,ak->aj", vec, coef)

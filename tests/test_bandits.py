@@ -143,3 +143,26 @@ def test_a_learning_model_learns_from_consecutive_steps_or_what_was_applied():
         ctrl.step(rest, poses, np.zeros((16, 3)), applied_twists=np.zeros(3))
     with pytest.raises(dr_qp.InvalidInputError, match="model"):
         dr_qp.Controller(rest, [[0], [15]], model="rigid")
+
+
+def test_the_arms_answers_batched_equal_each_arms_own_solve():
+    from dr_qp.bandits import arm_answers
+    from dr_qp.least_squares import LeastSquares
+    from dr_qp.tick import TickRecord
+
+    rest = make_grid(7, 7)
+    rng = np.random.default_rng(4)
+    points = rest + rng.normal(0.0, 0.002, rest.shape)
+    origins = points[[0, 48]] + [0.0, 0.0, 0.005]
+    weights = rng.uniform(0.0, 1.0, 49)
+    target = rng.normal(0.0, 0.05, rest.shape)
+    arms = dr_qp.reference_arms()
+    d = dr_qp.rest_distances(rest, [np.array([0]), np.array([48])])
+    for arm in arms:
+        arm.bind(d)
+    answers = arm_answers(arms, points, origins, weights, target)
+    ls = LeastSquares(dr_qp.ControllerConfig(), 2)
+    for i, arm in enumerate(arms):
+        h, g = ls.matrices(*arm.normal_equations(points, origins, weights, target))
+        expected = ls.exact(h, g, TickRecord())
+        np.testing.assert_allclose(answers[i], expected, rtol=1e-7, atol=1e-9 * np.abs(expected).max())
