@@ -38,6 +38,7 @@ nav:
   - The QP formulations: qp.md
   - Solvers: solvers.md
   - Your own pipeline: pipeline.md
+  - Models: models.md
   - The folding experiment: folding.md
   - Benchmarks: benchmarks.md
   - Sweeps: sweeps.md
