@@ -22,7 +22,7 @@ import numpy as np
 
 from ._validation import FloatArray, IntArray
 from .errors import InvalidInputError
-from .models import AdaptiveJacobian, DiminishingRigidity, Model
+from .models import AdaptiveJacobian, DiminishingRigidity, Model, _ExplicitJacobian
 
 __all__ = ["UCB1Normal", "KFMANB", "ModelSelector", "reference_arms", "arm_answers"]
 
@@ -226,11 +226,15 @@ def arm_answers(
         by_t = {k: next(m for _, m in pairs if m.k_trans == k) for k in k_t}
         by_r = {k: next(m for _, m in pairs if m.k_rot == k) for k in k_r}
         r = np.ascontiguousarray(points.T)[None, :, :] - origins[:, :, None]  # (G, 3, N)
-        rows = np.concatenate(
-            [np.concatenate([by_t[k].w_trans.T for k in k_t])]
-            + [(r * by_r[k].w_rot.T[:, None, :]).reshape(3 * g, n) for k in k_r]
-            + [target.T]
-        )
+        rows = np.empty((len(k_t) * g + len(k_r) * 3 * g + 3, n))  # a_g per k_trans, b_g r_g per k_rot, b
+        for j, k in enumerate(k_t):
+            rows[j * g : (j + 1) * g] = by_t[k].w_trans.T
+        base = len(k_t) * g
+        for j, k in enumerate(k_r):
+            np.multiply(
+                r, by_r[k].w_rot.T[:, None, :], out=rows[base + 3 * g * j : base + 3 * g * (j + 1)].reshape(g, 3, n)
+            )
+        rows[-3:] = target.T
         nt, width = len(k_t) * g, len(rows)
         product = (rows[:-3] * weights) @ rows.T  # one product for every gain
         h_idx, h_sign, g_idx, g_sign = _assembly_maps(g)
@@ -243,8 +247,18 @@ def arm_answers(
         flat = np.concatenate([flat, np.zeros((len(dr), 1))], axis=1)
         hess[dr] = (flat[:, h_idx[0]] * h_sign[0] + flat[:, h_idx[1]] * h_sign[1]).reshape(len(dr), 6 * g, 6 * g)
         grad[dr] = flat[:, g_idx[0]] * g_sign[0] + flat[:, g_idx[1]] * g_sign[1]
+    # the explicit-Jacobian arms (adaptive ones) in one batched product
+    held = [(i, m) for i, m in enumerate(models) if i not in dr_set and isinstance(m, _ExplicitJacobian)]
+    explicit = [i for i, _ in held]
+    if held:
+        jac = np.stack([m._current(points, origins) for _, m in held])
+        weighted = jac * np.repeat(weights, 3)[None, :, None]
+        wt = weighted.transpose(0, 2, 1)
+        hess[explicit] = wt @ jac
+        grad[explicit] = wt @ target.ravel()
+    done = dr_set | set(explicit)
     for i, model in enumerate(models):
-        if i not in dr_set:
+        if i not in done:
             hess[i], grad[i] = model.normal_equations(points, origins, weights, target)
     # the rotation weight s_g l^2 |w_g|^2, s_g the mean of gripper g's translation diagonal
     diag = np.diagonal(hess, axis1=1, axis2=2).reshape(len(models), g, 6)
