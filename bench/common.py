@@ -18,6 +18,7 @@ NAIVE_SPEEDUP_LIMIT = 5.0
 AGREEMENT_LIMIT = 1e-9
 LINEAR_SIZES = (25, 100)
 MEMORY_LIMIT_MB = 300.0
+ARMS_LIMIT_MS = 3.0  # the reference 60 arms' answers on one tick at the reference size
 MEMORY_N = 100
 REFERENCE_SOLVERS = ("quadprog", "daqp")  # exact active-set solvers: the constrained QP's reference answer
 

@@ -386,6 +386,7 @@ def _measure_all(
                 paper = dr_qp.Controller(scene.rest, scene.gripper_nodes, config=dr_qp.ControllerConfig.paper())
                 paper_twists = paper.step(scene.points, scene.poses, scene.velocity, scene.weights, scene.obstacles)
                 entry["naive"] = _measure_naive(scene, paper.pairs, paper_twists.twists, budget, max(3, ticks))
+            entry["arms"] = _measure_arms(scene, max(3, ticks // 10))
             entry["sim"] = _measure_sim(n, budget, max(3, ticks)) if sim else {"skipped": "--no-sim"}
             entry["seconds"] = time.perf_counter() - t_size
             results["sizes"].append(entry)
@@ -393,6 +394,39 @@ def _measure_all(
                 print(_progress_line(entry), flush=True)
     results["load_average_end"] = _load()
     results["seconds"] = time.perf_counter() - wall0
+
+
+def _measure_arms(scene: Scene, repeats: int) -> dict[str, Any]:
+    """Time the reference 60 arms' answers on the scene's tick.
+
+    Batched (``arm_answers``), against 60 separate controller ticks (one Controller per arm),
+    medians over ``repeats`` rounds.
+    """
+    from dr_qp.bandits import arm_answers, reference_arms
+
+    arms = reference_arms()
+    distances = dr_qp.rest_distances(scene.rest, [np.asarray(a) for a in scene.gripper_nodes])
+    for arm in arms:
+        arm.bind(distances)
+    origins = scene.poses[:, :3]
+    weights = np.ones(len(scene.rest)) if scene.weights is None else np.asarray(scene.weights, float)
+    controllers = [dr_qp.Controller(scene.rest, scene.gripper_nodes, model=m) for m in reference_arms()]
+    batched, separate = [], []
+    for _ in range(repeats + 1):  # the first round warms up
+        t0 = time.perf_counter()
+        arm_answers(arms, scene.points, origins, weights, scene.velocity)
+        t1 = time.perf_counter()
+        for c in controllers:
+            c.step(scene.points, scene.poses, scene.velocity, scene.weights, scene.obstacles)
+        t2 = time.perf_counter()
+        batched.append(t1 - t0)
+        separate.append(t2 - t1)
+    return {
+        "arms": len(arms),
+        "batched_ms": 1e3 * float(np.median(batched[1:])),
+        "separate_ms": 1e3 * float(np.median(separate[1:])),
+        "rounds": repeats,
+    }
 
 
 def _ratios(scene: Scene, ctrl: dr_qp.Controller) -> np.ndarray:

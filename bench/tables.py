@@ -87,6 +87,16 @@ def _bench_table(results: dict[str, Any]) -> str:
                 f"| {_fmt(m.get('solve'), 2)} | {_fmt(1e3 * naive['tick_ms'] / e['nodes'], 3)} "
                 f"| {_pct(naive['tick_ms'] / sim['step_ms'] if sim.get('step_ms') else None)} | {naive['ticks']} |"
             )
+        arms = e.get("arms")
+        if arms:
+            lines.append(
+                f"| {cloth} | {arms['arms']} arms' answers, batched (`arm_answers`) | **{_fmt(arms['batched_ms'], 2)}** "
+                f"| - | - | - | - | - | - | - | - | {arms['rounds']} rounds |"
+            )
+            lines.append(
+                f"| {cloth} | {arms['arms']} separate ticks, one Controller per arm | **{_fmt(arms['separate_ms'], 2)}** "
+                f"| - | - | - | - | - | - | - | - | {arms['rounds']} rounds |"
+            )
         if sim.get("step_ms"):
             lines.append(
                 f"| {cloth} | pybullet step ({sim['substeps']} substeps) | **{_fmt(sim['step_ms'], 2)}** | - | - | - | - "

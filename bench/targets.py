@@ -7,6 +7,7 @@ from typing import Any
 
 from .common import (
     AGREEMENT_LIMIT,
+    ARMS_LIMIT_MS,
     CONSTRAINED_LIMIT_MS,
     LINEAR_SIZES,
     MEMORY_LIMIT_MB,
@@ -180,6 +181,21 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
                 f"cost per node at {hi} x {hi} over cost per node at {lo} x {lo}: "
                 + ", ".join(f"{k} {_fmt(v, 2)}" for k, v in values.items())
                 + f" (at most 1 = linear; worst of all modes and solvers {_fmt(worst, 2)})",
+            )
+        )
+    arms = (ref or {}).get("arms") if ref else None
+    if not arms:
+        out.append(_target("60 arms in one tick", "SKIP", None, ARMS_LIMIT_MS, skip))
+    else:
+        out.append(
+            _target(
+                "60 arms in one tick",
+                status(arms["batched_ms"] <= ARMS_LIMIT_MS),
+                arms["batched_ms"],
+                ARMS_LIMIT_MS,
+                f"the reference {arms['arms']} arms' answers at {REFERENCE_N} x {REFERENCE_N}, batched "
+                f"(dr_qp.bandits.arm_answers): {_fmt(arms['batched_ms'])} ms, against {_fmt(arms['separate_ms'])} ms "
+                f"for {arms['arms']} separate ticks (limit {ARMS_LIMIT_MS:g} ms)",
             )
         )
     mem = results.get("memory", {})
