@@ -194,3 +194,11 @@ def test_command_line_keeps_the_folds_settings_and_adds_the_ablations() -> None:
     }
     over = fold_config_from_args(build_parser().parse_args(["fold", "--scenario", "overstretch", "--robot", "still"]))
     assert over.scenario == "overstretch" and over.robot == "still"
+
+
+def test_the_fold_runs_with_a_learning_model_and_names_it() -> None:
+    metrics = run_fold(FoldConfig(nodes=9, gif=False, model="adaptive"), None, progress=False).metrics
+    assert metrics["config"]["model"] == "adaptive" and metrics["error"] is None
+    assert metrics["phase_symmetry"]["fold"]["end"] < 0.05
+    with pytest.raises(dr_qp.InvalidInputError, match="model"):
+        FoldConfig(model="rigid")
