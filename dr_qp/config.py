@@ -8,6 +8,7 @@ field's description says where its default comes from.
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
@@ -27,6 +28,27 @@ STRETCHING_FORMS = ("rates", "paper")
 
 #: How a too-fast answer is brought to the speed limit: solved within it, or scaled (reference).
 SPEED_LIMITS = ("trust-region", "clamp")
+
+
+#: The default of ``ControllerConfig.solver_time_limit``, s.
+DEFAULT_SOLVER_TIME_LIMIT = 0.05
+
+
+def default_solver_time_limit() -> float | None:
+    """``ControllerConfig.solver_time_limit``'s default: 0.05 s, or ``DR_QP_SOLVER_TIME_LIMIT``.
+
+    The variable holds seconds or ``none`` (no limit: every tick is reproducible, whatever the
+    machine's load; dr_qp's own test suite sets it).
+    """
+    text = os.environ.get("DR_QP_SOLVER_TIME_LIMIT")
+    if text is None:
+        return DEFAULT_SOLVER_TIME_LIMIT
+    if text.strip().lower() in ("none", ""):
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise InvalidInputError("DR_QP_SOLVER_TIME_LIMIT", "seconds or 'none'", repr(text)) from None
 
 
 @dataclass(frozen=True)
@@ -130,9 +152,12 @@ class ControllerConfig:
             limit.  What is left of it is passed to each solve as the solver's own time or
             iteration limit (:func:`dr_qp.qp.time_limit_options`); a solve past it is a
             :class:`~dr_qp.NoSolutionFound` (or the fallback), and the constrained
-            formulation's later steps use what they have by then: a tick never hangs.  Default 0.05 s, half the reference's 10 Hz control period and
-            about 100 times what a fold tick's QP takes here.  A tick whose solve comes near
-            the limit depends on the machine's speed; None makes every tick reproducible.
+            formulation's later steps use what they have by then: a tick never hangs.  Default
+            0.05 s, half the reference's 10 Hz control period and about 100 times what a fold
+            tick's QP takes here.  A tick whose solve comes near the limit depends on the
+            machine's speed; None makes every tick reproducible.  The environment variable
+            ``DR_QP_SOLVER_TIME_LIMIT`` (seconds, or ``none``) changes the default, e.g. for a
+            test suite on a loaded machine (:func:`default_solver_time_limit`).
         warm_start: pass each QP's previous solution to the solver as initial guess.
     """
 
@@ -164,7 +189,7 @@ class ControllerConfig:
     qp_regularization: float = 0.0
     solver_options: dict[str, Any] = field(default_factory=dict)
     fallback: str | None = None
-    solver_time_limit: float | None = 0.05
+    solver_time_limit: float | None = field(default_factory=lambda: default_solver_time_limit())
     warm_start: bool = True
 
     _NON_NEGATIVE = (

@@ -6,6 +6,12 @@ plain functions exposed through session-scoped fixtures, so hypothesis tests can
 
 from __future__ import annotations
 
+import os
+
+# No wall-clock limit on the QPs by default in the tests: a loaded machine (CI) must not turn a
+# 105 ms scheduling hiccup into a failed tick.  The tests of the limit set it themselves.
+os.environ.setdefault("DR_QP_SOLVER_TIME_LIMIT", "none")
+
 from dataclasses import dataclass, field
 from typing import Any
 

@@ -36,3 +36,17 @@ def test_the_influence_distance_follows_from_beta_and_d_min():
     assert config.influence_distance() == pytest.approx(max(fade, 0.005 + 0.2 * 0.1))
     assert dr_qp.ControllerConfig(beta=0.0).influence_distance() == math.inf
     assert dr_qp.ControllerConfig(collision_influence=0.1).influence_distance() == 0.1
+
+
+def test_the_time_limits_default_is_50_ms_or_the_environments(monkeypatch):
+    from dr_qp.config import default_solver_time_limit
+
+    monkeypatch.delenv("DR_QP_SOLVER_TIME_LIMIT", raising=False)
+    assert dr_qp.ControllerConfig().solver_time_limit == 0.05 == default_solver_time_limit()
+    monkeypatch.setenv("DR_QP_SOLVER_TIME_LIMIT", "0.2")
+    assert dr_qp.ControllerConfig().solver_time_limit == 0.2
+    monkeypatch.setenv("DR_QP_SOLVER_TIME_LIMIT", "none")
+    assert dr_qp.ControllerConfig().solver_time_limit is None
+    monkeypatch.setenv("DR_QP_SOLVER_TIME_LIMIT", "fast")
+    with pytest.raises(dr_qp.InvalidInputError, match="DR_QP_SOLVER_TIME_LIMIT"):
+        dr_qp.ControllerConfig()
