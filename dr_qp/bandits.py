@@ -22,7 +22,7 @@ import numpy as np
 
 from ._validation import FloatArray, IntArray
 from .errors import InvalidInputError
-from .models import AdaptiveJacobian, DiminishingRigidity, Model, _ExplicitJacobian
+from .models import AdaptiveJacobian, DiminishingRigidity, Model
 
 __all__ = ["UCB1Normal", "KFMANB", "ModelSelector", "reference_arms", "arm_answers"]
 
@@ -247,18 +247,8 @@ def arm_answers(
         flat = np.concatenate([flat, np.zeros((len(dr), 1))], axis=1)
         hess[dr] = (flat[:, h_idx[0]] * h_sign[0] + flat[:, h_idx[1]] * h_sign[1]).reshape(len(dr), 6 * g, 6 * g)
         grad[dr] = flat[:, g_idx[0]] * g_sign[0] + flat[:, g_idx[1]] * g_sign[1]
-    # the explicit-Jacobian arms (adaptive ones) in one batched product
-    held = [(i, m) for i, m in enumerate(models) if i not in dr_set and isinstance(m, _ExplicitJacobian)]
-    explicit = [i for i, _ in held]
-    if held:
-        jac = np.stack([m._current(points, origins) for _, m in held])
-        weighted = jac * np.repeat(weights, 3)[None, :, None]
-        wt = weighted.transpose(0, 2, 1)
-        hess[explicit] = wt @ jac
-        grad[explicit] = wt @ target.ravel()
-    done = dr_set | set(explicit)
-    for i, model in enumerate(models):
-        if i not in done:
+    for i, model in enumerate(models):  # the others one by one (a batched product was no faster)
+        if i not in dr_set:
             hess[i], grad[i] = model.normal_equations(points, origins, weights, target)
     # the rotation weight s_g l^2 |w_g|^2, s_g the mean of gripper g's translation diagonal
     diag = np.diagonal(hess, axis1=1, axis2=2).reshape(len(models), g, 6)
