@@ -43,6 +43,8 @@ class _Parser(argparse.ArgumentParser):
 def _add_fold(sub: argparse._SubParsersAction) -> None:
     from dr_qp_sim.experiment import FoldConfig
 
+    import dr_qp
+
     d = FoldConfig()
     fold = sub.add_parser("fold", help="run the collaborative cloth fold of the paper (Fig. 1)")
     fold.add_argument("--mode", choices=("pinv", "qp"), default=d.mode, help="controller mode (default %(default)s)")
@@ -55,7 +57,7 @@ def _add_fold(sub: argparse._SubParsersAction) -> None:
     fold.add_argument("--solver", default=None, help="QP solver known to qpsolvers (default osqp)")
     fold.add_argument(
         "--model",
-        choices=("dr", "adaptive", "least-squares", "bandit"),
+        choices=dr_qp.MODEL_NAMES,
         default=d.model,
         help="the controller's model: diminishing rigidity, adaptive (Broyden), least squares over recent "
         "motion, or a bandit over the reference 60 arms (default %(default)s)",

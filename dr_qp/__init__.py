@@ -32,7 +32,7 @@ from .collision import (
     proximity,
 )
 from .config import ControllerConfig
-from .controller import FORMULATIONS, MODES, Command, Controller
+from .controller import FORMULATIONS, MODEL_NAMES, MODES, Command, Controller
 from .diagnostics import prediction_error
 from .errors import DrQPError, InvalidInputError, NoSolutionFound, SolverNotAvailableError
 from .formulations import ConstrainedQP, PaperQP, Pinv
@@ -73,6 +73,7 @@ from .tick import Tick
 __version__ = "0.4.0"
 
 __all__ = [
+    "MODEL_NAMES",
     "Tick",
     "Model",
     "DiminishingRigidity",

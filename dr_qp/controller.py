@@ -30,7 +30,7 @@ from .models import DiminishingRigidity, Model
 from .stretching import PairFilter, _correction, filter_factor, noise_baseline, pair_separation_rows
 from .tick import Tick, TickRecord
 
-__all__ = ["Controller", "Command", "MODES", "FORMULATIONS"]
+__all__ = ["Controller", "Command", "MODES", "FORMULATIONS", "MODEL_NAMES"]
 
 MODES = ("pinv", "qp")
 FORMULATIONS = ("paper", "constrained")
@@ -113,6 +113,7 @@ class Command:
         return self.timings.get("total", 0.0)
 
 
+#: The models ``Controller(model=...)`` takes by name.
 MODEL_NAMES = ("dr", "adaptive", "least-squares", "bandit")
 
 

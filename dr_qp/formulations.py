@@ -77,6 +77,7 @@ class QPRunner:
     """
 
     def __init__(self, solver: str, config: ControllerConfig) -> None:
+        qpmod.check_solver_options(solver, config.solver_options)  # once: the ticks do not repeat it
         self.solver = solver
         self.config = config
         self.warm: dict[str, FloatArray] = {}
@@ -125,7 +126,13 @@ class QPRunner:
                 }
                 raise NoSolutionFound(self.solver, problem, label, info)
         return qpmod.solve(
-            problem, self.solver, label=label, initvals=init, options=self.config.solver_options, time_limit=remaining
+            problem,
+            self.solver,
+            label=label,
+            initvals=init,
+            options=self.config.solver_options,
+            time_limit=remaining,
+            options_checked=True,  # when this runner was built
         )
 
 

@@ -341,6 +341,7 @@ def solve(
     initvals: FloatArray | None = None,
     options: dict[str, Any] | None = None,
     time_limit: float | None = None,
+    options_checked: bool = False,
 ) -> qpsolvers.Solution:
     """Solve ``problem`` with ``solver`` (explicit tolerances, optional warm start).
 
@@ -354,6 +355,8 @@ def solve(
         time_limit: seconds, or None: passed as the solver's own limit
             (:func:`time_limit_options`; ``options`` override it), and an answer that took
             longer is rejected.
+        options_checked: the caller has checked ``options`` already (the Controller does it once,
+            when it is built), so the tick does not repeat it.
 
     Raises:
         InvalidInputError: an option the solver does not take.
@@ -362,7 +365,8 @@ def solve(
             problem, the solver's status and its ``solution``, and ``info["time_limit"]`` is True
             when the time ran out.
     """
-    check_solver_options(solver, options)
+    if not options_checked:
+        check_solver_options(solver, options)
     opts = solver_options(solver, {**time_limit_options(solver, time_limit), **(options or {})})
     start = time.perf_counter()
     try:

@@ -183,9 +183,9 @@ class FoldConfig:
             raise dr_qp.InvalidInputError("scenario", "one of " + ", ".join(map(repr, SCENARIOS)), repr(self.scenario))
         if self.corner_grasp not in ("jaw", "radius"):
             raise dr_qp.InvalidInputError("corner_grasp", "'jaw' or 'radius'", repr(self.corner_grasp))
-        if self.model not in dr_qp.controller.MODEL_NAMES:
+        if self.model not in dr_qp.MODEL_NAMES:
             raise dr_qp.InvalidInputError(
-                "model", "one of " + ", ".join(map(repr, dr_qp.controller.MODEL_NAMES)), repr(self.model)
+                "model", "one of " + ", ".join(map(repr, dr_qp.MODEL_NAMES)), repr(self.model)
             )
         if self.robot not in ROBOTS:
             raise dr_qp.InvalidInputError("robot", "one of " + ", ".join(map(repr, ROBOTS)), repr(self.robot))

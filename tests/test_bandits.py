@@ -115,7 +115,7 @@ def test_the_selector_drives_a_controller_and_says_which_arm_acted():
     assert len(ctrl.model.history) == 5
 
 
-@pytest.mark.parametrize("name", ["dr", "adaptive", "least-squares", "bandit"])
+@pytest.mark.parametrize("name", dr_qp.MODEL_NAMES)
 @pytest.mark.parametrize(
     "mode, solver, formulation", [("pinv", None, "paper"), ("qp", "daqp", "paper"), ("qp", "daqp", "constrained")]
 )

@@ -27,6 +27,8 @@ from .conftest import random_instance
 from .test_solvers import TWIST_TOL
 
 SOLVERS = dr_qp.available_solvers()
+#: (mode, solver, formulation) of every way a tick can be solved here
+ALL_MODES = [("pinv", None, "paper")] + [("qp", s, f) for s in SOLVERS for f in ("paper", "constrained")]
 PROPERTY = settings(
     max_examples=int(__import__("os").environ.get("DRQP_EXAMPLES", "30")),
     deadline=None,
@@ -98,10 +100,7 @@ def test_pinv_and_the_paper_qp_agree(tick, solver):
 
 
 @PROPERTY
-@given(
-    tick=ticks(),
-    mode=st.sampled_from([("pinv", None, "paper")] + [("qp", s, f) for s in SOLVERS for f in ("paper", "constrained")]),
-)
+@given(tick=ticks(), mode=st.sampled_from(ALL_MODES))
 def test_twists_are_finite_and_within_the_speed_limit(tick, mode):
     inst, gains = tick
     m, solver, formulation = mode
@@ -130,10 +129,7 @@ def test_the_constrained_rows_hold_whenever_they_can(tick, solver):
 
 
 @PROPERTY
-@given(
-    tick=ticks(),
-    mode=st.sampled_from([("pinv", None, "paper")] + [("qp", s, f) for s in SOLVERS for f in ("paper", "constrained")]),
-)
+@given(tick=ticks(), mode=st.sampled_from(ALL_MODES))
 def test_the_same_input_gives_the_same_output(tick, mode):
     inst, gains = tick
     m, solver, formulation = mode

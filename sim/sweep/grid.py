@@ -11,6 +11,8 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from dr_qp import MODEL_NAMES
+
 from ..experiment import MODE_CHOICES, FoldConfig
 from .backends import SweepError
 
@@ -18,8 +20,7 @@ from .backends import SweepError
 _OUTPUT_ONLY = ("gif", "gui")
 #: FoldConfig fields the grid sets itself (a ``[fold]`` table may not override them).
 _GRID_FIELDS = ("mode", "formulation", "solver", "model", "noise", "obstacle", "nodes", "seed", "phase_time", "gif")
-#: The controller's models by name (``dr_qp.Controller(model=...)``).
-MODEL_NAMES = ("dr", "adaptive", "least-squares", "bandit")
+
 
 # --------------------------------------------------------------------------- grid
 
@@ -95,7 +96,7 @@ class Grid:
         phase_time: FoldConfig.phase_time, s (None: FoldConfig's default).
         fold: further FoldConfig fields for every run (e.g. ``{"side": 0.5}``).
         gif: write each run's fold.gif (off by default in sweeps: it is the slow part).
-        models: the controller's models by name (:data:`MODEL_NAMES`).
+        models: the controller's models by name (:data:`dr_qp.MODEL_NAMES`).
         set: controller parameters to sweep, ``{name: values}`` (``dr_qp.ControllerConfig``
             fields, e.g. ``{"k_trans": (10, 14, 20)}``): every combination is a cell, on top
             of the fold's own controller settings.

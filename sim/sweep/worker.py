@@ -144,10 +144,7 @@ def execute(task: dict[str, Any]) -> dict[str, Any]:
     except BaseException as exc:  # reading the outputs failed; still report
         record.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
     finally:
-        from ..experiment import incomplete_metrics_path
-
         shutil.rmtree(tmp, ignore_errors=True)
-        incomplete_metrics_path(tmp).unlink(missing_ok=True)
         record["wall_s"] = time.perf_counter() - wall0
     return record
 
@@ -166,14 +163,10 @@ def _read_metrics(folder: Path) -> dict[str, Any] | None:
     """The metrics a failed run wrote before raising, if any."""
     import json
 
-    from ..experiment import incomplete_metrics_path
-
-    for path in (incomplete_metrics_path(folder), folder / "metrics.json"):
-        try:
-            return json.loads(path.read_text(encoding="utf-8"))  # type: ignore[no-any-return]
-        except Exception:  # absent or unreadable: the next place, or no metrics
-            continue
-    return None
+    try:
+        return json.loads((folder / "metrics.json").read_text(encoding="utf-8"))
+    except Exception:  # absent or unreadable: no metrics
+        return None
 
 
 def _plain(metrics: Any) -> dict[str, Any] | None:
