@@ -17,6 +17,7 @@ import json
 import shutil
 import sys
 import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
@@ -98,7 +99,21 @@ def _add_fold(sub: argparse._SubParsersAction) -> None:
         "their mirror image, follow their motion, or stand still (default %(default)s)",
     )
     fold.add_argument("--gui", action="store_true", help="show the Bullet window")
-    fold.add_argument("--interactive", action="store_true", help="with --gui: you are the user (keyboard and mouse)")
+    fold.add_argument(
+        "--interactive",
+        action="store_true",
+        help="with --gui: you are the user (keyboard and mouse); with --web: in the browser (gizmos and buttons)",
+    )
+    fold.add_argument(
+        "--web", action="store_true", help="serve a live 3D view in the browser (needs the web extra: viser)"
+    )
+    fold.add_argument("--port", type=int, default=8080, help="with --web: the page's TCP port (default %(default)s)")
+    fold.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="with --web: the address to listen on (default %(default)s, this machine only; 0.0.0.0: every "
+        "interface, anyone who can reach it can drive the user's grippers)",
+    )
     fold.add_argument("--no-gif", action="store_true", help="do not write fold.gif")
     fold.add_argument("--out", type=Path, default=Path("runs/fold"), help="output folder (default %(default)s)")
     fold.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -169,10 +184,30 @@ def _fold_preflight(args: argparse.Namespace) -> Any:
     return cfg
 
 
+def _web_preflight(args: argparse.Namespace) -> None:
+    """Check the web options: --port and --host need --web, --web needs viser and excludes --gui."""
+    if not args.web:
+        for option, default in (("port", 8080), ("host", "127.0.0.1")):
+            if getattr(args, option) != default:
+                raise UsageError(f"--{option} sets where the browser view is served: it needs --web")
+        return
+    if args.gui:
+        raise UsageError("--web and --gui: choose one view (the browser or the Bullet window)")
+    if not 0 <= args.port <= 65535:
+        raise UsageError(f"--port: expected a TCP port 0 to 65535 (0: any free port), got {args.port}")
+    try:
+        import viser  # noqa: F401
+    except ImportError:
+        raise UsageError('--web needs viser: pip install -e ".[web]"') from None
+
+
 def _run_fold(args: argparse.Namespace) -> int:
     from dr_qp_sim.experiment import incomplete_metrics_path, run_fold
 
     cfg = _fold_preflight(args)
+    _web_preflight(args)
+    if args.web:
+        return _run_web_fold(args, cfg)
     if args.interactive:
         from dr_qp_sim.interactive import run_interactive
 
@@ -186,6 +221,60 @@ def _run_fold(args: argparse.Namespace) -> int:
     except Exception as exc:  # the metrics were written; say where and why
         print(f"dr-qp fold: run failed: {type(exc).__name__}: {exc}\n  {kept}", file=sys.stderr)
         return EXIT_FAILED
+    return _report_fold(args, result)
+
+
+def _run_web_fold(args: argparse.Namespace, cfg: Any) -> int:
+    """``dr-qp fold --web [--interactive]``: the fold with its browser view.
+
+    Scripted: the fold runs while the page shows it, its outputs are written as without
+    ``--web``, and the page stays up with the end state until Ctrl-C (the exit status is the
+    fold's).  Interactive: the run goes on until Ctrl-C (exit status 130) and writes
+    ``metrics.json``.
+    """
+    from dr_qp_sim.experiment import incomplete_metrics_path
+    from dr_qp_sim.web import run_web_fold, run_web_interactive
+
+    if args.interactive:
+        try:
+            run_web_interactive(cfg, args.out, host=args.host, port=args.port)
+        except KeyboardInterrupt:
+            print(f"dr-qp fold: interrupted; wrote {args.out}/metrics.json", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        return 0
+    kept = f"{args.out} is as it was; what was recorded is in {incomplete_metrics_path(args.out)}"
+    try:
+        result, viewer = run_web_fold(cfg, args.out, host=args.host, port=args.port, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"dr-qp fold: interrupted; {kept}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:
+        from dr_qp import InvalidInputError
+
+        if isinstance(exc, InvalidInputError):
+            raise
+        print(f"dr-qp fold: run failed: {type(exc).__name__}: {exc}\n  {kept}", file=sys.stderr)
+        return EXIT_FAILED
+    status = _report_fold(args, result)
+    rate = viewer.rate()
+    print(
+        f"viewer: {viewer.updates} updates"
+        + ("" if rate is None else f" at {rate:.1f} Hz")
+        + f"; the page {viewer.url} shows the end state until Ctrl-C",
+        flush=True,
+    )
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.close()
+    return status
+
+
+def _report_fold(args: argparse.Namespace, result: Any) -> int:
+    """Print a completed fold's summary; its exit status (0 success, 3 a check not met)."""
     m = result.metrics
     summary = {
         k: m[k]

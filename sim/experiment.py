@@ -42,6 +42,7 @@ __all__ = [
     "SimulationBlowUp",
     "StopRun",
     "TickHook",
+    "Observer",
     "run_fold",
     "build_controller",
     "default_obstacle",
@@ -288,6 +289,7 @@ def run_fold(
     progress: bool = True,
     hook: TickHook | None = None,
     keep_previous: bool = True,
+    observer: Observer | None = None,
 ) -> FoldResult:
     """Run the collaborative fold (or the over-stretch scenario) once.
 
@@ -304,6 +306,8 @@ def run_fold(
         hook: optional :data:`TickHook`, called every control tick (used by :mod:`dr_qp_sim.probe`);
             raising :class:`StopRun` ends the run early, which is recorded (``stopped``) and
             not an error.
+        observer: optional :data:`Observer`, called once before the first tick and after every
+            tick with the true cloth and the grippers (used by :mod:`dr_qp_sim.web` to show the run).
 
     Returns:
         A :class:`FoldResult`.  A blow-up or a controller error is recorded in the metrics
@@ -318,7 +322,7 @@ def run_fold(
     error: BaseException | None = None
     state: dict[str, Any] = {"t": 0.0}
     try:
-        _run(cfg, client, spec, rec, state, progress, hook)
+        _run(cfg, client, spec, rec, state, progress, hook, observer)
     except StopRun:
         state["stopped"] = True
     except BaseException as exc:  # record, write, then raise
@@ -394,6 +398,11 @@ class StopRun(Exception):
 #: tick with the twists about to be applied (G, 6); it may return others or raise StopRun.
 TickHook = Callable[[float, np.ndarray, list[Gripper], np.ndarray, Controller], np.ndarray]
 
+#: An observer: ``observer(t, phase, positions, user, robot)`` with the simulated time (s), the
+#: phase's name, the true node positions (N, 3) in m and the user's and the autonomous grippers;
+#: it only looks (a viewer), and its return value is ignored.
+Observer = Callable[[float, str, np.ndarray, list[Gripper], list[Gripper]], None]
+
 
 def _make_script(cfg: FoldConfig, side: float, top: float) -> Any:
     if cfg.scenario == "overstretch":
@@ -416,6 +425,7 @@ def _run(
     state: dict[str, Any],
     progress: bool,
     hook: TickHook | None = None,
+    observer: Observer | None = None,
 ) -> None:
     cloth = make_cloth(client, spec)
     L, top = spec.side, spec.top
@@ -459,6 +469,8 @@ def _run(
     bar = _progress(total, progress, cfg.label)
     state["bar"] = bar  # closed by run_fold also when the run ends early
     x_prev = cloth.positions()
+    if observer is not None:
+        observer(0.0, phases[0].name, x_prev, list(user.values()), robot)
     t = 0.0
     controlled = True
     leave_targets: list[np.ndarray] | None = None
@@ -542,6 +554,8 @@ def _run(
                 state["t"] = t
                 raise SimulationBlowUp(t, speed)
             x_prev = x_now
+            if observer is not None:
+                observer(t, phase.name, x_now, list(user.values()), robot)
             state["t"] = t
             state["positions"] = x_now
             bar.update(cfg.control_period)
