@@ -452,7 +452,6 @@ def run_web_interactive(
     """
     spec = ClothSpec(side=cfg.side, n=cfg.nodes, **cfg.cloth)
     viewer = WebViewer(spec, host=host, port=port, obstacles=_obstacles(cfg, spec), camera=camera)
-    print(f"dr-qp fold: you are the user at {viewer.url} (Ctrl-C ends the run)", flush=True)
     scene = build_scene(cfg, gui=False)
     grippers = [*scene.user, *scene.robot]
     try:
@@ -462,6 +461,7 @@ def run_web_interactive(
         viewer.start()
         if on_ready is not None:
             on_ready(viewer, scene, user)
+        print(f"dr-qp fold: you are the user at {viewer.url} (Ctrl-C ends the run)", flush=True)
         wall0 = time.perf_counter()
         while stop is None or not stop.is_set():
             user.apply()
