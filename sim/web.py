@@ -32,7 +32,7 @@ import viser
 
 import dr_qp
 
-from .cloth import ClothSpec, grid_faces
+from .cloth import ClothSpec, grid_faces, grid_points
 from .experiment import FoldConfig, FoldResult, default_obstacle, run_fold
 from .grippers import Gripper, move_towards
 from .interactive import InteractiveScene, build_scene, control_tick, write_interactive_metrics
@@ -40,6 +40,7 @@ from .world import close_world
 
 __all__ = [
     "DEFAULT_RATE_HZ",
+    "BrowserUser",
     "Camera",
     "WebViewer",
     "check_port",
@@ -74,6 +75,8 @@ def check_port(host: str, port: int) -> None:
         raise dr_qp.InvalidInputError("--port", "a TCP port 0 to 65535 (0: any free port)", repr(port))
     try:
         with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+            # as the server binds: a port left in TIME_WAIT by a previous run is free, a listening one is not
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             s.bind((host, port))
     except OSError as exc:
         why = "in use" if exc.errno == errno.EADDRINUSE else (exc.strerror or str(exc))
@@ -195,19 +198,17 @@ class WebViewer:
     def _add_static(self, obstacles: tuple[Any, ...]) -> None:
         """The cloth at rest, the symmetry plane x = 0, the obstacles and the status line."""
         spec, scene = self.spec, self.server.scene
-        from .cloth import grid_points
-
         rest = grid_points(spec.n, spec.side, spec.top).astype(np.float32)
         faces = grid_faces(spec.n, spec.diagonals).astype(np.uint32)
         self._handles["cloth"] = scene.add_mesh_simple(
-            "/cloth", rest, faces, color=CLOTH_RGB, side="double", flat_shading=False
+            "/cloth", rest, faces, color=CLOTH_RGB, side="double", cast_shadow=False, receive_shadow=False
         )
-        size = 1.6 * spec.side
+        size = 1.2 * spec.side
         scene.add_box(
             "/symmetry_plane",
             color=PLANE_RGB,
             dimensions=(0.001, size, size),
-            opacity=0.25,
+            opacity=0.2,
             position=(0.0, 0.0, spec.top - 0.5 * spec.side),
             cast_shadow=False,
             receive_shadow=False,
