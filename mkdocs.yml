@@ -40,6 +40,7 @@ nav:
   - Your own pipeline: pipeline.md
   - Models: models.md
   - The folding experiment: folding.md
+  - The fold in the browser: web.md
   - Benchmarks: benchmarks.md
   - Sweeps: sweeps.md
   - API reference:

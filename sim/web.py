@@ -113,9 +113,12 @@ class Camera:
 
 
 def fold_camera(spec: ClothSpec) -> Camera:
-    """A view of the hanging cloth from in front (-y), a little from the right and above."""
+    """A view of the hanging cloth from the side it folds towards (+y), a little from the side and above.
+
+    The user's grippers (x < 0) are on the right of the picture, the autonomous ones on the left.
+    """
     centre = (0.0, 0.0, spec.top - 0.5 * spec.side)
-    eye = (0.5 * spec.side, -2.4 * spec.side, centre[2] + 0.4 * spec.side)
+    eye = (-0.8 * spec.side, 2.2 * spec.side, centre[2] + 0.5 * spec.side)
     return Camera(eye, centre)
 
 
