@@ -181,9 +181,15 @@ def _canvas_colours(png: bytes) -> tuple[int, float]:
 
 @pytest.fixture
 def web_run(tmp_path):
-    """An interactive web fold (7 x 7) served from a thread, with a frontal camera; stopped after the test."""
+    """An interactive web fold (7 x 7) served from a thread, with a frontal camera; stopped after the test.
+
+    Skips, saying why, where the browser or playwright is missing.
+    """
     from dr_qp_sim.web import run_web_interactive
 
+    if not CHROMIUM.exists():
+        pytest.skip(f"{CHROMIUM} not found: install Debian's chromium package (apt-get install chromium)")
+    pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install -e '.[test]')")
     cfg = FoldConfig(nodes=7)
     top, side = 1.0, cfg.side
     camera = Camera(position=(0.0, -1.2, top - side / 2), look_at=(0.0, 0.0, top - side / 2))
@@ -216,9 +222,8 @@ def web_run(tmp_path):
 
 
 def test_the_page_shows_the_cloth_and_a_mouse_drag_of_the_gizmo_moves_the_users_gripper(web_run):
-    if not CHROMIUM.exists():
-        pytest.skip(f"{CHROMIUM} not found: install Debian's chromium package (apt-get install chromium)")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (the test extra)")
+    from playwright import sync_api
+
     viewer, scene, camera = web_run["viewer"], web_run["scene"], web_run["camera"]
     with sync_api.sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
