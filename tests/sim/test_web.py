@@ -149,6 +149,23 @@ def test_a_scripted_web_fold_serves_the_page_writes_its_outputs_and_ends_on_ctrl
     assert (out / "fold.png").exists()
 
 
+def test_ctrl_c_during_a_scripted_web_fold_is_130_and_keeps_the_previous_outputs(tmp_path):
+    port, out = _free_port(), tmp_path / "fold"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"a": "good run"}')
+    proc = _start(["fold", "--web", "--port", str(port), "--nodes", "9", "--no-gif", "--out", str(out)])
+    seen = bytearray()
+    _pump(proc.stderr, seen)
+    try:
+        _wait_for(lambda: b"%" in seen, what="the progress bar")  # the fold is running
+    finally:
+        os.killpg(os.getpgid(proc.pid), signal.SIGINT)
+        code = proc.wait(timeout=30)
+    assert code == 130 and b"interrupted" in seen
+    assert (out / "metrics.json").read_text() == '{"a": "good run"}'
+    assert json.loads((tmp_path / "fold.incomplete-metrics.json").read_text())["nodes"] == 9
+
+
 def test_ctrl_c_ends_a_web_interactive_run_with_130_and_its_metrics(tmp_path):
     port, out = _free_port(), tmp_path / "run"
     proc = _start(["fold", "--web", "--interactive", "--port", str(port), "--nodes", "7", "--out", str(out)])
