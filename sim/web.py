@@ -437,7 +437,7 @@ def run_web_interactive(
     on_ready: Callable[[WebViewer, InteractiveScene, BrowserUser], None] | None = None,
     camera: Camera | None = None,
 ) -> int:
-    """The fold with the user in the browser, in real time, until Ctrl-C or ``stop`` is set.
+    """The fold with the user in the browser, in real time (or as fast as the cloth allows), until Ctrl-C or ``stop``.
 
     Writes ``out/metrics.json`` (the interactive metrics, with the viewer's measured update
     rate) however the run ends; a Ctrl-C is raised on after that.
@@ -456,7 +456,11 @@ def run_web_interactive(
     """
     spec = ClothSpec(side=cfg.side, n=cfg.nodes, **cfg.cloth)
     viewer = WebViewer(spec, host=host, port=port, obstacles=_obstacles(cfg, spec), camera=camera)
-    scene = build_scene(cfg, gui=False)
+    try:
+        scene = build_scene(cfg, gui=False)
+    except BaseException:
+        viewer.close()
+        raise
     grippers = [*scene.user, *scene.robot]
     try:
         viewer.add_grippers(scene.user, scene.robot)
