@@ -65,7 +65,9 @@ def _add_fold(sub: argparse._SubParsersAction) -> None:
     fold.add_argument(
         "--noise", type=float, default=d.noise, help="sensing noise std per coordinate, m (paper: 0.00125)"
     )
-    fold.add_argument("--seed", type=int, default=d.seed, help="seed of the noise generator (default %(default)s)")
+    fold.add_argument(
+        "--seed", type=int, default=d.seed, help="seed of the noise and of the bandit's draws (default %(default)s)"
+    )
     fold.add_argument(
         "--nodes", type=int, default=d.nodes, help="nodes per cloth side, odd (default %(default)s; reference 45)"
     )

@@ -144,6 +144,8 @@ class ControllerConfig:
             least ``damping_threshold^2`` times its largest), and any ``eps`` moves the answer
             away from pinv mode's in the weakly determined directions (1e-12 moved the
             rotation of a one-node gripper by 1e-6 rad/s at k = 200).
+        model_seed: seed of the random draws of a model built by name, the ``"bandit"``'s
+            Thompson sampling (default 0).  A model object brings its own generator.
         solver_options: keyword arguments for the QP solver, merged over dr_qp's explicit
             tolerances for that solver (:data:`dr_qp.qp.SOLVER_TOLERANCES`).
         fallback: ``None`` (a failed QP raises :class:`~dr_qp.NoSolutionFound`) or ``"pinv"``
@@ -187,6 +189,7 @@ class ControllerConfig:
     damping_threshold: float = 1e-4
     damping: float = 1e-3
     qp_regularization: float = 0.0
+    model_seed: int = 0
     solver_options: dict[str, Any] = field(default_factory=dict)
     fallback: str | None = None
     solver_time_limit: float | None = field(default_factory=lambda: default_solver_time_limit())
@@ -236,6 +239,10 @@ class ControllerConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) or value < 1.0:
                 raise InvalidInputError(name, "a ratio >= 1 (current over rest length)", repr(value))
+        if isinstance(self.model_seed, (bool, np.bool_)) or not isinstance(self.model_seed, (int, np.integer)):
+            raise InvalidInputError("model_seed", "an integer seed", repr(self.model_seed))
+        if self.model_seed < 0:
+            raise InvalidInputError("model_seed", "an integer seed >= 0", repr(self.model_seed))
         for name in self._FLAGS:
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InvalidInputError(name, "True or False", repr(getattr(self, name)))

@@ -115,6 +115,8 @@ class Command:
 
 #: The models ``Controller(model=...)`` takes by name.
 MODEL_NAMES = ("dr", "adaptive", "least-squares", "bandit")
+#: The named models that make random draws (seeded by ``ControllerConfig.model_seed``).
+SEEDED_MODELS = ("bandit",)
 
 
 def _make_model(model: Any, config: ControllerConfig) -> Any:
@@ -132,7 +134,7 @@ def _make_model(model: Any, config: ControllerConfig) -> Any:
         if name == "least-squares":
             return LeastSquaresWindow(None, *k)
         arms = reference_arms()
-        return ModelSelector(arms, KFMANB(len(arms), rng=0))
+        return ModelSelector(arms, KFMANB(len(arms), rng=config.model_seed))
     return model
 
 
@@ -162,7 +164,7 @@ class Controller:
         model: the deformation model (:mod:`dr_qp.models`), or one of the names ``"dr"``
             (the default: ``DiminishingRigidity(config.k_trans, config.k_rot)``), ``"adaptive"``
             (``AdaptiveJacobian(1e-6)`` from that), ``"least-squares"`` (``LeastSquaresWindow()``)
-            or ``"bandit"`` (the reference 60 arms with KF-MANB, seed 0:
+            or ``"bandit"`` (the reference 60 arms with KF-MANB, seeded by ``config.model_seed``:
             :func:`dr_qp.bandits.reference_arms`).  Any model works in every mode and
             formulation; a learning one learns from consecutive steps (see ``applied_twists``).
         limits: the constrained formulation's limits (:mod:`dr_qp.limits`); default

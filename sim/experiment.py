@@ -93,7 +93,7 @@ class FoldConfig:
         noise: sensing noise standard deviation per coordinate, m (the paper: 0.25 % of the
             side, :data:`dr_qp.PAPER_NOISE_FRACTION`).  The controller is told it
             (``ControllerConfig.sensing_noise``), as a pipeline knows its own sensor.
-        seed: seed of the noise generator.
+        seed: seed of the noise generator and of the model's draws (the bandit's, ``model_seed``).
         obstacle: put an obstacle on the autonomous grippers' mirrored path.
         dt: simulator step, s; control_period: control tick, s (a multiple of dt: the
             reference controlled every few simulator steps at 100 Hz).
@@ -571,6 +571,7 @@ def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper]) -> Contr
         "sensing_noise": cfg.noise,
         "control_period": cfg.control_period,
         "solver_time_limit": None,
+        "model_seed": cfg.seed,  # the bandit's draws follow the run's seed, as the noise does
     }
     overrides.update(cfg.controller)
     return Controller(

@@ -166,3 +166,22 @@ def test_the_arms_answers_batched_equal_each_arms_own_solve():
         h, g = ls.matrices(*arm.normal_equations(points, origins, weights, target))
         expected = ls.exact(h, g, TickRecord())
         np.testing.assert_allclose(answers[i], expected, rtol=1e-7, atol=1e-9 * np.abs(expected).max())
+
+
+def test_the_named_bandit_draws_from_model_seed() -> None:
+    n = 5
+    u = np.linspace(0.0, 0.2, n)
+    gx, gy = np.meshgrid(u, u)
+    rest = np.stack([gx.ravel(), gy.ravel(), np.zeros(n * n)], axis=1)
+    nodes = [[0], [n * n - 1]]
+
+    def picks(seed: int) -> list[int]:
+        bandit = dr_qp.Controller(rest, nodes, model="bandit", model_seed=seed).model
+        return [bandit.bandit.select() for _ in range(20)]
+
+    assert picks(3) == picks(3)
+    assert picks(3) != picks(4)
+    with pytest.raises(dr_qp.InvalidInputError, match="model_seed"):
+        dr_qp.ControllerConfig(model_seed=-1)
+    with pytest.raises(dr_qp.InvalidInputError, match="model_seed"):
+        dr_qp.ControllerConfig(model_seed=1.5)  # type: ignore[arg-type]

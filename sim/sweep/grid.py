@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from dr_qp import MODEL_NAMES
+from dr_qp.controller import SEEDED_MODELS
 
 from ..experiment import MODE_CHOICES, FoldConfig
 from .backends import SweepError
@@ -40,6 +41,11 @@ class Cell:
     nodes: int
     model: str = "dr"
     params: tuple[tuple[str, float], ...] = ()
+
+    @property
+    def deterministic(self) -> bool:
+        """Whether every seed gives the same run: no sensing noise and a model that draws nothing."""
+        return self.noise == 0.0 and self.model not in SEEDED_MODELS
 
     @property
     def variant(self) -> str:
@@ -90,7 +96,8 @@ class Grid:
         obstacle: obstacle off (False) / on (True).
         nodes: nodes per cloth side (odd).
         seeds: runs per cell, seeds ``seed_start .. seed_start + seeds - 1``.  A cell without
-            sensing noise is deterministic (the seed only seeds the noise): it runs once.
+            sensing noise and with a model that draws nothing (not the bandit, whose draws the
+            seed also seeds) is deterministic: it runs once.
         seed_start: the first seed (report on seeds that were not used to tune: the fold's
             parameters were chosen on seeds 1 to 3, the committed sweeps use 100 and up).
         phase_time: FoldConfig.phase_time, s (None: FoldConfig's default).
@@ -184,7 +191,7 @@ class Grid:
         specs = []
         for k, seed in enumerate(range(self.seed_start, self.seed_start + self.seeds)):
             for cell in cells:
-                if cell.noise == 0.0 and k > 0:  # deterministic: one run is the cell
+                if k > 0 and cell.deterministic:  # one run is the cell
                     continue
                 cfg = self.config(cell, seed)
                 specs.append(RunSpec(cell, seed, cfg, run_id_for(cfg)))

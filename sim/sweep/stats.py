@@ -87,7 +87,7 @@ def summarise(grid: Grid, rows: Mapping[str, Mapping[str, str]]) -> dict[str, An
                 "successes": successes,
                 "success_rate": successes / len(found) if found else None,
                 "success_ci95": list(ci) if ci else None,
-                "deterministic": cell.noise == 0.0,
+                "deterministic": cell.deterministic,
                 "final_symmetry_error_pct": _quartiles(_column(ok, "final_symmetry_error_fraction"), 100.0),
                 "phase1_symmetry_error_pct": _quartiles(_column(ok, "phase1_symmetry_error_fraction"), 100.0),
                 "regrasp1_symmetry_error_pct": _quartiles(_column(ok, "regrasp1_symmetry_error_fraction"), 100.0),

@@ -341,3 +341,11 @@ def test_a_sweep_over_models_records_the_model_and_parameters(tmp_path: Path) ->
     assert [c["model"] for c in result.summary["cells"]] == ["dr", "adaptive"]
     table = format_table(result.summary)
     assert "adaptive k_trans=14" in table
+
+
+def test_a_bandit_cell_without_noise_runs_every_seed_with_its_own_draws() -> None:
+    grid = grid_from_settings({"modes": "pinv", "models": "dr,bandit", "noise": "0", "nodes": 7, "seeds": 3})
+    runs = grid.runs()
+    assert [(r.cell.model, r.seed) for r in runs] == [("dr", 0), ("bandit", 0), ("bandit", 1), ("bandit", 2)]
+    assert [c.deterministic for c in grid.cells()] == [True, False]
+    assert len({r.run_id for r in runs}) == 4
