@@ -22,7 +22,7 @@ import numpy as np
 
 from ._validation import FloatArray, IntArray
 from .errors import InvalidInputError
-from .models import AdaptiveJacobian, DiminishingRigidity, Model
+from .models import AdaptiveJacobian, DiminishingRigidity, Model, _ExplicitJacobian
 
 __all__ = ["UCB1Normal", "KFMANB", "ModelSelector", "reference_arms", "arm_answers"]
 
@@ -139,6 +139,10 @@ class ModelSelector:
         self.active = 0
         self._last_error: float | None = None
         self.history: list[int] = []
+        # the Broyden arms, updated in one batched step: their Jacobians are views of one array
+        self._broyden = [m for m in self.models if type(m) is AdaptiveJacobian]
+        self._stack: FloatArray | None = None
+        self._views: list[FloatArray] = []
 
     def __repr__(self) -> str:
         """The acting arm, e.g. ``ModelSelector(arm 12: DiminishingRigidity(...))``."""
@@ -154,6 +158,7 @@ class ModelSelector:
         self, points: FloatArray, origins: FloatArray, weights: FloatArray, target: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """Reward the last arm, pick this tick's, and give its normal equations."""
+        self._start(points, origins)
         error = float(np.sqrt(np.sum(weights * np.einsum("ij,ij->i", target, target))))
         if self._last_error is not None:
             self.bandit.update(self.active, self._last_error - error)
@@ -174,10 +179,48 @@ class ModelSelector:
         """The acting arm's prediction."""
         return self.models[self.active].predict(points, origins, twists)
 
-    def observe(self, points_before: FloatArray, points_after: FloatArray, twists: FloatArray, dt: float) -> None:
-        """Every arm observes the tick."""
+    def _start(self, points: FloatArray, origins: FloatArray) -> None:
+        """Give every explicit-Jacobian arm its Jacobian at the first tick, acting or not.
+
+        Otherwise an arm would start (and learn) only once it is first picked.
+        """
         for model in self.models:
-            model.observe(points_before, points_after, twists, dt)
+            if isinstance(model, _ExplicitJacobian) and model.J is None:
+                model.J = model.initial.jacobian(points, origins)
+
+    def _broyden_stack(self) -> FloatArray | None:
+        """The Broyden arms' Jacobians as one (A, 3N, 6G) array whose slices the arms hold."""
+        arms = self._broyden
+        held = [m.J for m in arms]
+        if len(arms) < 2 or any(j is None for j in held) or len({j.shape for j in held if j is not None}) > 1:
+            return None
+        if self._stack is None or any(j is not view for j, view in zip(held, self._views)):
+            self._stack = np.stack([j for j in held if j is not None])  # (re)built when a J was replaced
+            self._views = list(self._stack)
+            for m, view in zip(arms, self._views):
+                m.J = view
+        return self._stack
+
+    def observe(self, points_before: FloatArray, points_after: FloatArray, twists: FloatArray, dt: float) -> None:
+        """Every arm observes the tick; the Broyden arms' updates in one batched step.
+
+        The batched step is each arm's :meth:`dr_qp.AdaptiveJacobian.observe`,
+        ``J_a <- J_a + eta_a (dP - J_a dq) dq^T / (dq^T dq)``, for all arms at once: one
+        (A, 3N, 6G) product and one update instead of A small ones.
+        """
+        stack = self._broyden_stack()
+        batched = set(map(id, self._broyden)) if stack is not None else set()
+        if stack is not None:
+            dq = twists.ravel() * dt
+            norm2 = float(dq @ dq)
+            if norm2 >= 1e-20:
+                dp = (points_after - points_before).ravel()
+                eta = np.array([m.eta for m in self._broyden]) / norm2
+                residual = (dp - stack @ dq) * eta[:, None]  # (A, 3N)
+                stack += residual[:, :, None] * dq
+        for model in self.models:
+            if id(model) not in batched:
+                model.observe(points_before, points_after, twists, dt)
 
 
 def arm_answers(
@@ -256,11 +299,34 @@ def arm_answers(
     rot = np.zeros((len(models), g, 6))
     rot[:, :, 3:] = (rotation_length**2 * s)[:, :, None]
     hess = hess + np.einsum("aj,jk->ajk", rot.reshape(len(models), 6 * g), np.eye(6 * g))
-    # the controller's exact answer, damped as it is when ill-conditioned (damping_threshold
-    # 1e-4, damping 1e-3 of the largest singular value: ControllerConfig's defaults)
-    lam, vec = np.linalg.eigh(hess)
-    lam_max = np.maximum(lam[:, -1], 1e-300)
-    ill = np.sqrt(np.maximum(lam[:, 0], 0.0) / lam_max) < 1e-4
-    denominator = np.where(ill[:, None], np.maximum(lam, 0.0) + (1e-3**2) * lam_max[:, None], lam)
-    coef = np.einsum("ajk,aj->ak", vec, grad) / denominator
-    return np.einsum("ajk,ak->aj", vec, coef)
+    return _damped_solve(hess, grad)
+
+
+def _damped_solve(hess: FloatArray, grad: FloatArray) -> FloatArray:
+    """``H^-1 g`` per arm, damped as the controller damps an ill-conditioned tick.
+
+    The controller's rule (``damping_threshold`` 1e-4 on ``sqrt(lam_min / lam_max)``, then
+    ``damping`` 1e-3 of the largest singular value: ControllerConfig's defaults) needs the
+    eigenvalues, and a batched ``eigh`` is the slowest part of :func:`arm_answers`.  So the
+    arms are screened first: ``|H|_F |H^-1|_F`` is at least the condition number and at most 6G
+    times it, so an arm whose estimate is below ``1e-4^-2`` is well conditioned and its answer
+    is the plain solve; only the others (and all, if a solve fails) go through ``eigh``.
+    """
+    solved = np.empty_like(grad)
+    screened = np.ones(len(hess), dtype=bool)
+    try:
+        inverse = np.linalg.inv(hess)
+    except np.linalg.LinAlgError:  # a singular arm: every arm takes the exact path
+        inverse = None
+    if inverse is not None:
+        estimate = np.linalg.norm(hess, axis=(1, 2)) * np.linalg.norm(inverse, axis=(1, 2))
+        screened = ~(estimate < 1e8)  # NaN screened too
+        solved[~screened] = np.einsum("ajk,ak->aj", inverse[~screened], grad[~screened])
+    if screened.any():
+        lam, vec = np.linalg.eigh(hess[screened])
+        lam_max = np.maximum(lam[:, -1], 1e-300)
+        ill = np.sqrt(np.maximum(lam[:, 0], 0.0) / lam_max) < 1e-4
+        denominator = np.where(ill[:, None], np.maximum(lam, 0.0) + (1e-3**2) * lam_max[:, None], lam)
+        coef = np.einsum("ajk,aj->ak", vec, grad[screened]) / denominator
+        solved[screened] = np.einsum("ajk,ak->aj", vec, coef)
+    return solved

@@ -185,3 +185,58 @@ def test_the_named_bandit_draws_from_model_seed() -> None:
         dr_qp.ControllerConfig(model_seed=-1)
     with pytest.raises(dr_qp.InvalidInputError, match="model_seed"):
         dr_qp.ControllerConfig(model_seed=1.5)  # type: ignore[arg-type]
+
+
+def test_the_screened_solve_damps_exactly_the_ill_conditioned_arms():
+    from dr_qp.bandits import _damped_solve
+
+    rng = np.random.default_rng(7)
+    basis = np.linalg.qr(rng.normal(size=(12, 12)))[0]
+    spectra = [np.logspace(0, -3, 12), np.logspace(0, -7.9, 12), np.logspace(0, -8.1, 12), np.logspace(0, -14, 12)]
+    hess = np.stack([basis @ np.diag(lam) @ basis.T for lam in spectra])
+    grad = rng.normal(size=(4, 12))
+    lam, vec = np.linalg.eigh(hess)  # the controller's rule, written out: damp when sqrt(min/max) < 1e-4
+    ill = np.sqrt(lam[:, 0] / lam[:, -1]) < 1e-4
+    assert ill.tolist() == [False, False, True, True]
+    denominator = np.where(ill[:, None], lam + 1e-6 * lam[:, -1:], lam)
+    expected = np.einsum("ajk,ak->aj", vec, np.einsum("ajk,aj->ak", vec, grad) / denominator)
+    np.testing.assert_allclose(_damped_solve(hess, grad), expected, rtol=1e-6)
+    singular = hess.copy()
+    singular[1] = np.outer(basis[0], basis[0])  # a singular arm: all take the exact path
+    answer = _damped_solve(singular, grad)
+    assert np.isfinite(answer).all()
+    np.testing.assert_allclose(answer[[0, 2, 3]], expected[[0, 2, 3]], rtol=1e-6)
+
+
+def test_every_broyden_arm_starts_at_the_first_tick_and_the_batched_update_is_each_arms_own():
+    rest = make_grid(5, 5)
+    d = dr_qp.rest_distances(rest, [np.array([0]), np.array([24])])
+    etas = (1e-3, 0.1, 1.0)
+    selector = dr_qp.ModelSelector(
+        [dr_qp.DiminishingRigidity(20, 20), *[dr_qp.AdaptiveJacobian(e) for e in etas]],
+        dr_qp.UCB1Normal(4),
+    )
+    alone = [dr_qp.AdaptiveJacobian(e) for e in etas]
+    selector.bind(d)
+    for m in alone:
+        m.bind(d)
+    rng = np.random.default_rng(2)
+    points = rest.copy()
+    origins = points[[0, 24]]
+    for tick in range(6):
+        weights = np.ones(25)
+        target = rng.normal(0.0, 0.05, rest.shape)
+        selector.normal_equations(points, origins, weights, target)
+        if tick == 0:
+            assert selector.active == 0  # UCB1 explores arm 0 first: the Broyden arms are not acting
+        for m in alone:
+            m.normal_equations(points, origins, weights, target)
+        twists = rng.normal(0.0, 0.05, (2, 6))
+        after = points + rng.normal(0.0, 1e-3, points.shape)
+        selector.observe(points, after, twists, 0.01)
+        for m in alone:
+            m.observe(points, after, twists, 0.01)
+        points = after
+    for arm, own in zip(selector.models[1:], alone):
+        assert not np.array_equal(arm.J, arm.initial.jacobian(rest, rest[[0, 24]]))  # it learned
+        np.testing.assert_allclose(arm.J, own.J, rtol=0, atol=1e-15)
