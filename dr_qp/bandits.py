@@ -213,9 +213,9 @@ class ModelSelector:
         if stack is not None:
             dq = twists.ravel() * dt
             norm2 = float(dq @ dq)
-            if norm2 >= 1e-20:
+            eta = np.array([m.eta if 0 < norm2 >= m.min_motion else 0.0 for m in self._broyden]) / max(norm2, 1e-300)
+            if eta.any():
                 dp = (points_after - points_before).ravel()
-                eta = np.array([m.eta for m in self._broyden]) / norm2
                 residual = (dp - stack @ dq) * eta[:, None]  # (A, 3N)
                 stack += residual[:, :, None] * dq
         for model in self.models:

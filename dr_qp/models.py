@@ -163,24 +163,35 @@ class AdaptiveJacobian(_ExplicitJacobian):
 
         ``J <- J + eta (dP - J dq) dq^T / (dq^T dq)``,
 
-    skipped when ``dq^T dq < 1e-20``.  ``eta`` is dimensionless, the fraction of the rank-one
+    skipped when ``dq^T dq < min_motion`` (1e-20 in the reference code).  ``eta`` is dimensionless, the fraction of the rank-one
     correction taken per tick: 1 makes ``J dq = dP`` hold exactly after the update (Broyden's
     method), 1e-6 (the reference code's default) moves J a millionth of the way per tick, so
     that noise over a tick barely moves it.  O(N G) per update; no N x N array.
+
+    The update divides the unexplained motion ``dP - J dq`` by ``|dq|``: on a tick on which the
+    grippers barely move while the object does (it settles, or another agent moves it), a
+    large ``eta`` puts that motion into J at a scale of ``1 / |dq|``.  ``min_motion`` skips
+    such ticks (see the docs' Models page for what this does on the fold).
 
     Args:
         eta: the step fraction, in (0, 1].
         k_trans: decay of the initial diminishing-rigidity Jacobian, 1/m.
         k_rot: its rotational decay, 1/m.
+        min_motion: smallest ``dq^T dq`` that updates J, in m^2 and rad^2 (default 1e-20, the
+            reference code's; :class:`LeastSquaresWindow` uses 1e-6).
     """
 
-    def __init__(self, eta: float = 1e-6, k_trans: float = 14.0, k_rot: float = 14.0) -> None:
+    def __init__(
+        self, eta: float = 1e-6, k_trans: float = 14.0, k_rot: float = 14.0, min_motion: float = 1e-20
+    ) -> None:
         super().__init__(k_trans, k_rot)
         self.eta = as_scalar("eta", eta, minimum=0.0, strict=True)
+        self.min_motion = as_scalar("min_motion", min_motion, minimum=0.0)
 
     def __repr__(self) -> str:
-        """``AdaptiveJacobian(eta=...)``."""
-        return f"AdaptiveJacobian(eta={self.eta:g})"
+        """``AdaptiveJacobian(eta=...)``, with ``min_motion`` when it is not the reference's."""
+        extra = "" if self.min_motion == 1e-20 else f", min_motion={self.min_motion:g}"
+        return f"AdaptiveJacobian(eta={self.eta:g}{extra})"
 
     def observe(self, points_before: FloatArray, points_after: FloatArray, twists: FloatArray, dt: float) -> None:
         """Broyden's update with ``dq = twists dt`` and ``dP = points_after - points_before``."""
@@ -188,7 +199,7 @@ class AdaptiveJacobian(_ExplicitJacobian):
             return
         dq = twists.ravel() * dt
         norm2 = float(dq @ dq)
-        if norm2 < 1e-20:
+        if norm2 == 0.0 or norm2 < self.min_motion:
             return
         dp = (points_after - points_before).ravel()
         self.J += np.outer((self.eta / norm2) * (dp - self.J @ dq), dq)

@@ -80,6 +80,24 @@ def test_broyden_update_by_hand():
     np.testing.assert_allclose(model.jacobian(rest, origins), expected, atol=1e-15)
 
 
+def test_min_motion_skips_the_ticks_whose_gripper_motion_is_too_small():
+    rest, d = _one_point()
+    model = dr_qp.AdaptiveJacobian(eta=0.5, k_trans=10.0, k_rot=10.0, min_motion=1e-6)
+    model.bind(d)
+    origins = rest[[0]]
+    j0 = model.jacobian(rest, origins)
+    moved = rest + [[0.0, 0.0, 0.0], [0.0, 0.003, 0.0]]
+    model.observe(rest, moved, np.array([[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]]), 0.01)  # dq^T dq = 2.5e-7
+    np.testing.assert_array_equal(model.jacobian(rest, origins), j0)
+    model.observe(rest, moved, np.array([[0.2, 0.0, 0.0, 0.0, 0.0, 0.0]]), 0.01)  # 4e-6: updated
+    expected = j0.copy()
+    expected[:, 0] += 0.5 * ((moved - rest).ravel() - j0[:, 0] * 0.002) / 0.002
+    np.testing.assert_allclose(model.jacobian(rest, origins), expected, atol=1e-15)
+    assert repr(model) == "AdaptiveJacobian(eta=0.5, min_motion=1e-06)"
+    with pytest.raises(dr_qp.InvalidInputError, match="min_motion"):
+        dr_qp.AdaptiveJacobian(min_motion=-1.0)
+
+
 def test_a_full_broyden_step_explains_the_motion():
     rest, d = _one_point()
     model = dr_qp.AdaptiveJacobian(eta=1.0)

@@ -1,0 +1,199 @@
+"""How well each model predicts the cloth, tick by tick, while one controller folds it.
+
+The fold runs with its own controller (``FoldConfig.model``, diminishing rigidity by default).
+Every control tick, each *tracked* model predicts the motion of the sensed points over the last
+tick from the twists that were applied, ``dP = J(P) qdot T``, and is scored against the sensed
+motion with :func:`dr_qp.prediction_error` (0 a perfect prediction, 1 as good as predicting no
+motion), on the autonomous half of the cloth: the user's half moves with the user's grippers,
+which no model of the autonomous grippers' twists can predict.  Then the model observes the tick, so a learning model (:class:`dr_qp.AdaptiveJacobian`,
+:class:`dr_qp.LeastSquaresWindow`) learns from the same motion as it would if it acted.  The
+tracked models never act: they are compared on one trajectory.
+
+For an explicit-Jacobian model the study also follows the size of its columns relative to the
+Jacobian it started from, ``|J_rot(t)|_F / |J_rot(0)|_F`` for the rotation columns and the same
+for the translation columns: the diminishing-rigidity rotation columns overstate what a floppy
+cloth does (``dr-qp probe``), so a model that learns should shrink them.
+
+``python -m dr_qp_sim.prediction`` writes the docs' figure and table (the docs' Models page).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Mapping
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import dr_qp
+
+from .experiment import FoldConfig, run_fold
+from .grippers import Gripper
+
+__all__ = ["track_models", "default_models", "plot_tracking", "tracking_table"]
+
+
+def default_models(k: float = 20.0) -> dict[str, dr_qp.Model]:
+    """The models the docs compare, all started from diminishing rigidity with ``k`` (1/m)."""
+    return {
+        f"dr k={k:g}": dr_qp.DiminishingRigidity(k, k),
+        "adaptive eta=1e-6": dr_qp.AdaptiveJacobian(1e-6, k, k),
+        "adaptive eta=1e-2": dr_qp.AdaptiveJacobian(1e-2, k, k),
+        "adaptive eta=0.1": dr_qp.AdaptiveJacobian(0.1, k, k),
+        "adaptive eta=1": dr_qp.AdaptiveJacobian(1.0, k, k),
+        "adaptive eta=0.1, min_motion=1e-6": dr_qp.AdaptiveJacobian(0.1, k, k, min_motion=1e-6),
+        "least-squares": dr_qp.LeastSquaresWindow(None, k, k),
+    }
+
+
+def _column_scale(jac: np.ndarray | None, start: np.ndarray | None, g: int) -> tuple[float, float] | None:
+    """``(|J_trans| / |J_trans(0)|, |J_rot| / |J_rot(0)|)`` of an explicit Jacobian (3N, 6G)."""
+    if jac is None or start is None:
+        return None
+    cols = np.arange(6 * g).reshape(g, 6)
+    trans, rot = cols[:, :3].ravel(), cols[:, 3:].ravel()
+    return (
+        float(np.linalg.norm(jac[:, trans]) / np.linalg.norm(start[:, trans])),
+        float(np.linalg.norm(jac[:, rot]) / np.linalg.norm(start[:, rot])),
+    )
+
+
+def _autonomous_side(rest: np.ndarray, gripper_nodes: list[np.ndarray]) -> np.ndarray:
+    """(N,) 1 on the nodes of the autonomous grippers' half of the cloth at rest, else 0.
+
+    The half is cut through the cloth's centre, across the line to the grippers' nodes; the
+    nodes on the cut are left out.
+    """
+    centre = rest.mean(axis=0)
+    toward = rest[np.concatenate(gripper_nodes)].mean(axis=0) - centre
+    offset = (rest - centre) @ (toward / np.linalg.norm(toward))
+    spacing = float(np.min(np.linalg.norm(rest[1:] - rest[0], axis=1)))
+    return (offset > 0.25 * spacing).astype(float)
+
+
+def track_models(
+    config: FoldConfig, models: Mapping[str, dr_qp.Model] | None = None, *, progress: bool = False
+) -> dict[str, Any]:
+    """Run the fold once and score every model's one-step prediction on its ticks.
+
+    Args:
+        config: the fold (its controller acts; the tracked models only watch).
+        models: name -> model, fresh (they are bound here); default :func:`default_models`.
+        progress: show the fold's progress bar.
+
+    Returns:
+        ``{"config", "phases", "models": {name: {"t", "error", "scale"}}}``: per model the tick
+        times (s), the prediction errors and, for explicit-Jacobian models, the column scales
+        ``[translation, rotation]`` per tick (else None).
+    """
+    tracked = dict(default_models(config.controller.get("k_trans", 20.0)) if models is None else models)
+    period = config.control_period
+    out: dict[str, dict[str, list[Any]]] = {name: {"t": [], "error": [], "scale": []} for name in tracked}
+    last: dict[str, Any] = {}
+    start: dict[str, np.ndarray] = {}  # the Jacobian each explicit model started from
+    side = np.zeros(config.nodes**2)  # weights: 1 on the autonomous side, 0 elsewhere
+
+    def hook(t: float, sensed: np.ndarray, robot: list[Gripper], twists: np.ndarray, ctrl: Any) -> np.ndarray:
+        origins = np.stack([g.position for g in robot])
+        if not last:  # the first tick: bind to the controller's grasp, start the Jacobians here
+            side[:] = _autonomous_side(ctrl.rest_points, ctrl.gripper_nodes)
+            for name, model in tracked.items():
+                model.bind(ctrl.distances)
+                if hasattr(model, "J"):
+                    start[name] = model.jacobian(sensed, origins)
+        elif abs(t - last["t"] - period) < 1e-6:  # a tick right after another (no pause)
+            observed = sensed - last["points"]
+            for name, model in tracked.items():
+                predicted = period * model.predict(last["points"], last["origins"], last["twists"])
+                out[name]["t"].append(round(t, 4))
+                out[name]["error"].append(dr_qp.prediction_error(predicted, observed, side))
+                model.observe(last["points"], sensed, last["twists"], period)
+                out[name]["scale"].append(_column_scale(getattr(model, "J", None), start.get(name), len(robot)))
+        last.update(t=t, points=sensed.copy(), origins=origins, twists=twists.copy())
+        return twists
+
+    result = run_fold(config, None, progress=progress, hook=hook)
+    return {"config": asdict(config), "phases": result.metrics.get("phases", []), "models": out}
+
+
+def tracking_table(study: Mapping[str, Any]) -> str:
+    """A markdown table: the median prediction error per phase and overall, per model."""
+    times = np.concatenate([np.asarray(d["t"], float) for d in study["models"].values()] or [np.zeros(0)])
+    phases = [ph for ph in study["phases"] if ((times >= ph["start"]) & (times < ph["end"])).any()]
+    head = "| model | " + " | ".join(ph["name"] for ph in phases) + " | whole run | rotation columns at the end |"
+    lines = [head, "|" + " --- |" * (len(phases) + 3)]
+    for name, data in study["models"].items():
+        t, e = np.asarray(data["t"], float), np.asarray(data["error"], float)
+        cells = []
+        for ph in phases:
+            inside = (t >= ph["start"]) & (t < ph["end"]) & np.isfinite(e)
+            cells.append(f"{np.median(e[inside]):.2f}" if inside.any() else "-")
+        finite = np.isfinite(e)
+        scales = [s for s in data["scale"] if s is not None]
+        rot = f"{scales[-1][1]:.2f} x the start" if scales else "- (recomputed every tick)"
+        cells.append(f"{np.median(e[finite]):.2f}" if finite.any() else "-")
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {rot} |")
+    return "\n".join(lines)
+
+
+def plot_tracking(study: Mapping[str, Any], path: Path, window: int = 25) -> None:
+    """The prediction error over time (running median over ``window`` ticks) and the column scales."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, height_ratios=(3, 2))
+    for name, data in study["models"].items():
+        t, e = np.asarray(data["t"], float), np.asarray(data["error"], float)
+        if len(e) >= window:
+            pad = np.pad(e, (window // 2, window - 1 - window // 2), mode="edge")
+            med = np.nanmedian(np.lib.stride_tricks.sliding_window_view(pad, window), axis=1)
+            ax.plot(t, med, label=name, lw=1.2)
+        scales = [(tt, s) for tt, s in zip(t, data["scale"]) if s is not None]
+        if scales:
+            ts = np.array([tt for tt, _ in scales])
+            rot = np.array([s[1] for _, s in scales])
+            bx.plot(ts, rot, label=f"{name}: rotation", lw=1.2)
+    for ph in study["phases"]:
+        for a in (ax, bx):
+            a.axvline(ph["start"], color="0.85", lw=0.8, zorder=0)
+        ax.text(ph["start"], 1.02, ph["name"], transform=ax.get_xaxis_transform(), fontsize=7, color="0.4")
+    ax.set_ylabel("one-step prediction error\n(running median)")
+    ax.set_ylim(0, 2.0)
+    ax.legend(fontsize=7, ncol=2)
+    bx.set_ylabel("|J_rot| / |J_rot(start)|")
+    bx.set_xlabel("time (s)")
+    bx.set_yscale("log")
+    bx.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Write ``prediction.json``, ``models_prediction.png`` and ``prediction_table.md`` into ``--out``."""
+    parser = argparse.ArgumentParser(prog="python -m dr_qp_sim.prediction", description=__doc__.splitlines()[0])
+    parser.add_argument("--nodes", type=int, default=25, help="nodes per cloth side (default 25)")
+    parser.add_argument("--noise", type=float, default=0.0, help="sensing noise std, m (default 0)")
+    parser.add_argument("--seed", type=int, default=100, help="seed (default 100)")
+    parser.add_argument("--out", type=Path, default=Path("docs/generated"), help="output folder")
+    args = parser.parse_args(argv)
+    study = track_models(FoldConfig(nodes=args.nodes, noise=args.noise, seed=args.seed, gif=False), progress=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    for data in study["models"].values():  # JSON has no NaN (a tick on which nothing moved)
+        data["error"] = [None if math.isnan(e) else e for e in data["error"]]
+    (args.out / "prediction.json").write_text(json.dumps(study, default=str))
+    plot_tracking(study, args.out / "models_prediction.png")
+    (args.out / "prediction_table.md").write_text(tracking_table(study) + "\n")
+    print(tracking_table(study))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
