@@ -19,6 +19,7 @@ AGREEMENT_LIMIT = 1e-9
 LINEAR_SIZES = (25, 100)
 MEMORY_LIMIT_MB = 300.0
 ARMS_LIMIT_MS = 3.0  # the reference 60 arms' answers on one tick at the reference size
+BANDIT_RATIO_LIMIT = 1.5  # the bandit's tick over one model's (the models page's goal)
 MEMORY_N = 100
 REFERENCE_SOLVERS = ("quadprog", "daqp")  # exact active-set solvers: the constrained QP's reference answer
 

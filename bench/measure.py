@@ -421,11 +421,25 @@ def _measure_arms(scene: Scene, repeats: int) -> dict[str, Any]:
         t2 = time.perf_counter()
         batched.append(t1 - t0)
         separate.append(t2 - t1)
+    # the bandit's tick (pick an arm, every arm observes: the 11 Broyden arms learn) against one
+    # model's, alternated tick by tick so that both see the same machine
+    single = dr_qp.Controller(scene.rest, scene.gripper_nodes, model="dr")
+    bandit = dr_qp.Controller(scene.rest, scene.gripper_nodes, model="bandit")
+    ticks: dict[str, list[float]] = {"dr": [], "bandit": []}
+    for _ in range(10 * repeats + 5):
+        for name, c in (("dr", single), ("bandit", bandit)):
+            t0 = time.perf_counter()
+            c.step(scene.points, scene.poses, scene.velocity, scene.weights, scene.obstacles)
+            ticks[name].append(time.perf_counter() - t0)
+    dr_ms, bandit_ms = (1e3 * float(np.median(ticks[k][5:])) for k in ("dr", "bandit"))
     return {
         "arms": len(arms),
         "batched_ms": 1e3 * float(np.median(batched[1:])),
         "separate_ms": 1e3 * float(np.median(separate[1:])),
         "rounds": repeats,
+        "single_tick_ms": dr_ms,
+        "bandit_tick_ms": bandit_ms,
+        "bandit_ticks": 10 * repeats,
     }
 
 

@@ -97,6 +97,12 @@ def _bench_table(results: dict[str, Any]) -> str:
                 f"| {cloth} | {arms['arms']} separate ticks, one Controller per arm | **{_fmt(arms['separate_ms'], 2)}** "
                 f"| - | - | - | - | - | - | - | - | {arms['rounds']} rounds |"
             )
+            if arms.get("bandit_tick_ms"):
+                lines.append(
+                    f'| {cloth} | the bandit\'s tick (`model="bandit"`), alternated with `model="dr"`\'s '
+                    f"{_fmt(arms['single_tick_ms'], 2)} ms | **{_fmt(arms['bandit_tick_ms'], 2)}** "
+                    f"| - | - | - | - | - | - | - | - | {arms['bandit_ticks']} ticks |"
+                )
         if sim.get("step_ms"):
             lines.append(
                 f"| {cloth} | pybullet step ({sim['substeps']} substeps) | **{_fmt(sim['step_ms'], 2)}** | - | - | - | - "

@@ -8,6 +8,7 @@ from typing import Any
 from .common import (
     AGREEMENT_LIMIT,
     ARMS_LIMIT_MS,
+    BANDIT_RATIO_LIMIT,
     CONSTRAINED_LIMIT_MS,
     LINEAR_SIZES,
     MEMORY_LIMIT_MB,
@@ -196,6 +197,19 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
                 f"the reference {arms['arms']} arms' answers at {REFERENCE_N} x {REFERENCE_N}, batched "
                 f"(dr_qp.bandits.arm_answers): {_fmt(arms['batched_ms'])} ms, against {_fmt(arms['separate_ms'])} ms "
                 f"for {arms['arms']} separate ticks (limit {ARMS_LIMIT_MS:g} ms)",
+            )
+        )
+    if arms and arms.get("bandit_tick_ms"):
+        ratio = arms["bandit_tick_ms"] / arms["single_tick_ms"]
+        out.append(
+            _target(
+                "bandit tick",
+                status(ratio <= BANDIT_RATIO_LIMIT),
+                ratio,
+                BANDIT_RATIO_LIMIT,
+                f"the bandit over the reference arms at {REFERENCE_N} x {REFERENCE_N}: {_fmt(arms['bandit_tick_ms'])} ms "
+                f"a tick against {_fmt(arms['single_tick_ms'])} ms for one model, {_fmt(ratio, 2)} times "
+                f"(limit {BANDIT_RATIO_LIMIT:g} times)",
             )
         )
     mem = results.get("memory", {})

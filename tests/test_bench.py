@@ -51,6 +51,9 @@ def test_json_has_the_expected_keys(results):
         last = entry["controller"]["pinv"]["last_command"]
         assert last["gamma"][0] > 0.01 and not last["damped"]
         assert entry["controller"][f"qp-constrained/{solvers[0]}"]["last_command"]["n_rows"] >= 1
+        arms = entry["arms"]
+        assert arms["arms"] == 60 and arms["batched_ms"] > 0 and arms["separate_ms"] > 0
+        assert arms["bandit_tick_ms"] > 0 and arms["single_tick_ms"] > 0 and arms["bandit_ticks"] >= 30
     names = {t["target"] for t in results["targets"]}
     assert {"pinv tick", "constrained QP tick", "linear scaling", "peak memory"} <= names
     assert all(t["status"].split()[0] in ("PASS", "FAIL", "SKIP") for t in results["targets"])
