@@ -148,30 +148,30 @@ def plot_tracking(study: Mapping[str, Any], path: Path, window: int = 25) -> Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax, bx) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, height_ratios=(3, 2))
-    for name, data in study["models"].items():
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(8, 6.6), sharex=True, height_ratios=(3, 2))
+    colours = plt.get_cmap("tab10")
+    for k, (name, data) in enumerate(study["models"].items()):
         t, e = np.asarray(data["t"], float), np.asarray(data["error"], float)
         if len(e) >= window:
             pad = np.pad(e, (window // 2, window - 1 - window // 2), mode="edge")
             med = np.nanmedian(np.lib.stride_tricks.sliding_window_view(pad, window), axis=1)
-            ax.plot(t, med, label=name, lw=1.2)
+            ax.plot(t, med, label=name, lw=1.2, color=colours(k))
         scales = [(tt, s) for tt, s in zip(t, data["scale"]) if s is not None]
         if scales:
             ts = np.array([tt for tt, _ in scales])
             rot = np.array([s[1] for _, s in scales])
-            bx.plot(ts, rot, label=f"{name}: rotation", lw=1.2)
+            bx.plot(ts, rot, lw=1.2, color=colours(k))
     for ph in study["phases"]:
         for a in (ax, bx):
             a.axvline(ph["start"], color="0.85", lw=0.8, zorder=0)
         ax.text(ph["start"], 1.02, ph["name"], transform=ax.get_xaxis_transform(), fontsize=7, color="0.4")
     ax.set_ylabel("one-step prediction error\n(running median)")
     ax.set_ylim(0, 2.0)
-    ax.legend(fontsize=7, ncol=2)
-    bx.set_ylabel("|J_rot| / |J_rot(start)|")
+    bx.set_ylabel("rotation columns\n|J_rot| / |J_rot(start)|")
     bx.set_xlabel("time (s)")
     bx.set_yscale("log")
-    bx.legend(fontsize=7)
-    fig.tight_layout()
+    fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -183,11 +183,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", type=float, default=0.0, help="sensing noise std, m (default 0)")
     parser.add_argument("--seed", type=int, default=100, help="seed (default 100)")
     parser.add_argument("--out", type=Path, default=Path("docs/generated"), help="output folder")
+    parser.add_argument("--replot", action="store_true", help="redraw the figure and table from prediction.json")
     args = parser.parse_args(argv)
-    study = track_models(FoldConfig(nodes=args.nodes, noise=args.noise, seed=args.seed, gif=False), progress=True)
+    if args.replot:
+        study = json.loads((args.out / "prediction.json").read_text())
+    else:
+        study = track_models(FoldConfig(nodes=args.nodes, noise=args.noise, seed=args.seed, gif=False), progress=True)
     args.out.mkdir(parents=True, exist_ok=True)
     for data in study["models"].values():  # JSON has no NaN (a tick on which nothing moved)
-        data["error"] = [None if math.isnan(e) else e for e in data["error"]]
+        data["error"] = [None if e is None or math.isnan(e) else float(f"{e:.4g}") for e in data["error"]]
+        data["scale"] = [None if c is None else [float(f"{x:.4g}") for x in c] for c in data["scale"]]
     (args.out / "prediction.json").write_text(json.dumps(study, default=str))
     plot_tracking(study, args.out / "models_prediction.png")
     (args.out / "prediction_table.md").write_text(tracking_table(study) + "\n")
