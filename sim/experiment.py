@@ -33,6 +33,7 @@ from dr_qp import Controller, SymmetryPlane, SymmetryTask, add_sensing_noise
 from .cloth import ClothSpec, default_grasp_radius, jaw_width, make_cloth, required_substeps
 from .grippers import Gripper, move_towards
 from .obstacles import create_obstacle
+from .render import Scene, grid_quads, obstacle_mesh
 from .user import PHASE_NAMES, OverstretchScript, UserScript
 from .world import close_world, make_world
 
@@ -451,6 +452,9 @@ def _run(
     obstacle_set = dr_qp.ObstacleSet(obstacles)
     rng = np.random.default_rng(cfg.seed)
     user_side = np.flatnonzero(plane.signed_distance(rest) < -1e-9)
+    scene = Scene(
+        grid_quads(spec.n), task.robot_nodes, task.user_nodes, plane, L, obstacle_mesh(obstacles), robot[0].half_extents
+    )
     script = _make_script(cfg, L, top)
     phases = script.phases()
     state["phase_names"] = [ph.name for ph in phases]
@@ -506,7 +510,7 @@ def _run(
             rec.error.append([t, task.error(x_true)])
             rec.stretch.append([t, float(cloth.stretch(x_true).max())])
             if t + 1e-9 >= next_frame:
-                rec.frames.append(_frame(t, phase.name, x_true, user, robot, task))
+                rec.frames.append(_frame(t, phase.name, x_true, user, robot, task, scene))
                 next_frame += cfg.frame_period
             for _ in range(steps_per_tick):
                 if active and cfg.robot in ("mirror", "follow"):
@@ -552,7 +556,7 @@ def _run(
             state["final_grasp"] = {k: g.grasped_nodes.tolist() for k, g in user.items()}
     bar.close()
     x_end = cloth.positions()
-    rec.frames.append(_frame(t, phases[-1].name, x_end, user, robot, task))
+    rec.frames.append(_frame(t, phases[-1].name, x_end, user, robot, task, scene))
     state["corner_positions"] = {k: x_end[v].tolist() for k, v in corners.items()}
 
 
@@ -613,14 +617,22 @@ def _min_distance(robot: list[Gripper], controller: Controller, obstacle_set: dr
     return best
 
 
-def _frame(t, phase, x, user, robot, task) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+def _frame(t, phase, x, user, robot, task, scene) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+    """One recorded frame: what :mod:`dr_qp_sim.figures` draws (arrays only, no per-node loop).
+
+    Keys: ``t`` (s), ``phase``, ``points`` (N, 3) float32 m, ``errors`` (M,) float32 m (each
+    autonomous-side node's distance to its mirrored user-side node, in ``scene.robot_nodes``
+    order), ``user`` and ``robot`` (G, 7) gripper poses ``[x, y, z, qx, qy, qz, qw]``, and
+    ``scene``, the run's :class:`~dr_qp_sim.render.Scene` (one object shared by every frame).
+    """
     return {
         "t": t,
         "phase": phase,
         "points": x.astype(np.float32),
         "errors": task.errors(x).astype(np.float32),
-        "user": np.stack([g.position for g in user.values()]),
-        "robot": np.stack([g.position for g in robot]),
+        "user": np.stack([g.pose for g in user.values()]),
+        "robot": np.stack([g.pose for g in robot]),
+        "scene": scene,
     }
 
 

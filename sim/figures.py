@@ -1,9 +1,13 @@
 """Pictures of a fold run: the snapshot strip of the paper's Fig. 1, the error plot, the GIF.
 
-Drawn with matplotlib from the recorded node positions (so the colouring is exact and no GPU
-renderer is needed): an oblique view of the cloth with the autonomous-side nodes coloured from
-red (far from the mirrored user-side node) to black (close), user-side nodes in light grey, the
-plane of symmetry as a red line, the autonomous grippers blue and the user's grey.
+``fold.png`` and ``fold.gif`` show the cloth as a shaded mesh in perspective, drawn on the CPU
+with matplotlib from the recorded frames (:mod:`dr_qp_sim.render` does the geometry, the
+shading and the back-to-front sort; here the triangles become one ``PolyCollection``): the
+autonomous side coloured from black (symmetric) to red (its node's distance to the mirrored
+user-side node at :data:`~dr_qp_sim.render.ERROR_SCALE`, 10 % of the side, or more), the user
+side light grey, the plane of symmetry faint red with a red outline, the autonomous grippers
+blue, the user's grey, obstacles orange.  One camera for the whole run (:data:`CAMERA_ANGLES`),
+so the frames compare; the same frames give the same bytes.  ``symmetry.png`` is a plain plot.
 """
 
 from __future__ import annotations
@@ -16,64 +20,124 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.collections import PolyCollection  # noqa: E402
 from matplotlib.colors import LinearSegmentedColormap  # noqa: E402
 
-__all__ = ["fold_strip", "symmetry_plot", "animation", "project"]
+from .render import BLACK_RGB, ERROR_SCALE, Camera, draw_list  # noqa: E402
 
-RED_TO_BLACK = LinearSegmentedColormap.from_list("red_black", ["black", "red"])
+__all__ = [
+    "fold_strip",
+    "symmetry_plot",
+    "animation",
+    "fold_camera",
+    "draw_frame",
+    "Panel",
+    "write_gif",
+    "CAMERA_ANGLES",
+]
+
+RED_TO_BLACK = LinearSegmentedColormap.from_list("red_black", [BLACK_RGB, (1.0, 0.0, 0.0)])
 AUTONOMOUS_BLUE = "#1f5bd6"
 USER_GREY = "#8a8a8a"
 PHASE_COLOURS = ["#f2f2f2", "#e3ecf7", "#f2f2f2", "#e3ecf7", "#f2f2f2"]
 
+#: ``(azimuth, elevation)`` of the camera, degrees (:class:`dr_qp_sim.render.Camera`): from the
+#: front-left and above, so that the first fold's loop (towards +y, at the bottom) and the
+#: second fold's (the sides folded to the plane, towards -y) both show.
+CAMERA_ANGLES: tuple[float, float] = (150.0, 30.0)
+#: Metadata written into the PNG: none that varies (no time stamp, no software version).
+PNG_METADATA: dict[str, Any] = {"Software": None}
 
-def project(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Oblique view from the front and a little to the side: (N, 3) -> screen u, v (m)."""
-    x, y, z = points[..., 0], points[..., 1], points[..., 2]
-    return x + 0.35 * y, z + 0.2 * y
 
-
-def _draw(ax: Any, frame: dict[str, Any], robot_nodes: np.ndarray, scale: float, limits: tuple) -> None:
-    pts = np.asarray(frame["points"], dtype=float)
-    u, v = project(pts)
-    mask = np.ones(len(pts), dtype=bool)
-    mask[robot_nodes] = False
-    ax.scatter(u[mask], v[mask], s=4, c="#c8c8c8", linewidths=0)
-    err = np.asarray(frame["errors"], dtype=float)
-    order = np.argsort(err)
-    ax.scatter(
-        u[robot_nodes][order],
-        v[robot_nodes][order],
-        s=5,
-        c=err[order],
-        cmap=RED_TO_BLACK,
-        vmin=0.0,
-        vmax=scale,
-        linewidths=0,
+def _bounds(frames: list[dict[str, Any]], pad: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """The box (lo (3,), hi (3,), m) around the cloth and the grippers of every frame, padded."""
+    pts = np.concatenate([np.concatenate([f["points"], f["user"][:, :3], f["robot"][:, :3]]) for f in frames]).astype(
+        float
     )
-    (ulo, uhi), (vlo, vhi) = limits
-    ax.plot([0, 0], [vlo, vhi], color="red", lw=1.2)
-    for pos, colour in ((frame["user"], USER_GREY), (frame["robot"], AUTONOMOUS_BLUE)):
-        gu, gv = project(np.asarray(pos))
-        ax.scatter(gu, gv, s=60, marker="s", c=colour, edgecolors="black", linewidths=0.5, zorder=5)
-    ax.set_xlim(ulo, uhi)
-    ax.set_ylim(vlo, vhi)
-    ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.set_title(f"t = {frame['t']:.1f} s  ({frame['phase']})", fontsize=8)
+    return pts.min(axis=0) - pad, pts.max(axis=0) + pad
 
 
-def _limits(frames: list[dict[str, Any]]) -> tuple:
-    allp = np.concatenate([np.asarray(f["points"], dtype=float) for f in frames])
-    u, v = project(allp)
-    pad = 0.05
-    return (float(u.min() - pad), float(u.max() + pad)), (float(v.min() - pad), float(v.max() + pad))
+def fold_camera(frames: list[dict[str, Any]]) -> tuple[Camera, tuple[np.ndarray, np.ndarray]]:
+    """The camera that sees every frame (aimed at the middle of their box) and that box."""
+    lo, hi = _bounds(frames)
+    side = float(frames[0]["scene"].side)
+    azimuth, elevation = CAMERA_ANGLES
+    centre = 0.5 * (lo + hi)
+    return Camera((float(centre[0]), float(centre[1]), float(centre[2])), azimuth, elevation, 3.0 * side), (lo, hi)
 
 
-def _robot_nodes(result: Any) -> np.ndarray:
-    n = result.metrics["nodes"]
-    col = np.arange(n * n) % n
-    return np.flatnonzero(col > (n - 1) // 2)
+def _screen_limits(
+    frames: list[dict[str, Any]], camera: Camera, bounds: tuple, aspect: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(2,) lower and upper screen corners that hold every frame's drawing, with a margin.
+
+    With ``aspect`` (height over width) the smaller side is widened to it, about the middle.
+    """
+    uv = np.concatenate([draw_list(f, camera, bounds).polygons.reshape(-1, 2) for f in frames])
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    margin = 0.04 * (hi - lo).max()
+    lo, hi = lo - margin, hi + margin
+    if aspect is not None:
+        size = np.maximum(hi - lo, [(hi - lo)[1] / aspect, (hi - lo)[0] * aspect])
+        mid = 0.5 * (lo + hi)
+        lo, hi = mid - 0.5 * size, mid + 0.5 * size
+    return lo, hi
+
+
+class Panel:
+    """One matplotlib axes showing frames through a fixed camera (for the strip and the GIF).
+
+    Args:
+        ax: the axes (turned off: no ticks, equal aspect).
+        camera: the :class:`~dr_qp_sim.render.Camera`.
+        bounds: ``(lo (3,), hi (3,))`` box the plane of symmetry is drawn over, m.
+        limits: ``(lo (2,), hi (2,))`` screen corners (:func:`_screen_limits`).
+
+    A 10 cm bar at the bottom left gives the scale at the depth of the box's middle.  The
+    drawing is one ``PolyCollection`` that :meth:`show` refills, so a GIF does not rebuild the
+    axes for every frame.
+    """
+
+    def __init__(self, ax: Any, camera: Camera, bounds: tuple, limits: tuple) -> None:
+        self.ax, self.camera, self.bounds = ax, camera, bounds
+        self.polys = PolyCollection([], closed=True)
+        ax.add_collection(self.polys)
+        lo, hi = limits
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+        self.title = ax.set_title("", fontsize=8)
+        _scale_bar(ax, camera, 0.5 * (bounds[0] + bounds[1]), limits)
+
+    def show(self, frame: dict[str, Any]) -> None:
+        """Draw ``frame`` (replacing what was drawn) and title it with its time and phase."""
+        d = draw_list(frame, self.camera, self.bounds)
+        self.polys.set_verts(list(d.polygons))
+        self.polys.set_facecolor(d.facecolors)
+        self.polys.set_edgecolor(d.edgecolors)
+        self.polys.set_linewidth(d.linewidths)
+        self.title.set_text(f"t = {frame['t']:.1f} s  ({frame['phase']})")
+
+
+def draw_frame(ax: Any, frame: dict[str, Any], camera: Camera, bounds: tuple, limits: tuple) -> Panel:
+    """Draw one frame into a matplotlib axes (a :class:`Panel` showing it)."""
+    panel = Panel(ax, camera, bounds, limits)
+    panel.show(frame)
+    return panel
+
+
+def _scale_bar(ax: Any, camera: Camera, at: np.ndarray, limits: tuple, length: float = 0.1) -> None:
+    """A horizontal bar of ``length`` m (seen at the point ``at``) in the bottom left corner."""
+    _, right, _, _ = camera.basis()
+    uv, _ = camera.project(np.stack([at, at + length * right]))
+    width = float(uv[1, 0] - uv[0, 0])
+    lo, hi = limits
+    x0, y0 = lo[0] + 0.04 * (hi[0] - lo[0]), lo[1] + 0.04 * (hi[1] - lo[1])
+    ax.plot([x0, x0 + width], [y0, y0], color="black", lw=1.5, solid_capstyle="butt")
+    ax.text(
+        x0 + 0.5 * width, y0 + 0.015 * (hi[1] - lo[1]), f"{100 * length:.0f} cm", ha="center", va="bottom", fontsize=6
+    )
 
 
 def _snapshot_frames(frames: list[dict[str, Any]], count: int = 6) -> list[dict[str, Any]]:
@@ -82,7 +146,7 @@ def _snapshot_frames(frames: list[dict[str, Any]], count: int = 6) -> list[dict[
     by_phase: dict[str, list[dict[str, Any]]] = {}
     for f in frames:
         by_phase.setdefault(f["phase"], []).append(f)
-    picks = [("fold", 0.0), ("fold", 0.5), ("fold", 1.0), ("regrasp_1", 1.0), ("to_plane", 1.0), ("display", 1.0)]
+    picks = [("fold", 0.0), ("fold", 0.5), ("fold", 1.0), ("to_plane", 0.3), ("to_plane", 1.0), ("display", 1.0)]
     for name, where in picks[:count]:
         group = by_phase.get(name)
         if group:
@@ -90,18 +154,35 @@ def _snapshot_frames(frames: list[dict[str, Any]], count: int = 6) -> list[dict[
     return wanted or frames[:: max(1, len(frames) // count)][:count]
 
 
+def _colourbar(fig: Any, rect: list[float], side: float) -> None:
+    """The error scale as a small vertical bar: 0 to ERROR_SCALE of the side, in % and cm."""
+    cax = fig.add_axes(rect)
+    mappable = plt.cm.ScalarMappable(cmap=RED_TO_BLACK, norm=plt.Normalize(0.0, 100 * ERROR_SCALE))
+    bar = fig.colorbar(mappable, cax=cax)
+    bar.ax.tick_params(labelsize=6)
+    bar.set_label(
+        f"symmetry error, % of side ({100 * ERROR_SCALE:.0f} % = {100 * ERROR_SCALE * side:.0f} cm)", fontsize=6
+    )
+
+
 def fold_strip(result: Any, path: Path) -> None:
-    """The strip of snapshots (like the paper's Fig. 1) as a PNG."""
+    """The strip of snapshots (like the paper's Fig. 1) as a PNG: six shaded perspective views.
+
+    One camera direction for all (:func:`fold_camera`); each panel is fitted to its own frame,
+    with the plane drawn over that frame's cloth, so that the folded cloth at the end is as
+    large as the flat one at the start (the 10 cm bars give the scale).
+    """
     frames = _snapshot_frames(result.frames)
-    limits = _limits(frames)
-    scale = 0.1 * result.metrics["cloth_side"]
-    robot = _robot_nodes(result)
-    fig, axes = plt.subplots(1, len(frames), figsize=(2.4 * len(frames), 3.0), squeeze=False)
+    camera, _ = fold_camera(result.frames)
+    width, aspect = 2.2, 1.25
+    fig, axes = plt.subplots(1, len(frames), figsize=(width * len(frames) + 0.7, width * aspect + 0.45), squeeze=False)
     for ax, frame in zip(axes[0], frames):
-        _draw(ax, frame, robot, scale, limits)
+        bounds = _bounds([frame])
+        draw_frame(ax, frame, camera, bounds, _screen_limits([frame], camera, bounds, aspect))
     fig.suptitle(f"collaborative fold, {result.metrics['mode']}: success = {result.metrics['success']}", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.subplots_adjust(left=0.005, right=1 - 0.85 / fig.get_figwidth(), bottom=0.01, top=0.88, wspace=0.03)
+    _colourbar(fig, [1 - 0.6 / fig.get_figwidth(), 0.12, 0.08 / fig.get_figwidth(), 0.66], result.metrics["cloth_side"])
+    fig.savefig(path, dpi=110, metadata=PNG_METADATA)
     plt.close(fig)
 
 
@@ -138,19 +219,32 @@ def symmetry_plot(metrics: dict[str, Any], path: Path) -> None:
 
 
 def animation(result: Any, path: Path, fps: int = 10) -> None:
-    """The whole run as an animated GIF (one frame per recorded frame)."""
-    import imageio.v2 as imageio
-
+    """The whole run as an animated GIF: one frame per recorded frame, one camera and one zoom."""
     frames = result.frames
-    limits = _limits(frames)
-    scale = 0.1 * result.metrics["cloth_side"]
-    robot = _robot_nodes(result)
-    fig, ax = plt.subplots(figsize=(3.6, 3.6), dpi=80)
+    camera, bounds = fold_camera(frames)
+    fig = plt.figure(figsize=(4.0, 4.0), dpi=80)
+    ax = fig.add_axes((0.0, 0.0, 0.84, 0.93))
+    panel = Panel(ax, camera, bounds, _screen_limits(frames, camera, bounds, 0.93 / 0.84))
+    _colourbar(fig, [0.86, 0.15, 0.03, 0.65], result.metrics["cloth_side"])
     images = []
     for frame in frames:
-        ax.clear()
-        _draw(ax, frame, robot, scale, limits)
+        panel.show(frame)
         fig.canvas.draw()
         images.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     plt.close(fig)
-    imageio.mimsave(path, images, duration=1.0 / fps, loop=0)
+    write_gif(images, path, fps)
+
+
+def write_gif(images: list[np.ndarray], path: Path, fps: int = 10, colours: int = 128) -> None:
+    """Write (H, W, 3) uint8 images as a looping GIF with one palette and no dithering.
+
+    One palette (median cut over every tenth image) for all frames, without dithering, keeps
+    flat shaded faces flat: the file is about half the size of per-frame palettes with
+    dithering, and the same images give the same bytes.
+    """
+    from PIL import Image
+
+    sample = Image.fromarray(np.concatenate(images[::10], axis=0))
+    palette = sample.quantize(colors=colours, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    frames = [Image.fromarray(im).quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=round(1000 / fps), loop=0)
