@@ -62,9 +62,10 @@ def caption(metrics_file: Path | None) -> str:
 
 def write_snippet(note: str) -> None:
     lines = [
-        "![Storyboard of the fold: autonomous-side nodes from red (far from their mirrored "
-        "user-side node) to black (close), the plane of symmetry in red, autonomous grippers "
-        "blue, the user's grey](generated/fold.png)",
+        "![Storyboard of the fold, a shaded mesh in perspective: the autonomous side from black "
+        "(symmetric) to red (10 % of the side from the mirror image of its user-side node, or "
+        "more), the user side grey (its back darker), the plane of symmetry red, autonomous grippers blue, the "
+        "user's grey](generated/fold.png)",
         "",
         "![Symmetry error over time through the phases of the fold](generated/symmetry.png)",
         "",
