@@ -2,12 +2,12 @@
 
 ``fold.png`` and ``fold.gif`` show the cloth as a shaded mesh in perspective, drawn on the CPU
 with matplotlib from the recorded frames (:mod:`dr_qp_sim.render` does the geometry, the
-shading and the back-to-front sort; here the triangles become one ``PolyCollection``): the
+shading and the back-to-front sort; here the polygons become one ``PolyCollection``): the
 autonomous side coloured from black (symmetric) to red (its node's distance to the mirrored
 user-side node at :data:`~dr_qp_sim.render.ERROR_SCALE`, 10 % of the side, or more), the user
-side light grey, the plane of symmetry faint red with a red outline, the autonomous grippers
-blue, the user's grey, obstacles orange.  One camera for the whole run (:data:`CAMERA_ANGLES`),
-so the frames compare; the same frames give the same bytes.  ``symmetry.png`` is a plain plot.
+side light grey (its back darker), the plane of symmetry faint red with a red outline, the autonomous grippers
+blue, the user's grey, obstacles orange.  One camera direction for the whole run
+(:data:`CAMERA_ANGLES`), so the frames compare; the same frames give the same bytes.  ``symmetry.png`` is a plain plot.
 """
 
 from __future__ import annotations
@@ -37,13 +37,13 @@ __all__ = [
 ]
 
 RED_TO_BLACK = LinearSegmentedColormap.from_list("red_black", [BLACK_RGB, (1.0, 0.0, 0.0)])
-AUTONOMOUS_BLUE = "#1f5bd6"
-USER_GREY = "#8a8a8a"
 PHASE_COLOURS = ["#f2f2f2", "#e3ecf7", "#f2f2f2", "#e3ecf7", "#f2f2f2"]
 
-#: ``(azimuth, elevation)`` of the camera, degrees (:class:`dr_qp_sim.render.Camera`): from the
-#: front-left and above, so that the first fold's loop (towards +y, at the bottom) and the
-#: second fold's (the sides folded to the plane, towards -y) both show.
+#: ``(azimuth, elevation)`` of the camera, degrees (:class:`dr_qp_sim.render.Camera`): from
+#: behind (+y) and above the autonomous side.  The first fold turns the bottom half up towards
+#: +y, so its flap faces the camera (the user side's front, light grey, over its back, darker);
+#: the second fold brings both halves to the plane, bulging away from the camera, so the layers
+#: show at the plane.  Seen from the front (-y) the first fold is a flat rectangle half as tall.
 CAMERA_ANGLES: tuple[float, float] = (150.0, 30.0)
 #: Metadata written into the PNG: none that varies (no time stamp, no software version).
 PNG_METADATA: dict[str, Any] = {"Software": None}
@@ -51,9 +51,8 @@ PNG_METADATA: dict[str, Any] = {"Software": None}
 
 def _bounds(frames: list[dict[str, Any]], pad: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
     """The box (lo (3,), hi (3,), m) around the cloth and the grippers of every frame, padded."""
-    pts = np.concatenate([np.concatenate([f["points"], f["user"][:, :3], f["robot"][:, :3]]) for f in frames]).astype(
-        float
-    )
+    pts = np.concatenate([np.concatenate([f["points"], f["user"][:, :3], f["robot"][:, :3]]) for f in frames])
+    pts = pts.astype(float)
     return pts.min(axis=0) - pad, pts.max(axis=0) + pad
 
 

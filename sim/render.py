@@ -1,19 +1,21 @@
-"""The fold's scene as shaded triangles in perspective, for the pictures of :mod:`dr_qp_sim.figures`.
+"""The fold's scene as shaded polygons in perspective, for the pictures of :mod:`dr_qp_sim.figures`.
 
 Pure numpy (no GPU, no pybullet, no matplotlib): :func:`scene_polygons` turns one recorded
-frame into world-space triangles with their colours (the cloth mesh, the grippers as boxes, the
-obstacles, a faint plane of symmetry with a red outline), :class:`Camera` projects them in
-perspective, :func:`shade` applies Lambert shading from the face normals and :func:`draw_list`
-sorts everything back to front (the painter's algorithm, one stable sort over every triangle
-and line of the scene, so the cloth, the grippers and the obstacles hide one another
-correctly).  The same frame gives the same arrays, bit for bit.
+frame into world-space quads with their colours (the cloth's grid squares, the grippers as
+boxes, the obstacles, a faint plane of symmetry with a red outline; a triangle is a quad that
+repeats a vertex, a line one that repeats two), :class:`Camera` projects them in perspective,
+:func:`shade` applies two-sided Lambert shading from the face normals and :func:`draw_list`
+sorts everything back to front: the painter's algorithm, one stable sort over every polygon of
+the scene, so the cloth, the grippers and the obstacles hide one another (where two layers of
+the cloth touch, a square of the one behind can show through).  The same frame gives the same
+arrays, bit for bit.
 
-Colours.  The user-side cloth is light grey.  Each autonomous-side triangle is coloured by the
-symmetry error of its nodes (the mean over its autonomous-side vertices of the distance between
-the node and the mirror image of its user-side partner, ``frame["errors"]``) on a fixed scale:
-black at 0, red at :data:`ERROR_SCALE` (10 %) of the cloth side and beyond.  The same scale for
-every frame and every run, so a colour means the same distance everywhere.  Autonomous grippers
-are blue, the user's grey, obstacles orange.
+Colours.  The user-side cloth is light grey, its back (the side facing +y at rest) darker.
+Each autonomous-side square is coloured by the symmetry error of its nodes (the mean over its
+autonomous-side nodes of the distance between the node and the mirror image of its user-side
+partner, ``frame["errors"]``) on a fixed scale: black at 0, red at :data:`ERROR_SCALE` (10 %) of
+the cloth side and beyond.  The same scale for every frame and every run, so a colour means the
+same distance everywhere.  Autonomous grippers are blue, the user's grey, obstacles orange.
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ USER_CLOTH_RGB = (0.80, 0.80, 0.80)
 #: flap turned over shows as a change of tone.  (The autonomous side keeps its error colours on
 #: both faces: a darker red would read as a smaller error.)
 USER_CLOTH_BACK_RGB = (0.58, 0.58, 0.58)
-AUTONOMOUS_RGB = (0.12, 0.36, 0.84)  # the blue of dr_qp_sim.figures.AUTONOMOUS_BLUE
+AUTONOMOUS_RGB = (0.12, 0.36, 0.84)  # the blue of the fold.png before 0.5 (#1f5bd6)
 USER_GRIPPER_RGB = (0.54, 0.54, 0.54)
 OBSTACLE_RGB = (0.85, 0.45, 0.20)  # dr_qp_sim.obstacles.OBSTACLE_RGBA without its alpha
 PLANE_RGBA = (1.0, 0.0, 0.0, 0.06)
@@ -106,9 +108,9 @@ class Camera:
     """
 
     target: tuple[float, float, float]
-    azimuth: float = -35.0
-    elevation: float = 25.0
-    distance: float = 1.6
+    azimuth: float = 150.0
+    elevation: float = 30.0
+    distance: float = 1.5
 
     def basis(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Eye position (3,) and the unit right, up and forward vectors (3,) of the view."""

@@ -208,13 +208,19 @@ def test_the_painter_draws_what_is_nearer_the_camera_last(azimuth: float) -> Non
         assert blue.max() < grey.min()
 
 
-def test_a_real_run_records_what_the_pictures_need(tmp_path: Path) -> None:
+def _short_run(**config: Any) -> Any:
+    """A real 7 x 7 fold in pybullet DIRECT, stopped after 0.3 s of task time."""
+
     def stop(t: float, sensed: Any, robot: Any, twists: np.ndarray, controller: Any) -> np.ndarray:
         if t > 0.3:
             raise StopRun
         return twists
 
-    result = run_fold(FoldConfig(nodes=N, obstacle=True, frame_period=0.1), progress=False, hook=stop)
+    return run_fold(FoldConfig(nodes=N, frame_period=0.1, **config), progress=False, hook=stop)
+
+
+def test_a_real_run_records_what_the_pictures_need(tmp_path: Path) -> None:
+    result = _short_run(obstacle=True)
     frame = result.frames[-1]
     scene = frame["scene"]
     assert all(f["scene"] is scene for f in result.frames)  # one shared object, not a copy per frame
@@ -224,3 +230,12 @@ def test_a_real_run_records_what_the_pictures_need(tmp_path: Path) -> None:
     assert np.all(scene.plane.signed_distance(grid_points(N, SIDE, TOP)[scene.robot_nodes]) > 0)
     figures.fold_strip(result, tmp_path / "fold.png")
     assert _orange_pixels(imageio.imread(tmp_path / "fold.png")) > 50
+
+
+def test_two_runs_of_the_same_fold_draw_the_same_bytes(tmp_path: Path) -> None:
+    for k in (1, 2):
+        result = _short_run()
+        figures.fold_strip(result, tmp_path / f"fold{k}.png")
+        figures.animation(result, tmp_path / f"fold{k}.gif")
+    assert (tmp_path / "fold1.png").read_bytes() == (tmp_path / "fold2.png").read_bytes()
+    assert (tmp_path / "fold1.gif").read_bytes() == (tmp_path / "fold2.gif").read_bytes()
