@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 from matplotlib.colors import LinearSegmentedColormap  # noqa: E402
 
-from .render import BLACK_RGB, ERROR_SCALE, Camera, draw_list  # noqa: E402
+from .render import BLACK_RGB, ERROR_SCALE, Camera, draw_list, scene_polygons  # noqa: E402
 
 __all__ = [
     "fold_strip",
@@ -72,7 +72,11 @@ def _screen_limits(
 
     With ``aspect`` (height over width) the smaller side is widened to it, about the middle.
     """
-    uv = np.concatenate([draw_list(f, camera, bounds).polygons.reshape(-1, 2) for f in frames])
+    world = []
+    for f in frames:
+        geo = scene_polygons(f, bounds)
+        world += [geo["solid"][0].reshape(-1, 3), geo["plane"].reshape(-1, 3), geo["outline"].reshape(-1, 3)]
+    uv, _ = camera.project(np.concatenate(world))
     lo, hi = uv.min(axis=0), uv.max(axis=0)
     margin = 0.04 * (hi - lo).max()
     lo, hi = lo - margin, hi + margin
@@ -112,7 +116,7 @@ class Panel:
     def show(self, frame: dict[str, Any]) -> None:
         """Draw ``frame`` (replacing what was drawn) and title it with its time and phase."""
         d = draw_list(frame, self.camera, self.bounds)
-        self.polys.set_verts(list(d.polygons))
+        self.polys.set_verts(d.polygons)  # one (P, 4, 2) array: matplotlib's fast path
         self.polys.set_facecolor(d.facecolors)
         self.polys.set_edgecolor(d.edgecolors)
         self.polys.set_linewidth(d.linewidths)
