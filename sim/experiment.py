@@ -44,6 +44,8 @@ __all__ = [
     "TickHook",
     "run_fold",
     "build_controller",
+    "build_scene",
+    "FoldScene",
     "default_obstacle",
     "write_outputs",
     "MODE_CHOICES",
@@ -408,15 +410,48 @@ def _make_script(cfg: FoldConfig, side: float, top: float) -> Any:
     )
 
 
-def _run(
-    cfg: FoldConfig,
-    client: int,
-    spec: ClothSpec,
-    rec: _Recorder,
-    state: dict[str, Any],
-    progress: bool,
-    hook: TickHook | None = None,
-) -> None:
+@dataclass
+class FoldScene:
+    """The fold's world at its start, as :func:`build_scene` sets it up.
+
+    Attributes:
+        cloth: the :class:`dr_qp_sim.cloth.Cloth`.
+        user: the user's grippers by name, ``"A"`` (top-left corner) and ``"B"`` (bottom-left).
+        robot: the autonomous grippers ``R0`` (top-right corner) and ``R1`` (bottom-right).
+        plane: the plane of symmetry between the user's and the autonomous grippers.
+        task: the :class:`dr_qp.SymmetryTask` on the cloth's rest positions.
+        obstacles: the obstacles (the default ball with ``cfg.obstacle``, else none); obstacle_set:
+            them as a :class:`dr_qp.ObstacleSet`.
+        user_side: (K,) indices of the user-side nodes at rest.
+        corners: the cloth's corner nodes by name.
+        user_start: (3,) start position of each user gripper, m; robot_start: of each autonomous one.
+    """
+
+    cloth: Any
+    user: dict[str, Gripper]
+    robot: list[Gripper]
+    plane: SymmetryPlane
+    task: SymmetryTask
+    obstacles: tuple[dr_qp.Obstacle, ...]
+    obstacle_set: dr_qp.ObstacleSet
+    user_side: np.ndarray
+    corners: dict[str, int]
+    user_start: dict[str, np.ndarray]
+    robot_start: list[np.ndarray]
+
+
+def build_scene(cfg: FoldConfig, client: int, spec: ClothSpec) -> FoldScene:
+    """Load the cloth, the four grippers holding its corners and the obstacles into a world.
+
+    Args:
+        cfg: the run's configuration (``corner_grasp``, ``obstacle``, ``gain``, ``weighting``).
+        client: pybullet client id of a world made by :func:`dr_qp_sim.world.make_world` with
+            enough substeps for ``spec``.
+        spec: the cloth.
+
+    Returns:
+        The :class:`FoldScene`: every gripper holds its corner, the cloth rests on its grid.
+    """
     cloth = make_cloth(client, spec)
     L, top = spec.side, spec.top
     corners = cloth.corner_nodes
@@ -436,7 +471,6 @@ def _run(
             g.grasp(cloth, nodes=cloth.jaw_nodes(corners[corner], jaw))
         else:
             g.grasp(cloth, default_grasp_radius(spec))
-    state["initial_grasp_sizes"] = [len(g.grasped_nodes) for g in (*user.values(), *robot)]
     obstacles: tuple[dr_qp.Obstacle, ...] = (default_obstacle(L, top),) if cfg.obstacle else ()
     for ob in obstacles:
         create_obstacle(client, ob, cloth=cloth)
@@ -444,13 +478,33 @@ def _run(
     user_start = {k: g.position for k, g in user.items()}
     robot_start = [g.position for g in robot]
     task = SymmetryTask(rest, plane, gain=cfg.gain, weighting=cfg.weighting)
+    user_side = np.flatnonzero(plane.signed_distance(rest) < -1e-9)
+    obstacle_set = dr_qp.ObstacleSet(obstacles)
+    return FoldScene(
+        cloth, user, robot, plane, task, obstacles, obstacle_set, user_side, corners, user_start, robot_start
+    )
+
+
+def _run(
+    cfg: FoldConfig,
+    client: int,
+    spec: ClothSpec,
+    rec: _Recorder,
+    state: dict[str, Any],
+    progress: bool,
+    hook: TickHook | None = None,
+) -> None:
+    scene = build_scene(cfg, client, spec)
+    cloth, user, robot, plane, task = scene.cloth, scene.user, scene.robot, scene.plane, scene.task
+    obstacles, obstacle_set, user_side = scene.obstacles, scene.obstacle_set, scene.user_side
+    corners, user_start, robot_start = scene.corners, scene.user_start, scene.robot_start
+    L, top = spec.side, spec.top
+    state["initial_grasp_sizes"] = [len(g.grasped_nodes) for g in (*user.values(), *robot)]
     controller = build_controller(cfg, cloth, robot)
     state["controller_config"] = controller.config.to_dict()
     state["solver"] = controller.solver
     state["stretch_pairs"] = len(controller.pairs)
-    obstacle_set = dr_qp.ObstacleSet(obstacles)
     rng = np.random.default_rng(cfg.seed)
-    user_side = np.flatnonzero(plane.signed_distance(rest) < -1e-9)
     script = _make_script(cfg, L, top)
     phases = script.phases()
     state["phase_names"] = [ph.name for ph in phases]
