@@ -425,6 +425,7 @@ class FoldScene:
         user_side: (K,) indices of the user-side nodes at rest.
         corners: the cloth's corner nodes by name.
         user_start: (3,) start position of each user gripper, m; robot_start: of each autonomous one.
+        obstacle_bodies: pybullet body id of each obstacle.
     """
 
     cloth: Any
@@ -438,6 +439,7 @@ class FoldScene:
     corners: dict[str, int]
     user_start: dict[str, np.ndarray]
     robot_start: list[np.ndarray]
+    obstacle_bodies: list[int] = field(default_factory=list)
 
 
 def build_scene(cfg: FoldConfig, client: int, spec: ClothSpec) -> FoldScene:
@@ -472,8 +474,7 @@ def build_scene(cfg: FoldConfig, client: int, spec: ClothSpec) -> FoldScene:
         else:
             g.grasp(cloth, default_grasp_radius(spec))
     obstacles: tuple[dr_qp.Obstacle, ...] = (default_obstacle(L, top),) if cfg.obstacle else ()
-    for ob in obstacles:
-        create_obstacle(client, ob, cloth=cloth)
+    obstacle_bodies = [create_obstacle(client, ob, cloth=cloth) for ob in obstacles]
     plane = SymmetryPlane.between([g.position for g in user.values()], [g.position for g in robot])
     user_start = {k: g.position for k, g in user.items()}
     robot_start = [g.position for g in robot]
@@ -481,7 +482,18 @@ def build_scene(cfg: FoldConfig, client: int, spec: ClothSpec) -> FoldScene:
     user_side = np.flatnonzero(plane.signed_distance(rest) < -1e-9)
     obstacle_set = dr_qp.ObstacleSet(obstacles)
     return FoldScene(
-        cloth, user, robot, plane, task, obstacles, obstacle_set, user_side, corners, user_start, robot_start
+        cloth,
+        user,
+        robot,
+        plane,
+        task,
+        obstacles,
+        obstacle_set,
+        user_side,
+        corners,
+        user_start,
+        robot_start,
+        obstacle_bodies,
     )
 
 
