@@ -47,3 +47,13 @@ def test_the_sweep_grid_file_is_valid(name, tmp_path):
     pytest.importorskip("pybullet")
     out = _run("-m", "dr_qp_cli", "sweep", "--grid", f"examples/{name}", "--dry-run", "--out", str(tmp_path / "dry"))
     assert "runs in" in out
+
+
+def test_gym_loop_runs_an_episode_with_the_storyboard_and_with_dr_qp_as_the_robot_policy():
+    pytest.importorskip("gymnasium")
+    pytest.importorskip("pybullet")
+    out = _run("examples/gym_loop.py", "--nodes", "5")
+    assert "user side, storyboard policy, 5 x 5 nodes: 1350 steps, ended by time limit" in out
+    assert "B grasps" in out and "final normalized performance 0." in out
+    out = _run("examples/gym_loop.py", "--nodes", "5", "--agent", "robot", "--policy", "zero")
+    assert "robot side, zero policy, 5 x 5 nodes:" in out and "ended by over-stretch" in out
