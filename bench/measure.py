@@ -209,6 +209,61 @@ def _measure_sim(n: int, budget: float, max_steps: int) -> dict[str, Any]:
     }
 
 
+GYM_MAX_N = 45
+"""Largest cloth of the Gymnasium step's row (the fold needs an odd node count)."""
+
+
+def _measure_gym(n: int, budget: float, max_steps: int) -> dict[str, Any]:
+    """Time ``CollabFoldEnv.step`` (``agent="user"``, the storyboard policy) and its two parts.
+
+    From the start of the fold, after 5 warm-up steps, for ``budget`` seconds (at least 3 steps):
+    the wall time of ``step``, the dr_qp tick in it and its pybullet steps (``env.timings``).
+    """
+    if n % 2 == 0 or n > GYM_MAX_N:
+        return {"skipped": f"the fold needs an odd node count up to {GYM_MAX_N}"}
+    try:
+        from dr_qp_sim.gym_env import CollabFoldEnv, StoryboardPolicy
+    except ImportError as exc:  # gymnasium is optional for the controller's benchmark
+        return {"skipped": f"Gymnasium environment not importable: {exc}"}
+    env = CollabFoldEnv(nodes=n)
+    try:
+        t0 = time.perf_counter()
+        obs, _ = env.reset(seed=0)
+        reset_s = time.perf_counter() - t0
+        policy = StoryboardPolicy(env)
+        warm = 5
+        for _ in range(warm):
+            obs, *_ = env.step(policy(obs))
+        steps: list[float] = []
+        controller: list[float] = []
+        simulation: list[float] = []
+        start = time.perf_counter()
+        while len(steps) < max_steps and (len(steps) < 3 or time.perf_counter() - start < budget):
+            action = policy(obs)
+            t1 = time.perf_counter()
+            obs, _, terminated, truncated, _ = env.step(action)
+            steps.append(time.perf_counter() - t1)
+            controller.append(env.timings["controller_s"])
+            simulation.append(env.timings["simulation_s"])
+            if terminated or truncated:
+                obs, _ = env.reset(seed=0)
+                policy = StoryboardPolicy(env)
+    finally:
+        env.close()
+    cfg = env.config
+    return {
+        "dt": cfg.dt,
+        "control_period": cfg.control_period,
+        "substeps": int(env._substeps),
+        "warmup_steps": warm,
+        "steps": len(steps),
+        "step_ms": _ms(steps),
+        "controller_ms": _ms(controller),
+        "simulation_ms": _ms(simulation),
+        "reset_s": reset_s,
+    }
+
+
 def _measure_memory(n: int, ticks: int, solvers: list[str]) -> dict[str, Any]:
     from .memory import peak_rss_mb
 
@@ -388,6 +443,7 @@ def _measure_all(
                 entry["naive"] = _measure_naive(scene, paper.pairs, paper_twists.twists, budget, max(3, ticks))
             entry["arms"] = _measure_arms(scene, max(3, ticks // 10))
             entry["sim"] = _measure_sim(n, budget, max(3, ticks)) if sim else {"skipped": "--no-sim"}
+            entry["gym"] = _measure_gym(n, budget, max(3, ticks)) if sim else {"skipped": "--no-sim"}
             entry["seconds"] = time.perf_counter() - t_size
             results["sizes"].append(entry)
             if progress:
@@ -442,5 +498,9 @@ def _progress_line(entry: dict[str, Any]) -> str:
     parts = [f"{entry['n']:>3} x {entry['n']:<3}", f"pinv {_fmt(c['pinv']['tick_ms'])} ms"]
     if fastest:
         parts.append(f"constrained/{fastest} {_fmt(c['qp-constrained/' + fastest]['tick_ms'])} ms")
-    parts += [f"naive {_fmt(naive)} ms", f"pybullet step {_fmt(sim)} ms", f"({entry['seconds']:.0f} s)"]
+    gym = entry.get("gym", {}).get("step_ms")
+    parts += [f"naive {_fmt(naive)} ms", f"pybullet step {_fmt(sim)} ms"]
+    if gym:
+        parts.append(f"Gymnasium step {_fmt(gym)} ms")
+    parts.append(f"({entry['seconds']:.0f} s)")
     return "  ".join(parts)

@@ -102,6 +102,15 @@ def _bench_table(results: dict[str, Any]) -> str:
                 f"| {cloth} | pybullet step ({sim['substeps']} substeps) | **{_fmt(sim['step_ms'], 2)}** | - | - | - | - "
                 f"| - | - | {_fmt(1e3 * sim['step_ms'] / e['nodes'], 3)} | 100 % | {sim['steps']} steps |"
             )
+        gym = e.get("gym", {})
+        if gym.get("step_ms"):
+            lines.append(
+                f"| {cloth} | Gymnasium step (`dr_qp/CollabFold-v0`, the storyboard): dr_qp "
+                f"{_fmt(gym['controller_ms'], 2)} + pybullet {_fmt(gym['simulation_ms'], 2)} "
+                f"({round(gym['control_period'] / gym['dt'])} steps of {1e3 * gym['dt']:g} ms, {gym['substeps']} substeps) "
+                f"| **{_fmt(gym['step_ms'], 2)}** | - | - | - | - | - | - | {_fmt(1e3 * gym['step_ms'] / e['nodes'], 3)} "
+                f"| - | {gym['steps']} steps |"
+            )
     lines.append("")
     lines.append(
         "The straightforward implementation (`bench/naive.py`) assembles the dense 3N x 6G Jacobian block by block "
@@ -110,7 +119,11 @@ def _bench_table(results: dict[str, Any]) -> str:
         "timed for a budget of "
         f"{results['settings']['budget_s']:g} s per size (at least 3 ticks), the pybullet step likewise after a few "
         "warm-up steps (10 up to 45 x 45, 2 above): at 70 x 70 and 100 x 100 one step takes about half a second "
-        'and two seconds, so only a few steps are measured there (column "ticks").\n'
+        'and two seconds, so only a few steps are measured there (column "ticks"). The Gymnasium step is one '
+        "step of `dr_qp/CollabFold-v0` (`dr_qp_sim.gym_env`, agent `user`, the storyboard policy): one control "
+        "tick of the fold's harness (dr_qp's tick and two pybullet steps of 5 ms, more substeps than the 1/240 s "
+        "step above), from the start of the fold after 5 warm-up steps, timed likewise; its parts are "
+        "`env.timings` (odd sizes up to 45 x 45).\n"
     )
     lines.append(_ratio_table(results))
     lines.append(_target_table(results))

@@ -46,6 +46,12 @@ def test_json_has_the_expected_keys(results):
             for part in ("jacobian", "stretching", "collision", "build", "solve", "total"):
                 assert part in rec["median_ms"]
         assert entry["overstretched_pairs"] == 6
+        gym = entry["gym"]  # the Gymnasium step: its parts are within it
+        assert (
+            gym["steps"] >= 3
+            and 0 < gym["controller_ms"] <= gym["step_ms"]
+            and 0 < gym["simulation_ms"] <= gym["step_ms"]
+        )
         assert entry["naive"]["ticks"] >= 3 and entry["naive"]["tick_ms"] > 0
         # the scene has an obstacle close enough to the top gripper for gamma > 0 and a row
         last = entry["controller"]["pinv"]["last_command"]
@@ -68,6 +74,7 @@ def test_naive_agrees_with_pinv_in_the_run(results):
 def test_tables_render(results):
     tables = render_tables(results)
     assert "| pinv |" in tables["bench"] and "straightforward" in tables["bench"]
+    assert "| 9 x 9 | Gymnasium step (`dr_qp/CollabFold-v0`, the storyboard): dr_qp" in tables["bench"]
     assert all(s in tables["solvers"] for s in results["settings"]["solvers"])
 
 
