@@ -40,6 +40,7 @@ nav:
   - Your own pipeline: pipeline.md
   - Models: models.md
   - The folding experiment: folding.md
+  - Gymnasium environment: gym.md
   - Benchmarks: benchmarks.md
   - Sweeps: sweeps.md
   - API reference:

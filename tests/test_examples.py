@@ -49,7 +49,7 @@ def test_the_sweep_grid_file_is_valid(name, tmp_path):
     assert "runs in" in out
 
 
-def test_gym_loop_runs_an_episode_with_the_storyboard_and_with_dr_qp_as_the_robot_policy():
+def test_gym_loop_runs_an_episode_with_the_storyboard_and_one_with_a_still_robot():
     pytest.importorskip("gymnasium")
     pytest.importorskip("pybullet")
     out = _run("examples/gym_loop.py", "--nodes", "5")
