@@ -200,3 +200,23 @@ def test_bad_input_names_the_argument():
     with pytest.raises(dr_qp.InvalidInputError, match="env"):
         DrQPPolicy(env)
     env.close()
+
+
+def test_an_autonomous_gripper_driven_into_the_obstacle_is_a_collision():
+    env = CollabFoldEnv(nodes=7, agent="robot", obstacle=True)
+    _, info = env.reset(seed=0)
+    assert info["collisions"] == 0 and info["min_obstacle_distance"] > 0.05
+    ball = env._scene.obstacles[0]
+    seen = []
+    for _ in range(80):  # R0 towards the ball's centre at full speed (0.13 m away: 0.65 s)
+        action = np.zeros(12)
+        way = np.asarray(ball.position) - env._scene.robot[0].position
+        action[:3] = way / max(np.linalg.norm(way), 1e-9)
+        _, _, terminated, truncated, info = env.step(action)
+        seen.append((info["collisions"], info["min_obstacle_distance"], info["overstretched"]))
+        if info["collisions"] or terminated or truncated:
+            break
+    env.close()
+    collisions, distance, overstretched = seen[-1]
+    assert collisions == 1 and distance <= 0.0 and not overstretched
+    assert all(c == 0 and d > 0.0 for c, d, _ in seen[:-1]) and len(seen) > 20
