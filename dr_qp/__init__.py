@@ -70,7 +70,7 @@ from .stretching import (
 from .symmetry import SymmetryPlane, SymmetryTask
 from .tick import Tick
 
-__version__ = "0.4.0"
+__version__ = "0.5.0"
 
 __all__ = [
     "MODEL_NAMES",
