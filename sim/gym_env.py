@@ -102,7 +102,7 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         render_mode: None (the environment does not render; ``gui=True`` opens the Bullet window).
         **config: fields of :class:`dr_qp_sim.experiment.FoldConfig` (``nodes``, ``noise``,
             ``mode``, ``solver``, ``obstacle``, ...).  ``scenario`` must be ``"fold"`` and
-            ``robot`` ``"controller"``; ``seed`` is not used (the noise comes from
+            ``robot`` ``"controller"``; ``seed`` is not used (the noise and the bandit's draws come from
             ``reset(seed=...)``).
 
     Attributes:
@@ -256,7 +256,13 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._client = make_world(cfg.dt, self._substeps, gui=cfg.gui)
         self._scene: FoldScene = build_scene(cfg, self._client, self._spec)
         scene = self._scene
-        self._controller = build_controller(cfg, scene.cloth, scene.robot) if self.agent == "user" else None
+        # the controller's own draws (the bandit's) from the episode's generator too
+        model_seed = int(self.np_random.integers(2**31))
+        self._controller = (
+            build_controller(dataclasses.replace(cfg, seed=model_seed), scene.cloth, scene.robot)
+            if self.agent == "user"
+            else None
+        )
         self._phases = self._episode_phases()
         self._phase_index = 0
         self._tick_in_phase = 0
