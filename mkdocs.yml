@@ -41,6 +41,7 @@ nav:
   - Models: models.md
   - The folding experiment: folding.md
   - The fold in the browser: web.md
+  - Gymnasium environment: gym.md
   - Benchmarks: benchmarks.md
   - Sweeps: sweeps.md
   - API reference:

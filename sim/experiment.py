@@ -33,6 +33,7 @@ from dr_qp import Controller, SymmetryPlane, SymmetryTask, add_sensing_noise
 from .cloth import ClothSpec, default_grasp_radius, jaw_width, make_cloth, required_substeps
 from .grippers import Gripper, move_towards
 from .obstacles import create_obstacle
+from .render import Scene, grid_quads, obstacle_mesh
 from .user import PHASE_NAMES, OverstretchScript, UserScript
 from .world import close_world, make_world
 
@@ -45,6 +46,8 @@ __all__ = [
     "Observer",
     "run_fold",
     "build_controller",
+    "build_scene",
+    "FoldScene",
     "default_obstacle",
     "write_outputs",
     "MODE_CHOICES",
@@ -94,7 +97,7 @@ class FoldConfig:
         noise: sensing noise standard deviation per coordinate, m (the paper: 0.25 % of the
             side, :data:`dr_qp.PAPER_NOISE_FRACTION`).  The controller is told it
             (``ControllerConfig.sensing_noise``), as a pipeline knows its own sensor.
-        seed: seed of the noise generator.
+        seed: seed of the noise generator and of the model's draws (the bandit's, ``model_seed``).
         obstacle: put an obstacle on the autonomous grippers' mirrored path.
         dt: simulator step, s; control_period: control tick, s (a multiple of dt: the
             reference controlled every few simulator steps at 100 Hz).
@@ -417,16 +420,50 @@ def _make_script(cfg: FoldConfig, side: float, top: float) -> Any:
     )
 
 
-def _run(
-    cfg: FoldConfig,
-    client: int,
-    spec: ClothSpec,
-    rec: _Recorder,
-    state: dict[str, Any],
-    progress: bool,
-    hook: TickHook | None = None,
-    observer: Observer | None = None,
-) -> None:
+@dataclass
+class FoldScene:
+    """The fold's world at its start, as :func:`build_scene` sets it up.
+
+    Attributes:
+        cloth: the :class:`dr_qp_sim.cloth.Cloth`.
+        user: the user's grippers by name, ``"A"`` (top-left corner) and ``"B"`` (bottom-left).
+        robot: the autonomous grippers ``R0`` (top-right corner) and ``R1`` (bottom-right).
+        plane: the plane of symmetry between the user's and the autonomous grippers.
+        task: the :class:`dr_qp.SymmetryTask` on the cloth's rest positions.
+        obstacles: the obstacles (the default ball with ``cfg.obstacle``, else none); obstacle_set:
+            them as a :class:`dr_qp.ObstacleSet`.
+        user_side: (K,) indices of the user-side nodes at rest.
+        corners: the cloth's corner nodes by name.
+        user_start: (3,) start position of each user gripper, m; robot_start: of each autonomous one.
+        obstacle_bodies: pybullet body id of each obstacle.
+    """
+
+    cloth: Any
+    user: dict[str, Gripper]
+    robot: list[Gripper]
+    plane: SymmetryPlane
+    task: SymmetryTask
+    obstacles: tuple[dr_qp.Obstacle, ...]
+    obstacle_set: dr_qp.ObstacleSet
+    user_side: np.ndarray
+    corners: dict[str, int]
+    user_start: dict[str, np.ndarray]
+    robot_start: list[np.ndarray]
+    obstacle_bodies: list[int] = field(default_factory=list)
+
+
+def build_scene(cfg: FoldConfig, client: int, spec: ClothSpec) -> FoldScene:
+    """Load the cloth, the four grippers holding its corners and the obstacles into a world.
+
+    Args:
+        cfg: the run's configuration (``corner_grasp``, ``obstacle``, ``gain``, ``weighting``).
+        client: pybullet client id of a world made by :func:`dr_qp_sim.world.make_world` with
+            enough substeps for ``spec``.
+        spec: the cloth.
+
+    Returns:
+        The :class:`FoldScene`: every gripper holds its corner, the cloth rests on its grid.
+    """
     cloth = make_cloth(client, spec)
     L, top = spec.side, spec.top
     corners = cloth.corner_nodes
@@ -446,21 +483,54 @@ def _run(
             g.grasp(cloth, nodes=cloth.jaw_nodes(corners[corner], jaw))
         else:
             g.grasp(cloth, default_grasp_radius(spec))
-    state["initial_grasp_sizes"] = [len(g.grasped_nodes) for g in (*user.values(), *robot)]
     obstacles: tuple[dr_qp.Obstacle, ...] = (default_obstacle(L, top),) if cfg.obstacle else ()
-    for ob in obstacles:
-        create_obstacle(client, ob, cloth=cloth)
+    obstacle_bodies = [create_obstacle(client, ob, cloth=cloth) for ob in obstacles]
     plane = SymmetryPlane.between([g.position for g in user.values()], [g.position for g in robot])
     user_start = {k: g.position for k, g in user.items()}
     robot_start = [g.position for g in robot]
     task = SymmetryTask(rest, plane, gain=cfg.gain, weighting=cfg.weighting)
+    user_side = np.flatnonzero(plane.signed_distance(rest) < -1e-9)
+    obstacle_set = dr_qp.ObstacleSet(obstacles)
+    return FoldScene(
+        cloth,
+        user,
+        robot,
+        plane,
+        task,
+        obstacles,
+        obstacle_set,
+        user_side,
+        corners,
+        user_start,
+        robot_start,
+        obstacle_bodies,
+    )
+
+
+def _run(
+    cfg: FoldConfig,
+    client: int,
+    spec: ClothSpec,
+    rec: _Recorder,
+    state: dict[str, Any],
+    progress: bool,
+    hook: TickHook | None = None,
+    observer: Observer | None = None,
+) -> None:
+    scene = build_scene(cfg, client, spec)
+    cloth, user, robot, plane, task = scene.cloth, scene.user, scene.robot, scene.plane, scene.task
+    obstacles, obstacle_set, user_side = scene.obstacles, scene.obstacle_set, scene.user_side
+    corners, user_start, robot_start = scene.corners, scene.user_start, scene.robot_start
+    L, top = spec.side, spec.top
+    state["initial_grasp_sizes"] = [len(g.grasped_nodes) for g in (*user.values(), *robot)]
     controller = build_controller(cfg, cloth, robot)
     state["controller_config"] = controller.config.to_dict()
     state["solver"] = controller.solver
     state["stretch_pairs"] = len(controller.pairs)
-    obstacle_set = dr_qp.ObstacleSet(obstacles)
     rng = np.random.default_rng(cfg.seed)
-    user_side = np.flatnonzero(plane.signed_distance(rest) < -1e-9)
+    picture = Scene(
+        grid_quads(spec.n), task.robot_nodes, task.user_nodes, plane, L, obstacle_mesh(obstacles), robot[0].half_extents
+    )
     script = _make_script(cfg, L, top)
     phases = script.phases()
     state["phase_names"] = [ph.name for ph in phases]
@@ -518,7 +588,7 @@ def _run(
             rec.error.append([t, task.error(x_true)])
             rec.stretch.append([t, float(cloth.stretch(x_true).max())])
             if t + 1e-9 >= next_frame:
-                rec.frames.append(_frame(t, phase.name, x_true, user, robot, task))
+                rec.frames.append(_frame(t, phase.name, x_true, user, robot, task, picture))
                 next_frame += cfg.frame_period
             for _ in range(steps_per_tick):
                 if active and cfg.robot in ("mirror", "follow"):
@@ -566,7 +636,7 @@ def _run(
             state["final_grasp"] = {k: g.grasped_nodes.tolist() for k, g in user.items()}
     bar.close()
     x_end = cloth.positions()
-    rec.frames.append(_frame(t, phases[-1].name, x_end, user, robot, task))
+    rec.frames.append(_frame(t, phases[-1].name, x_end, user, robot, task, picture))
     state["corner_positions"] = {k: x_end[v].tolist() for k, v in corners.items()}
 
 
@@ -585,6 +655,7 @@ def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper]) -> Contr
         "sensing_noise": cfg.noise,
         "control_period": cfg.control_period,
         "solver_time_limit": None,
+        "model_seed": cfg.seed,  # the bandit's draws follow the run's seed, as the noise does
     }
     overrides.update(cfg.controller)
     return Controller(
@@ -627,14 +698,22 @@ def _min_distance(robot: list[Gripper], controller: Controller, obstacle_set: dr
     return best
 
 
-def _frame(t, phase, x, user, robot, task) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+def _frame(t, phase, x, user, robot, task, scene) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+    """One recorded frame: what :mod:`dr_qp_sim.figures` draws (arrays only, no per-node loop).
+
+    Keys: ``t`` (s), ``phase``, ``points`` (N, 3) float32 m, ``errors`` (M,) float32 m (each
+    autonomous-side node's distance to its mirrored user-side node, in ``scene.robot_nodes``
+    order), ``user`` and ``robot`` (G, 7) gripper poses ``[x, y, z, qx, qy, qz, qw]``, and
+    ``scene``, the run's :class:`~dr_qp_sim.render.Scene` (one object shared by every frame).
+    """
     return {
         "t": t,
         "phase": phase,
         "points": x.astype(np.float32),
         "errors": task.errors(x).astype(np.float32),
-        "user": np.stack([g.position for g in user.values()]),
-        "robot": np.stack([g.position for g in robot]),
+        "user": np.stack([g.pose for g in user.values()]),
+        "robot": np.stack([g.pose for g in robot]),
+        "scene": scene,
     }
 
 

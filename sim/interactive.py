@@ -24,17 +24,14 @@ import pybullet as p
 
 import dr_qp
 
-from .cloth import Cloth, ClothSpec, jaw_width, make_cloth, required_substeps
-from .experiment import FoldConfig, _json_default, build_controller, default_obstacle
+from .cloth import Cloth, ClothSpec, required_substeps
+from .experiment import FoldConfig, _json_default, build_controller
+from .experiment import build_scene as build_fold_scene
 from .grippers import Gripper
-from .obstacles import create_obstacle
 from .user import HELP_LINE, interactive_input
 from .world import close_world, make_world
 
 __all__ = ["run_interactive", "InteractiveScene", "build_scene", "control_tick", "write_interactive_metrics"]
-
-#: The corners the grippers hold at the start: the user's two, then the autonomous grippers' two.
-CORNERS = ("top_left", "bottom_left", "top_right", "bottom_right")
 
 
 @dataclass
@@ -68,6 +65,8 @@ class InteractiveScene:
 def build_scene(cfg: FoldConfig, *, gui: bool) -> InteractiveScene:
     """The fold's world with every gripper on its corner, in a Bullet window or headless.
 
+    The world of the scripted fold (:func:`dr_qp_sim.experiment.build_scene`) and its controller.
+
     Args:
         cfg: the run's configuration (its ``obstacle`` adds the fold's obstacle).
         gui: open the Bullet window (``p.GUI``) instead of ``p.DIRECT``.
@@ -77,24 +76,11 @@ def build_scene(cfg: FoldConfig, *, gui: bool) -> InteractiveScene:
     """
     spec = ClothSpec(side=cfg.side, n=cfg.nodes, **cfg.cloth)
     client = make_world(cfg.dt, required_substeps(spec, cfg.dt), gui=gui)
-    cloth = make_cloth(client, spec)
-    rest, corners = cloth.rest_points, cloth.corner_nodes
-    user = [Gripper(client, rest[corners[k]], role="user", cloth=cloth, name=n) for k, n in zip(CORNERS, "AB")]
-    robot = [
-        Gripper(client, rest[corners[k]], role="autonomous", cloth=cloth, name=f"R{i}")
-        for i, k in enumerate(CORNERS[2:])
-    ]
-    jaw = jaw_width(spec, robot[0].half_extents)
-    for g, corner in zip((*user, *robot), CORNERS):
-        g.grasp(cloth, nodes=cloth.jaw_nodes(corners[corner], jaw))
-    obstacles = (default_obstacle(spec.side, spec.top),) if cfg.obstacle else ()
-    for ob in obstacles:
-        create_obstacle(client, ob, cloth=cloth)
-    plane = dr_qp.SymmetryPlane.between([g.position for g in user], [g.position for g in robot])
-    task = dr_qp.SymmetryTask(rest, plane, gain=cfg.gain, weighting=cfg.weighting)
-    controller = build_controller(cfg, cloth, robot)
+    fold = build_fold_scene(cfg, client, spec)
+    controller = build_controller(cfg, fold.cloth, fold.robot)
     rng = np.random.default_rng(cfg.seed)
-    return InteractiveScene(client, spec, cloth, user, robot, task, controller, dr_qp.ObstacleSet(obstacles), rng)
+    user = [fold.user["A"], fold.user["B"]]
+    return InteractiveScene(client, spec, fold.cloth, user, fold.robot, fold.task, controller, fold.obstacle_set, rng)
 
 
 def control_tick(scene: InteractiveScene, cfg: FoldConfig, move_user: Callable[[float], None]) -> np.ndarray:

@@ -46,11 +46,20 @@ def test_json_has_the_expected_keys(results):
             for part in ("jacobian", "stretching", "collision", "build", "solve", "total"):
                 assert part in rec["median_ms"]
         assert entry["overstretched_pairs"] == 6
+        gym = entry["gym"]  # the Gymnasium step: its parts are within it
+        assert (
+            gym["steps"] >= 3
+            and 0 < gym["controller_ms"] <= gym["step_ms"]
+            and 0 < gym["simulation_ms"] <= gym["step_ms"]
+        )
         assert entry["naive"]["ticks"] >= 3 and entry["naive"]["tick_ms"] > 0
         # the scene has an obstacle close enough to the top gripper for gamma > 0 and a row
         last = entry["controller"]["pinv"]["last_command"]
         assert last["gamma"][0] > 0.01 and not last["damped"]
         assert entry["controller"][f"qp-constrained/{solvers[0]}"]["last_command"]["n_rows"] >= 1
+        arms = entry["arms"]
+        assert arms["arms"] == 60 and arms["batched_ms"] > 0 and arms["separate_ms"] > 0
+        assert arms["bandit_tick_ms"] > 0 and arms["single_tick_ms"] > 0 and arms["bandit_ticks"] >= 30
     names = {t["target"] for t in results["targets"]}
     assert {"pinv tick", "constrained QP tick", "linear scaling", "peak memory"} <= names
     assert all(t["status"].split()[0] in ("PASS", "FAIL", "SKIP") for t in results["targets"])
@@ -68,6 +77,7 @@ def test_naive_agrees_with_pinv_in_the_run(results):
 def test_tables_render(results):
     tables = render_tables(results)
     assert "| pinv |" in tables["bench"] and "straightforward" in tables["bench"]
+    assert "| 9 x 9 | Gymnasium step (`dr_qp/CollabFold-v0`, the storyboard): dr_qp" in tables["bench"]
     assert all(s in tables["solvers"] for s in results["settings"]["solvers"])
 
 
