@@ -15,7 +15,7 @@ sensing noise so that 6-DoF grippers work on a floppy, noisily sensed object.
     (2, 6)
 """
 
-from .bandits import KFMANB, ModelSelector, UCB1Normal, reference_arms
+from .bandits import KFMANB, KFMANDB, ModelSelector, UCB1Normal, reference_arms
 from .collision import (
     Box,
     Capsule,
@@ -81,6 +81,7 @@ __all__ = [
     "LeastSquaresWindow",
     "UCB1Normal",
     "KFMANB",
+    "KFMANDB",
     "ModelSelector",
     "reference_arms",
     "Limit",

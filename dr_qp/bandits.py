@@ -8,6 +8,8 @@ Using Multiarmed Bandit Methods").  Each bandit has ``select() -> arm`` and
 * :class:`UCB1Normal`: Auer et al.'s UCB1-Normal, for rewards of unknown variance;
 * :class:`KFMANB`: the Kalman-filter bandit with Thompson sampling, whose arm estimates forget
   (process noise) as the object and the task change;
+* :class:`KFMANDB`: the same with correlated arms: arms whose commands agree share what a
+  reward says (it needs every arm's command every tick, :func:`arm_answers`);
 * :class:`ModelSelector`: a model for the Controller that acts with the arm a bandit picks and
   lets every arm observe every tick.
 """
@@ -20,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import FloatArray, IntArray
+from ._validation import FloatArray, IntArray, as_scalar, describe
 from .errors import InvalidInputError
 from .models import AdaptiveJacobian, DiminishingRigidity, Model, _ExplicitJacobian
 
-__all__ = ["UCB1Normal", "KFMANB", "ModelSelector", "reference_arms", "arm_answers"]
+__all__ = ["UCB1Normal", "KFMANB", "KFMANDB", "ModelSelector", "reference_arms", "arm_answers"]
 
 
 def _n_arms(n_arms: Any) -> int:
@@ -105,6 +107,66 @@ class KFMANB:
         self.sigma = max(1e-10, 0.9 * self.sigma + 0.1 * abs(reward))
 
 
+class KFMANDB:
+    """KF-MANB with correlated arms (McConachie and Berenson's KF-MANDB).
+
+    The arms' rewards are one random walk with a full covariance ``P``, prior ``1e6 I``.  The
+    process noise couples arms whose suggested commands point the same way:
+    ``Q = 0.1 sigma^2 (rho C + (1 - rho) I)``, with ``C`` the cosine similarity of the arms'
+    commands on the tick being rewarded (:meth:`set_commands`; identity until the first call).
+    On each update ``P <- P + Q``, then the Kalman update for the observation of the pulled arm
+    with noise ``o = 0.01 sigma^2``: ``K = P[:, j] / (P[j, j] + o)``, ``m <- m + K (r - m_j)``,
+    ``P <- P - K P[j, :]``; then ``sigma <- max(1e-10, 0.9 sigma + 0.1 |r|)`` as in
+    :class:`KFMANB`.  ``select`` draws ``N(m, P)`` and
+    picks the largest (the posterior is :class:`KFMANB`'s when ``rho = 0``).
+
+    Args:
+        n_arms: number of arms.
+        rho: weight of the commands' similarity in the process noise, in [0, 1] (reference 0.9).
+        rng: the random generator (a seed or ``numpy.random.Generator``).
+    """
+
+    #: :class:`ModelSelector` gives this bandit every arm's command each tick.
+    needs_commands = True
+
+    def __init__(self, n_arms: int, rho: float = 0.9, rng: Any = 0) -> None:
+        k = _n_arms(n_arms)
+        self.rho = as_scalar("rho", rho, minimum=0.0)
+        if self.rho > 1.0:
+            raise InvalidInputError("rho", "a number in [0, 1]", repr(rho))
+        self.mean = np.zeros(k)
+        self.cov = np.eye(k) * 1e6
+        self.similarity = np.eye(k)
+        self.sigma = 1.0
+        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+
+    def set_commands(self, commands: FloatArray) -> None:
+        """The arms' suggested commands (A, D) of the tick that the next update rewards."""
+        a = np.asarray(commands, dtype=np.float64)
+        if a.ndim != 2 or len(a) != len(self.mean) or not np.isfinite(a).all():
+            raise InvalidInputError("commands", f"a finite ({len(self.mean)}, D) array", describe(commands))
+        norm = np.linalg.norm(a, axis=1)
+        unit = np.divide(a, norm[:, None], out=np.zeros_like(a), where=norm[:, None] > 0)
+        c = unit @ unit.T
+        np.fill_diagonal(c, 1.0)  # an arm that suggests no motion is like itself only
+        self.similarity = c
+
+    def select(self) -> int:
+        """The arm with the largest Thompson draw from the joint posterior."""
+        return int(np.argmax(self.rng.multivariate_normal(self.mean, self.cov, method="eigh")))
+
+    def update(self, arm: int, reward: float) -> None:
+        """The correlated Kalman update for ``reward`` of ``arm``."""
+        q, o = 0.1 * self.sigma**2, 0.01 * self.sigma**2
+        k = len(self.mean)
+        p = self.cov + q * (self.rho * self.similarity + (1.0 - self.rho) * np.eye(k))
+        gain = p[:, arm] / (p[arm, arm] + o)
+        self.mean = self.mean + gain * (reward - self.mean[arm])
+        p = p - np.outer(gain, p[arm, :])
+        self.cov = 0.5 * (p + p.T)
+        self.sigma = max(1e-10, 0.9 * self.sigma + 0.1 * abs(reward))
+
+
 def reference_arms() -> list[Model]:
     """The reference set of 60 arms.
 
@@ -126,16 +188,21 @@ class ModelSelector:
     :class:`dr_qp.SymmetryTask`); then the bandit picks the arm for this tick.  Every arm observes
     every tick's motion, so an adaptive arm learns also while another one acts.
 
+    A bandit with ``needs_commands`` (:class:`KFMANDB`) gets every arm's command each tick
+    (:func:`arm_answers`, with ``rotation_length``), and the commands of the tick whose reward
+    it is given.
+
     Args:
         models: the arms.
         bandit: a bandit over ``len(models)`` arms (default ``KFMANB`` with seed 0).
+        rotation_length: the controller's ``rotation_length`` (m) for those commands.
     """
 
-    def __init__(self, models: Sequence[Model], bandit: Any = None) -> None:
+    def __init__(self, models: Sequence[Model], bandit: Any = None, rotation_length: float = 0.5) -> None:
         self.models = list(models)
         if not self.models or not all(isinstance(m, Model) for m in self.models):
             raise InvalidInputError("models", "a non-empty sequence of dr_qp models", repr(models))
-        self.bandit = KFMANB(len(self.models)) if bandit is None else bandit
+        self.bandit: Any = KFMANB(len(self.models)) if bandit is None else bandit
         self.active = 0
         self._last_error: float | None = None
         self.history: list[int] = []
@@ -143,6 +210,8 @@ class ModelSelector:
         self._broyden = [m for m in self.models if type(m) is AdaptiveJacobian]
         self._stack: FloatArray | None = None
         self._views: list[FloatArray] = []
+        self.rotation_length = as_scalar("rotation_length", rotation_length, minimum=0.0)
+        self._commands: FloatArray | None = None  # every arm's command on the last tick
 
     def __repr__(self) -> str:
         """The acting arm, e.g. ``ModelSelector(arm 12: DiminishingRigidity(...))``."""
@@ -153,6 +222,7 @@ class ModelSelector:
         for model in self.models:
             model.bind(distances)
         self._last_error = None
+        self._commands = None
 
     def normal_equations(
         self, points: FloatArray, origins: FloatArray, weights: FloatArray, target: FloatArray
@@ -160,9 +230,14 @@ class ModelSelector:
         """Reward the last arm, pick this tick's, and give its normal equations."""
         self._start(points, origins)
         error = float(np.sqrt(np.sum(weights * np.einsum("ij,ij->i", target, target))))
+        wants = getattr(self.bandit, "needs_commands", False)
         if self._last_error is not None:
+            if wants and self._commands is not None:
+                self.bandit.set_commands(self._commands)
             self.bandit.update(self.active, self._last_error - error)
         self._last_error = error
+        if wants:
+            self._commands = arm_answers(self.models, points, origins, weights, target, self.rotation_length)
         self.active = self.bandit.select()
         self.history.append(self.active)
         return self.models[self.active].normal_equations(points, origins, weights, target)

@@ -114,16 +114,16 @@ class Command:
 
 
 #: The models ``Controller(model=...)`` takes by name.
-MODEL_NAMES = ("dr", "adaptive", "least-squares", "bandit")
+MODEL_NAMES = ("dr", "adaptive", "least-squares", "bandit", "bandit-kfmandb")
 #: The named models that make random draws (seeded by ``ControllerConfig.model_seed``).
-SEEDED_MODELS = ("bandit",)
+SEEDED_MODELS = ("bandit", "bandit-kfmandb")
 
 
 def _make_model(model: Any, config: ControllerConfig) -> Any:
     """The model object for ``Controller(model=...)``: an object, None (``"dr"``) or a name."""
     if model is None or isinstance(model, str):
         name = "dr" if model is None else check_choice("model", model, MODEL_NAMES)
-        from .bandits import KFMANB, ModelSelector, reference_arms
+        from .bandits import KFMANB, KFMANDB, ModelSelector, reference_arms
         from .models import AdaptiveJacobian, LeastSquaresWindow
 
         k = (config.k_trans, config.k_rot)
@@ -134,7 +134,10 @@ def _make_model(model: Any, config: ControllerConfig) -> Any:
         if name == "least-squares":
             return LeastSquaresWindow(None, *k)
         arms = reference_arms()
-        return ModelSelector(arms, KFMANB(len(arms), rng=config.model_seed))
+        if name == "bandit-kfmandb":
+            bandit: Any = KFMANDB(len(arms), rng=config.model_seed)
+            return ModelSelector(arms, bandit, rotation_length=config.rotation_length)
+        return ModelSelector(arms, KFMANB(len(arms), rng=config.model_seed), rotation_length=config.rotation_length)
     return model
 
 
@@ -165,7 +168,8 @@ class Controller:
             (the default: ``DiminishingRigidity(config.k_trans, config.k_rot)``), ``"adaptive"``
             (``AdaptiveJacobian(1e-6)`` from that), ``"least-squares"`` (``LeastSquaresWindow()``)
             or ``"bandit"`` (the reference 60 arms with KF-MANB, seeded by ``config.model_seed``:
-            :func:`dr_qp.bandits.reference_arms`).  Any model works in every mode and
+            :func:`dr_qp.bandits.reference_arms`), or ``"bandit-kfmandb"`` (the same arms with
+            the correlated :class:`dr_qp.KFMANDB`, which evaluates every arm every tick).  Any model works in every mode and
             formulation; a learning one learns from consecutive steps (see ``applied_twists``).
         limits: the constrained formulation's limits (:mod:`dr_qp.limits`); default
             ``[CollisionLimit(config), StretchLimit(config, pairs, rest_lengths)]``.  The speed

@@ -93,7 +93,7 @@ class FoldConfig:
         solver: QP solver name (None: osqp).
         model: the controller's model by name (``dr_qp.Controller(model=...)``): ``"dr"``
             (diminishing rigidity with ``controller``'s k), ``"adaptive"``, ``"least-squares"``
-            or ``"bandit"`` (the reference 60 arms with KF-MANB).
+            or ``"bandit"`` (the reference 60 arms with KF-MANB), ``"bandit-kfmandb"`` (with KF-MANDB).
         noise: sensing noise standard deviation per coordinate, m (the paper: 0.25 % of the
             side, :data:`dr_qp.PAPER_NOISE_FRACTION`).  The controller is told it
             (``ControllerConfig.sensing_noise``), as a pipeline knows its own sensor.

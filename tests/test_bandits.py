@@ -240,3 +240,53 @@ def test_every_broyden_arm_starts_at_the_first_tick_and_the_batched_update_is_ea
     for arm, own in zip(selector.models[1:], alone):
         assert not np.array_equal(arm.J, arm.initial.jacobian(rest, rest[[0, 24]]))  # it learned
         np.testing.assert_allclose(arm.J, own.J, rtol=0, atol=1e-15)
+
+
+def test_kfmandb_without_correlation_has_kfmanbs_posterior():
+    rng = np.random.default_rng(3)
+    plain, correlated = dr_qp.KFMANB(4), dr_qp.KFMANDB(4, rho=0.0)
+    correlated.set_commands(rng.normal(size=(4, 12)))
+    for _ in range(30):
+        arm, reward = int(rng.integers(4)), float(rng.normal(0.5, 0.2))
+        plain.update(arm, reward)
+        correlated.update(arm, reward)
+    np.testing.assert_allclose(correlated.mean, plain.mean, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.diag(correlated.cov), plain.var, rtol=1e-9)
+    assert np.abs(correlated.cov - np.diag(np.diag(correlated.cov))).max() == 0.0
+
+
+def test_kfmandb_update_by_hand_shares_a_reward_with_a_similar_arm():
+    bandit = dr_qp.KFMANDB(3, rho=0.9)
+    bandit.cov = np.eye(3)
+    bandit.set_commands(np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 0.0]]))  # cos 45 deg; a still arm
+    c = 1.0 / math.sqrt(2.0)
+    np.testing.assert_allclose(bandit.similarity, [[1, c, 0], [c, 1, 0], [0, 0, 1]], atol=1e-15)
+    bandit.update(0, 1.0)
+    # q = 0.1, o = 0.01: P = I + 0.1 (0.9 C + 0.1 I); K = P[:, 0] / (P00 + o)
+    p00, p01 = 1.1, 0.09 * c
+    np.testing.assert_allclose(bandit.mean, [p00 / (p00 + 0.01), p01 / (p00 + 0.01), 0.0], rtol=1e-12)
+    np.testing.assert_allclose(bandit.cov[1, 1], 1.1 - p01**2 / (p00 + 0.01), rtol=1e-12)
+    assert bandit.sigma == pytest.approx(0.9 + 0.1)
+    with pytest.raises(dr_qp.InvalidInputError, match="commands"):
+        bandit.set_commands(np.zeros((2, 2)))
+    with pytest.raises(dr_qp.InvalidInputError, match="rho"):
+        dr_qp.KFMANDB(3, rho=1.5)
+
+
+def test_the_correlated_bandit_drives_the_controller_with_every_arms_commands():
+    rest = make_grid(5, 5)
+    nodes = [[0], [24]]
+    ctrl = dr_qp.Controller(rest, nodes, model="bandit-kfmandb", model_seed=1)
+    selector = ctrl.model
+    assert isinstance(selector.bandit, dr_qp.KFMANDB) and len(selector.models) == 60
+    poses = poses_at(rest[[0, 24]])
+    rng = np.random.default_rng(0)
+    points = rest.copy()
+    for _ in range(4):
+        cmd = ctrl.step(points, poses, rng.normal(0.0, 0.02, rest.shape))
+        assert np.isfinite(cmd.twists).all() and cmd.model is not None
+        points = points + rng.normal(0.0, 1e-4, rest.shape)
+    assert selector._commands is not None and selector._commands.shape == (60, 12)
+    sim = selector.bandit.similarity
+    assert not np.allclose(sim, np.eye(60))  # the arms' commands were given and compared
+    assert np.allclose(np.diag(sim), 1.0) and np.abs(sim).max() <= 1.0 + 1e-12

@@ -33,9 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--grid", type=Path, help="TOML grid file (keys as these options; options given here win)")
     p.add_argument("--modes", help=f"comma-separated modes, of {','.join(MODE_CHOICES)} (default all)")
     p.add_argument("--solvers", help="comma-separated QP solvers, qp modes only (default osqp)")
-    p.add_argument(
-        "--models", "--model", dest="models", help="comma-separated models: dr, adaptive, least-squares, bandit"
-    )
+    p.add_argument("--models", "--model", dest="models", help="comma-separated models: " + ", ".join(dr_qp.MODEL_NAMES))
     p.add_argument(
         "--set",
         action="append",
