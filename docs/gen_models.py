@@ -4,7 +4,9 @@ r"""Generate the 20-seed tables of docs/models.md from the sweeps' results.
         --noise 0,0.00125 --seeds 20 --seed-start 100 --out runs/models15
     dr-qp sweep --modes pinv --models dr --set k_trans=16 --set k_rot=20 --nodes 15 \
         --noise 0,0.00125 --seeds 20 --seed-start 100 --out runs/best15
-    python docs/gen_models.py runs/models15/results.csv runs/best15/results.csv
+    dr-qp sweep --modes pinv --models bandit-kfmandb --nodes 15 --noise 0,0.00125 --seeds 20 \
+        --seed-start 100 --out runs/kfmandb15
+    python docs/gen_models.py runs/models15/results.csv runs/best15/results.csv runs/kfmandb15/results.csv
 
 It copies the rows into ``docs/generated/models15_results.csv`` (committed, so the tables can
 be regenerated without the runs: ``python docs/gen_models.py``) and writes
@@ -35,11 +37,14 @@ PHASES = (
 def _label(row: dict[str, str]) -> str:
     if row["model"] == "dr":
         return (
-            "dr, k = (16, 20): the best fixed arm" if "k_trans=16" in row["params"] else "dr, k = (20, 20): the fold's"
+            "dr, k = (16, 20): best without noise" if "k_trans=16" in row["params"] else "dr, k = (20, 20): the fold's"
         )
-    return {"adaptive": "adaptive (eta = 1e-6)", "least-squares": "least-squares", "bandit": "bandit (60 arms)"}[
-        row["model"]
-    ]
+    return {
+        "adaptive": "adaptive (eta = 1e-6)",
+        "least-squares": "least-squares",
+        "bandit": "bandit (60 arms)",
+        "bandit-kfmandb": "bandit, KF-MANDB (60 arms)",
+    }[row["model"]]
 
 
 def _cell(values: list[float]) -> str:
@@ -56,10 +61,11 @@ def models_table(rows: list[dict[str, str]]) -> str:
     """The markdown table of the rows, one line per model and noise level."""
     order = [
         "dr, k = (20, 20): the fold's",
-        "dr, k = (16, 20): the best fixed arm",
+        "dr, k = (16, 20): best without noise",
         "adaptive (eta = 1e-6)",
         "least-squares",
         "bandit (60 arms)",
+        "bandit, KF-MANDB (60 arms)",
     ]
     lines = [
         "| model | noise (m) | runs | success | " + " | ".join(name for _, name in PHASES) + " | tick (ms) |",

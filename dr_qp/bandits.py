@@ -152,8 +152,18 @@ class KFMANDB:
         self.similarity = c
 
     def select(self) -> int:
-        """The arm with the largest Thompson draw from the joint posterior."""
-        return int(np.argmax(self.rng.multivariate_normal(self.mean, self.cov, method="eigh")))
+        """The arm with the largest Thompson draw from the joint posterior, ``m + L z``.
+
+        ``L`` is the Cholesky factor of ``P`` (an eigendecomposition when ``P`` is only
+        semi-definite), ``z`` a standard normal draw.
+        """
+        z = self.rng.standard_normal(len(self.mean))
+        try:
+            factor = np.linalg.cholesky(self.cov)
+        except np.linalg.LinAlgError:
+            lam, vec = np.linalg.eigh(self.cov)
+            factor = vec * np.sqrt(np.maximum(lam, 0.0))
+        return int(np.argmax(self.mean + factor @ z))
 
     def update(self, arm: int, reward: float) -> None:
         """The correlated Kalman update for ``reward`` of ``arm``."""

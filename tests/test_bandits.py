@@ -290,3 +290,15 @@ def test_the_correlated_bandit_drives_the_controller_with_every_arms_commands():
     sim = selector.bandit.similarity
     assert not np.allclose(sim, np.eye(60))  # the arms' commands were given and compared
     assert np.allclose(np.diag(sim), 1.0) and np.abs(sim).max() <= 1.0 + 1e-12
+
+
+def test_kfmandb_draws_come_from_the_joint_posterior():
+    # arm 0 wins a draw when x0 - x1 > 0, x0 - x1 ~ N(-0.5, P00 + P11 - 2 P01): the correlation matters
+    bandit = dr_qp.KFMANDB(2, rng=5)
+    bandit.mean = np.array([0.0, 0.5])
+    for p01, expected in ((0.0, 0.3618), (0.9, 0.1318)):
+        bandit.cov = np.array([[1.0, p01], [p01, 1.0]])
+        share = np.mean([bandit.select() == 0 for _ in range(20000)])
+        assert abs(share - expected) < 0.015, (p01, share)
+    bandit.cov = np.ones((2, 2))  # only semi-definite: x0 - x1 = -0.5 always
+    assert not any(bandit.select() == 0 for _ in range(200))
