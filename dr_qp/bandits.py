@@ -177,15 +177,19 @@ class KFMANDB:
         self.sigma = max(1e-10, 0.9 * self.sigma + 0.1 * abs(reward))
 
 
-def reference_arms() -> list[Model]:
+def reference_arms(min_motion: float = 1e-20) -> list[Model]:
     """The reference set of 60 arms.
 
     Diminishing rigidity with ``k_trans, k_rot`` in {0, 4, ..., 24} /m (49 arms), then adaptive
     Jacobians with ``eta`` in {1e-10, 1e-9, ..., 1} (11 arms).
+
+    Args:
+        min_motion: the adaptive arms' ``min_motion`` (:class:`dr_qp.AdaptiveJacobian`;
+            default 1e-20, the reference code's).
     """
     ks = range(0, 25, 4)
     arms: list[Model] = [DiminishingRigidity(kt, kr) for kt in ks for kr in ks]
-    arms += [AdaptiveJacobian(eta=10.0**e) for e in range(-10, 1)]
+    arms += [AdaptiveJacobian(eta=10.0**e, min_motion=min_motion) for e in range(-10, 1)]
     return arms
 
 

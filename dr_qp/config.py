@@ -146,6 +146,10 @@ class ControllerConfig:
             rotation of a one-node gripper by 1e-6 rad/s at k = 200).
         model_seed: seed of the random draws of a model built by name, the ``"bandit"``'s
             Thompson sampling (default 0).  A model object brings its own generator.
+        adaptive_min_motion: ``min_motion`` of the adaptive Jacobians built by name (the
+            ``"adaptive"`` model and the bandits' adaptive arms), m^2 and rad^2 of gripper
+            motion per tick below which Broyden's update is skipped.  Default 1e-20, the
+            reference code's; the docs' Models page measures 1e-6.
         solver_options: keyword arguments for the QP solver, merged over dr_qp's explicit
             tolerances for that solver (:data:`dr_qp.qp.SOLVER_TOLERANCES`).
         fallback: ``None`` (a failed QP raises :class:`~dr_qp.NoSolutionFound`) or ``"pinv"``
@@ -190,6 +194,7 @@ class ControllerConfig:
     damping: float = 1e-3
     qp_regularization: float = 0.0
     model_seed: int = 0
+    adaptive_min_motion: float = 1e-20
     solver_options: dict[str, Any] = field(default_factory=dict)
     fallback: str | None = None
     solver_time_limit: float | None = field(default_factory=lambda: default_solver_time_limit())
@@ -208,6 +213,7 @@ class ControllerConfig:
         "damping_threshold",
         "damping",
         "qp_regularization",
+        "adaptive_min_motion",
     )
     _POSITIVE = (
         "max_speed",

@@ -130,10 +130,10 @@ def _make_model(model: Any, config: ControllerConfig) -> Any:
         if name == "dr":
             return DiminishingRigidity(*k)
         if name == "adaptive":
-            return AdaptiveJacobian(1e-6, *k)
+            return AdaptiveJacobian(1e-6, *k, min_motion=config.adaptive_min_motion)
         if name == "least-squares":
             return LeastSquaresWindow(None, *k)
-        arms = reference_arms()
+        arms = reference_arms(config.adaptive_min_motion)
         if name == "bandit-kfmandb":
             bandit: Any = KFMANDB(len(arms), rng=config.model_seed)
             return ModelSelector(arms, bandit, rotation_length=config.rotation_length)

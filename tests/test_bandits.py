@@ -302,3 +302,15 @@ def test_kfmandb_draws_come_from_the_joint_posterior():
         assert abs(share - expected) < 0.015, (p01, share)
     bandit.cov = np.ones((2, 2))  # only semi-definite: x0 - x1 = -0.5 always
     assert not any(bandit.select() == 0 for _ in range(200))
+
+
+def test_adaptive_min_motion_reaches_every_named_adaptive_jacobian():
+    rest = make_grid(4, 4)
+    for name in ("adaptive", "bandit", "bandit-kfmandb"):
+        model = dr_qp.Controller(rest, [[0], [15]], model=name, adaptive_min_motion=1e-6).model
+        arms = model.models if isinstance(model, dr_qp.ModelSelector) else [model]
+        adaptive = [m for m in arms if isinstance(m, dr_qp.AdaptiveJacobian)]
+        assert adaptive and all(m.min_motion == 1e-6 for m in adaptive)
+    assert all(m.min_motion == 1e-20 for m in dr_qp.reference_arms() if isinstance(m, dr_qp.AdaptiveJacobian))
+    with pytest.raises(dr_qp.InvalidInputError, match="adaptive_min_motion"):
+        dr_qp.ControllerConfig(adaptive_min_motion=-1.0)
