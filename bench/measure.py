@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from dr_qp_sim.blas import blas_threads, set_blas_threads
 
 import dr_qp
 
-from .blas import blas_threads, set_blas_threads
 from .common import (
     DT,
     MEMORY_N,

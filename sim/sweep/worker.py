@@ -59,6 +59,13 @@ def init_worker(quiet: bool = True) -> None:
     """
     for name in THREAD_VARIABLES:
         os.environ.setdefault(name, "1")
+    # the package's import has loaded numpy (and its OpenBLAS) before this runs, so the
+    # variables alone come too late: set the loaded libraries too (measured: two 2-thread
+    # workers on two cores made a 60-arm evaluation 9.3 ms instead of 1.7 ms)
+    from ..blas import set_blas_threads
+
+    requested = os.environ["OPENBLAS_NUM_THREADS"]
+    set_blas_threads(int(requested) if requested.isdigit() and int(requested) > 0 else 1)
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     except (ValueError, OSError):  # pragma: no cover - not the main thread / no signals

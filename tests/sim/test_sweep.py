@@ -349,3 +349,20 @@ def test_a_bandit_cell_without_noise_runs_every_seed_with_its_own_draws() -> Non
     assert [(r.cell.model, r.seed) for r in runs] == [("dr", 0), ("bandit", 0), ("bandit", 1), ("bandit", 2)]
     assert [c.deterministic for c in grid.cells()] == [True, False]
     assert len({r.run_id for r in runs}) == 4
+
+
+def _blas_threads_in_worker(_: int) -> dict[str, int]:
+    from dr_qp_sim.blas import blas_threads
+
+    return blas_threads()
+
+
+def test_a_local_worker_runs_its_blas_on_one_thread():
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from dr_qp_sim.sweep.worker import init_worker
+
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=init_worker, initargs=(False,)) as ex:
+        (threads,) = list(ex.map(_blas_threads_in_worker, [0]))
+    assert threads and set(threads.values()) == {1}

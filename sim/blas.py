@@ -1,7 +1,9 @@
 """Read and set the thread count of the OpenBLAS libraries loaded in this process.
 
 What ``threadpoolctl`` does, reduced to OpenBLAS on Linux (the BLAS that the NumPy and SciPy
-wheels bundle), so that the benchmark needs no extra dependency.  Why the benchmark sets it:
+wheels bundle), so that the benchmark and the sweep's workers need no extra dependency.  A
+sweep worker sets one thread (its process imports numpy before its initializer runs, so the
+environment variables come too late).  Why the benchmark sets it:
 on a shared two-core machine a multi-threaded BLAS call waits for its second thread whenever the
 other core is busy, and ``numpy.linalg.pinv`` of the straightforward implementation's 6075 x 12
 Jacobian was measured at 1 ms and at 110 ms in the same minute.  With one thread the numbers are
