@@ -6,7 +6,9 @@ r"""Generate the 20-seed tables of docs/models.md from the sweeps' results.
         --noise 0,0.00125 --seeds 20 --seed-start 100 --out runs/best15
     dr-qp sweep --modes pinv --models bandit-kfmandb --nodes 15 --noise 0,0.00125 --seeds 20 \
         --seed-start 100 --out runs/kfmandb15
-    python docs/gen_models.py runs/models15/results.csv runs/best15/results.csv runs/kfmandb15/results.csv
+    dr-qp sweep --modes pinv --models bandit --set adaptive_min_motion=1e-6 --nodes 15 \
+        --noise 0,0.00125 --seeds 20 --seed-start 100 --out runs/bandit_mm15
+    python docs/gen_models.py runs/{models15,best15,kfmandb15,bandit_mm15}/results.csv
 
 It copies the rows into ``docs/generated/models15_results.csv`` (committed, so the tables can
 be regenerated without the runs: ``python docs/gen_models.py``) and writes
@@ -35,6 +37,8 @@ PHASES = (
 
 
 def _label(row: dict[str, str]) -> str:
+    if row["model"] == "bandit" and "adaptive_min_motion" in row["params"]:
+        return "bandit (60 arms, adaptive arms with min_motion = 1e-6)"
     if row["model"] == "dr":
         return (
             "dr, k = (16, 20): best without noise" if "k_trans=16" in row["params"] else "dr, k = (20, 20): the fold's"
@@ -65,6 +69,7 @@ def models_table(rows: list[dict[str, str]]) -> str:
         "adaptive (eta = 1e-6)",
         "least-squares",
         "bandit (60 arms)",
+        "bandit (60 arms, adaptive arms with min_motion = 1e-6)",
         "bandit, KF-MANDB (60 arms)",
     ]
     lines = [
