@@ -432,14 +432,31 @@ class ConstrainedQP:
                 )
             try:
                 x0 = self.runner.solve(problem, "slowest", record, None)
-            except NoSolutionFound:  # out of time (or the solver failed): the last one found
-                return x0
+            except NoSolutionFound as exc:  # out of time, or the solver failed
+                # an inaccurate answer (osqp's "solved inaccurate" on the reweighted QP, whose
+                # weights span six decades) still serves when every row holds there
+                inaccurate = _holding(exc, rows, rhs, lb, ub)
+                if inaccurate is None or exc.info.get("time_limit"):
+                    return x0  # the last one found
+                x0 = inaccurate
             v = self._speeds(x0)
             if np.all(v <= vmax * (1.0 + 1e-6)):
                 break
             c = c * np.maximum(v / v.max(), 1e-6)  # Lawson's update for the minimax answer
             c = c / c.max()
         return x0
+
+
+def _holding(
+    exc: NoSolutionFound, rows: FloatArray, rhs: FloatArray, lb: FloatArray, ub: FloatArray
+) -> FloatArray | None:
+    """A failed solve's answer (n,), clipped to the bounds, if every row holds there (to 1e-9)."""
+    n = rows.shape[1]
+    got = None if exc.solution is None else exc.solution.x
+    if got is None or len(got) < n or not np.all(np.isfinite(got)):
+        return None
+    x = np.clip(np.asarray(got[:n], dtype=float), lb, ub)
+    return x if not len(rhs) or float(np.max(rows @ x - rhs)) <= 1e-9 else None
 
 
 def _least_violating(

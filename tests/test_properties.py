@@ -18,7 +18,7 @@ import warnings
 
 import numpy as np
 from dr_qp_bench.hard_ticks import rows_can_hold
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import dr_qp
@@ -111,6 +111,9 @@ def test_twists_are_finite_and_within_the_speed_limit(tick, mode):
 
 @PROPERTY
 @given(tick=ticks(), solver=st.sampled_from(SOLVERS))
+# found in CI: osqp's second reweighted slowest-twist QP was "solved inaccurate", and the
+# too-fast first answer made the clamp undo four stretching rows by up to 0.059 m/s
+@example(tick=make_tick(6487, False, 1.0, 0.0, 0.0, 46.0), solver="osqp")
 def test_the_constrained_rows_hold_whenever_they_can(tick, solver):
     inst, gains = tick
     ctrl, cmd = _step(inst, mode="qp", solver=solver, formulation="constrained", solver_time_limit=None, **gains)
