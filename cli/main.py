@@ -6,7 +6,7 @@ dispatches.
 
 Exit status: 0 done (for ``fold``: the fold succeeded), 1 the run failed, 2 a bad argument (one
 line on stderr, nothing run), 3 ``fold`` completed without meeting every check, 130 interrupted
-(Ctrl-C).  A fold that fails or is interrupted leaves the previous outputs in ``--out`` as they
+(Ctrl-C or SIGTERM).  A fold that fails or is interrupted leaves the previous outputs in ``--out`` as they
 were and writes what it recorded to ``<out>.incomplete-metrics.json`` beside the folder.
 """
 
@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -328,6 +329,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import_pybullet_muted()  # the parser reads the fold's defaults, whose module imports pybullet
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = _terminate_as_interrupt()
     try:
         return int(args.func(args) or 0)
     except UsageError as exc:
@@ -343,6 +345,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:  # before or after a run's own handling: no traceback
         print(f"dr-qp {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _terminate_as_interrupt() -> Any:
+    """SIGTERM (a scheduler's or ``kill``'s stop) ends a command as Ctrl-C does; the old handler.
+
+    The outputs are kept, a sweep stops its workers, and the exit status is 130.  Without this,
+    SIGTERM killed the parent at once and left a sweep's workers running as orphans.
+    """
+    try:
+        return signal.signal(signal.SIGTERM, _interrupt)
+    except ValueError:  # pragma: no cover - not the main thread (main() called from a thread)
+        return None
 
 
 if __name__ == "__main__":  # pragma: no cover

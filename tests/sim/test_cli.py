@@ -148,3 +148,33 @@ def test_ctrl_c_during_a_sweep_then_resume_loses_and_repeats_nothing(tmp_path):
     assert rows[: len(first)] == first  # what finished before the Ctrl-C is kept as it was
     assert len(rows) == 6 and len({r["run_id"] for r in rows}) == 6  # nothing lost, nothing twice
     assert sorted(p.name for p in (out / "runs").iterdir()) == sorted(r["run_id"] for r in rows)
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process tree from /proc (Linux)")
+def test_sigterm_stops_a_sweep_and_its_workers_as_ctrl_c_does(tmp_path):
+    out = tmp_path / "sweep"
+    proc = _start([*SWEEP, "--workers", "2", "--quiet", "--out", str(out)], Path.cwd())
+    results = out / "results.csv"
+    _wait_for(lambda: results.exists() and len(_rows(results)) >= 1)
+    workers = _children(proc.pid)
+    assert workers, "the sweep runs its folds in worker processes"
+    proc.send_signal(signal.SIGTERM)  # to the parent only, as `kill PID` or a scheduler does
+    _, err = proc.communicate(timeout=60)
+    err_text = err.decode(errors="replace")
+    assert proc.returncode == 130, err_text
+    assert "Traceback" not in err_text and "resume" in err_text
+    _wait_for(lambda: not any(Path(f"/proc/{w}").exists() for w in workers), timeout=30)
+    assert 1 <= len(_rows(results)) < 6
