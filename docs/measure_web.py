@@ -22,18 +22,8 @@ from typing import Any
 
 from dr_qp_sim.cloth import ClothSpec
 from dr_qp_sim.experiment import FoldConfig, default_obstacle, run_fold
-from dr_qp_sim.web import WebViewer
+from dr_qp_sim.web import HEADLESS_CHROMIUM, HEADLESS_CHROMIUM_ARGS, WebViewer
 
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 SHOT = Path(__file__).parent / "generated" / "web_view.png"
 
 
@@ -49,7 +39,7 @@ def watch(url: str, done: Any, sim_time: Any, shot_at: float, stamps: Any) -> No
 
     received: list[float] = []
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=ARGS)
+        browser = pw.chromium.launch(executable_path=HEADLESS_CHROMIUM, args=list(HEADLESS_CHROMIUM_ARGS))
         page = browser.new_page(viewport={"width": 1000, "height": 700})
         page.on("websocket", lambda ws: ws.on("framereceived", lambda _: received.append(time.perf_counter())))
         page.goto(url)

@@ -222,6 +222,7 @@ class ModelSelector:
         self.history: list[int] = []
         # the Broyden arms, updated in one batched step: their Jacobians are views of one array
         self._broyden = [m for m in self.models if type(m) is AdaptiveJacobian]
+        self._explicit = [m for m in self.models if isinstance(m, _ExplicitJacobian)]
         self._stack: FloatArray | None = None
         self._views: list[FloatArray] = []
         self.rotation_length = as_scalar("rotation_length", rotation_length, minimum=0.0)
@@ -273,9 +274,8 @@ class ModelSelector:
 
         Otherwise an arm would start (and learn) only once it is first picked.
         """
-        for model in self.models:
-            if isinstance(model, _ExplicitJacobian) and model.J is None:
-                model.J = model.initial.jacobian(points, origins)
+        for model in self._explicit:
+            model._current(points, origins)  # the model's own start (a no-op once it has one)
 
     def _broyden_stack(self) -> FloatArray | None:
         """The Broyden arms' Jacobians as one (A, 3N, 6G) array whose slices the arms hold."""

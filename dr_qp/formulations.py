@@ -447,16 +447,20 @@ class ConstrainedQP:
         return x0
 
 
+def _failed_answer(exc: NoSolutionFound, n: int, lb: FloatArray, ub: FloatArray) -> FloatArray | None:
+    """A failed solve's answer (n,) clipped to the bounds (its inaccurate ``x``), if it has one."""
+    got = None if exc.solution is None else exc.solution.x
+    if got is None or len(got) < n or not np.all(np.isfinite(got)):
+        return None
+    return np.clip(np.asarray(got[:n], dtype=float), lb, ub)
+
+
 def _holding(
     exc: NoSolutionFound, rows: FloatArray, rhs: FloatArray, lb: FloatArray, ub: FloatArray
 ) -> FloatArray | None:
     """A failed solve's answer (n,), clipped to the bounds, if every row holds there (to 1e-9)."""
-    n = rows.shape[1]
-    got = None if exc.solution is None else exc.solution.x
-    if got is None or len(got) < n or not np.all(np.isfinite(got)):
-        return None
-    x = np.clip(np.asarray(got[:n], dtype=float), lb, ub)
-    return x if not len(rhs) or float(np.max(rows @ x - rhs)) <= 1e-9 else None
+    x = _failed_answer(exc, rows.shape[1], lb, ub)
+    return x if x is not None and (not len(rhs) or float(np.max(rows @ x - rhs)) <= 1e-9) else None
 
 
 def _least_violating(
@@ -468,12 +472,10 @@ def _least_violating(
     clipped to the bounds, when it violates the rows less than stopping does; otherwise
     stopping, ``0``.  Either relaxes the rows validly: each gives way by what it violates there.
     """
-    n = rows.shape[1]
-    zero = np.zeros(n)
-    got = None if exc.solution is None else exc.solution.x
-    if got is None or len(got) < n or not np.all(np.isfinite(got)):
+    zero = np.zeros(rows.shape[1])
+    x = _failed_answer(exc, rows.shape[1], lb, ub)
+    if x is None:
         return zero
-    x = np.clip(np.asarray(got[:n], dtype=float), lb, ub)
     worse = np.linalg.norm(np.maximum(rows @ x - rhs, 0.0)) > np.linalg.norm(np.maximum(-rhs, 0.0))
     return zero if worse else x
 

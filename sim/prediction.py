@@ -63,19 +63,6 @@ def _column_scale(jac: np.ndarray | None, start: np.ndarray | None, g: int) -> t
     )
 
 
-def _autonomous_side(rest: np.ndarray, gripper_nodes: list[np.ndarray]) -> np.ndarray:
-    """(N,) 1 on the nodes of the autonomous grippers' half of the cloth at rest, else 0.
-
-    The half is cut through the cloth's centre, across the line to the grippers' nodes; the
-    nodes on the cut are left out.
-    """
-    centre = rest.mean(axis=0)
-    toward = rest[np.concatenate(gripper_nodes)].mean(axis=0) - centre
-    offset = (rest - centre) @ (toward / np.linalg.norm(toward))
-    spacing = float(np.min(np.linalg.norm(rest[1:] - rest[0], axis=1)))
-    return (offset > 0.25 * spacing).astype(float)
-
-
 def track_models(
     config: FoldConfig, models: Mapping[str, dr_qp.Model] | None = None, *, progress: bool = False
 ) -> dict[str, Any]:
@@ -97,11 +84,16 @@ def track_models(
     last: dict[str, Any] = {}
     start: dict[str, np.ndarray] = {}  # the Jacobian each explicit model started from
     side = np.zeros(config.nodes**2)  # weights: 1 on the autonomous side, 0 elsewhere
+    planes: list[dr_qp.SymmetryPlane] = []
+
+    def observer(t: float, phase: str, positions: np.ndarray, user: list[Gripper], robot: list[Gripper]) -> None:
+        if not planes:  # before the first tick: the fold's own plane, between the grippers
+            planes.append(dr_qp.SymmetryPlane.between([g.position for g in user], [g.position for g in robot]))
 
     def hook(t: float, sensed: np.ndarray, robot: list[Gripper], twists: np.ndarray, ctrl: Any) -> np.ndarray:
         origins = np.stack([g.position for g in robot])
         if not last:  # the first tick: bind to the controller's grasp, start the Jacobians here
-            side[:] = _autonomous_side(ctrl.rest_points, ctrl.gripper_nodes)
+            side[:] = planes[0].signed_distance(ctrl.rest_points) > 1e-9  # as the fold cuts its sides
             for name, model in tracked.items():
                 model.bind(ctrl.distances)
                 if hasattr(model, "J"):
@@ -117,7 +109,7 @@ def track_models(
         last.update(t=t, points=sensed.copy(), origins=origins, twists=twists.copy())
         return twists
 
-    result = run_fold(config, None, progress=progress, hook=hook)
+    result = run_fold(config, None, progress=progress, hook=hook, observer=observer)
     return {"config": asdict(config), "phases": result.metrics.get("phases", []), "models": out}
 
 

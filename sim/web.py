@@ -40,6 +40,8 @@ from .world import close_world
 
 __all__ = [
     "DEFAULT_RATE_HZ",
+    "HEADLESS_CHROMIUM",
+    "HEADLESS_CHROMIUM_ARGS",
     "BrowserUser",
     "Camera",
     "WebViewer",
@@ -51,6 +53,21 @@ __all__ = [
 
 #: How often the viewer's thread sends the newest state to the browser, Hz.
 DEFAULT_RATE_HZ = 30.0
+
+#: Debian's Chromium, which the browser test and ``docs/measure_web.py`` drive headless.
+HEADLESS_CHROMIUM = "/usr/bin/chromium"
+#: Its flags for a headless machine on a closed network: without the background-networking
+#: ones, Chromium's own connections are refused many at a time.
+HEADLESS_CHROMIUM_ARGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
 
 CLOTH_RGB = (214, 170, 110)
 USER_RGB = (160, 160, 160)

@@ -26,21 +26,11 @@ pytest.importorskip("viser", reason="the web extra (viser) is not installed: pip
 
 from dr_qp_cli import main  # noqa: E402
 from dr_qp_sim.experiment import FoldConfig  # noqa: E402
-from dr_qp_sim.web import Camera, check_port  # noqa: E402
+from dr_qp_sim.web import HEADLESS_CHROMIUM, HEADLESS_CHROMIUM_ARGS, Camera, check_port  # noqa: E402
 
 import dr_qp  # noqa: E402
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+CHROMIUM = Path(HEADLESS_CHROMIUM)
 
 
 def _free_port() -> int:
@@ -243,7 +233,7 @@ def test_the_page_shows_the_cloth_and_a_mouse_drag_of_the_gizmo_moves_the_users_
 
     viewer, scene, camera = web_run["viewer"], web_run["scene"], web_run["camera"]
     with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=list(HEADLESS_CHROMIUM_ARGS))
         try:
             page = browser.new_page(viewport={"width": 800, "height": 600})
             page.goto(web_run["url"])
