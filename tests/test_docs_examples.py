@@ -14,6 +14,12 @@ Printed outputs are compared, doctest-style: a ``print(...)`` whose line ends wi
 of its last written digit (``0.42`` matches 0.4213, ``0.`` matches 0.3); ``...`` stands for any
 text; `` -- `` ends the expectation and starts a remark.  A ``# ->`` line that never runs fails
 the page, and so does one that runs several times with different outputs.
+
+Output blocks are compared by the same rules: a fenced ``text`` block whose nearest fenced block
+before it (with only prose between) is a ``python`` block must be what that block prints, all of
+it, in order (``...`` skips what the page does not show).  A ``text`` block after a block of
+another language (a shell command) cannot be checked and fails the page: write such a transcript
+as ``console``.
 """
 
 from __future__ import annotations
@@ -67,6 +73,39 @@ def python_blocks(text: str) -> list[tuple[int, str]]:
         body = _SNIPPET.sub(lambda m: (ROOT / m.group("path")).read_text(encoding="utf-8"), body)
         blocks.append((line, body))
     return blocks
+
+
+# Any fenced block: its info string's first word (the language) and its body.
+_FENCED = re.compile(
+    r"^(?P<indent>[ \t]*)(?P<fence>`{3,}|~{3,})[ \t]*\{?\.?(?P<lang>[\w+-]*)[^\n]*\n"
+    r"(?P<body>.*?)"
+    r"^(?P=indent)(?P=fence)[ \t]*$",
+    re.MULTILINE | re.DOTALL,
+)
+
+
+def output_blocks(text: str) -> dict[int, tuple[int, str]]:
+    """``{index of a python block: (line of the output block, its text)}`` for a page.
+
+    An output block is a fenced ``text`` block whose nearest fenced block before it is the python
+    block (the index counts the page's python blocks in order, as :func:`python_blocks` does).
+    """
+    found: dict[int, tuple[int, str]] = {}
+    previous: str | None = None
+    n_python = 0
+    for match in _FENCED.finditer(text):
+        lang = match.group("lang").lower()
+        line = text.count("\n", 0, match.start("body")) + 1
+        if lang == "text" and previous is not None:
+            if previous not in ("python", "py"):
+                raise AssertionError(
+                    f"line {line}: a text block after a {previous} block cannot be checked (write it as console)"
+                )
+            found[n_python - 1] = (line, textwrap.dedent(match.group("body")))
+        if lang in ("python", "py"):
+            n_python += 1
+        previous = lang or "plain"
+    return found
 
 
 PAGES_WITH_CODE = [page for page in _pages() if python_blocks(page.read_text(encoding="utf-8"))]
@@ -133,6 +172,7 @@ class _Recorder:
     def __init__(self, name: str) -> None:
         self.name = name
         self.calls: list[tuple[int, str]] = []
+        self.printed: list[str] = []  # every output to stdout, in order, wherever print was called
 
     def __call__(self, *args, **kwargs) -> None:  # noqa: ANN002, ANN003 - print's signature
         buffer = io.StringIO()
@@ -142,6 +182,8 @@ class _Recorder:
             frame = frame.f_back
         if frame is not None and "file" not in kwargs:
             self.calls.append((frame.f_lineno, buffer.getvalue()))
+        if kwargs.get("file") in (None, sys.stdout):
+            self.printed.append(buffer.getvalue())
         print(*args, **kwargs)
 
 
@@ -161,11 +203,15 @@ def test_page_examples_run(page: Path, tmp_path: Path, monkeypatch: pytest.Monke
     recorder = _Recorder(name)
     namespace["print"] = recorder
     expected: dict[tuple[int, int], str] = {}
+    shown = output_blocks(text)
+    printed: dict[int, str] = {}
     with np.printoptions():  # a page's np.set_printoptions must not leak into the next page
-        for line, code in python_blocks(text):
+        for index, (line, code) in enumerate(python_blocks(text)):
             expected.update(expectations(code, line))
+            before = len(recorder.printed)
             # pad with blank lines so that tracebacks give the line number in the Markdown file
             exec(compile("\n" * (line - 1) + code, name, "exec"), namespace)
+            printed[index] = "".join(recorder.printed[before:])
     outputs: dict[tuple[int, int], set[str]] = {}
     for lineno, out in recorder.calls:
         for span in expected:
@@ -178,6 +224,9 @@ def test_page_examples_run(page: Path, tmp_path: Path, monkeypatch: pytest.Monke
             problems.append(f"{name}:{span[1]}: never printed (expected {want!r})")
         elif len(got) > 1 or not output_matches(next(iter(got)), want):
             problems.append(f"{name}:{span[1]}: printed {sorted(got)!r}, expected {want!r}")
+    for index, (line, block) in sorted(shown.items()):
+        if not output_matches(printed[index], block):
+            problems.append(f"{name}:{line}: the output block is not what the code above it prints:\n{printed[index]}")
     assert not problems, "\n".join(problems)
 
 
@@ -187,6 +236,23 @@ def test_examples_are_found() -> None:
         assert python_blocks((ROOT / "docs" / page).read_text(encoding="utf-8")), page
     sample = "text\n\n    ```python\n    x = 1\n    ```\n\n```py title='t'\ny = x\n```\n\n```bash\nz\n```\n"
     assert python_blocks(sample) == [(4, "x = 1\n"), (8, "y = x\n")]
+
+
+def test_output_blocks_are_found() -> None:
+    """A text block is the output of the python block right before it, and only of that one."""
+    sample = (
+        "```text\ndiagram\n```\n\n```python\nprint(1)\n```\n\nprints\n\n```text\n1\n```\n\n"
+        "```python\nx = 2\n```\n\n    ```python\n    print(x)\n    ```\n\n    ```text\n    2\n    ```\n"
+    )
+    assert output_blocks(sample) == {0: (12, "1\n"), 2: (24, "2\n")}
+    with pytest.raises(AssertionError, match="after a bash block"):
+        output_blocks("```bash\nls\n```\n\n```text\nfile\n```\n")
+
+
+def test_every_output_block_is_checked() -> None:
+    """The pages known to show an output block are found to have one."""
+    for page in ("README.md", "docs/quickstart.md", "docs/pipeline.md"):
+        assert output_blocks((ROOT / page).read_text(encoding="utf-8")), page
 
 
 @pytest.mark.parametrize(
