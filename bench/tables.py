@@ -189,12 +189,16 @@ def _solver_table(results: dict[str, Any]) -> str:
     if ref is None:
         return "\n".join(lines)
     refname = ref["constrained_reference_solver"]
+    last = ref["controller"].get(f"qp-constrained/{refname}", {}).get("last_command")
+    gamma = max(last["gamma"]) if last and last.get("gamma") else None
+    blend = f" (gamma = {gamma:.2f} on the nearest gripper here)" if gamma else ""
     lines.append(
         f"At {ref['n']} x {ref['n']} nodes (pinv mode: {_fmt(ref['controller']['pinv']['tick_ms'])} ms). Twist "
         "differences are the largest absolute component difference over the measured ticks (m/s and rad/s); "
-        "the paper QP should equal pinv mode to solver tolerance, the constrained QP differs from it by design "
-        f"(speed bounds and stretching rows bind) and is compared with the exact active-set answer of {refname}. "
-        "Failures: ticks that raised `NoSolutionFound`.\n"
+        "the paper QP should equal pinv mode to solver tolerance. The constrained QP differs from pinv mode by "
+        f"design: it does not apply equation (2), whose blend{blend} changes pinv mode's twist near an obstacle, "
+        "and its collision rows do that work instead, binding only when the gap would close too fast; it is "
+        f"compared with the exact active-set answer of {refname}. Failures: ticks that raised `NoSolutionFound`.\n"
     )
     lines.append(
         "| solver | paper QP (ms) | constrained QP (ms) | paper QP vs pinv | constrained QP vs pinv "
@@ -210,7 +214,6 @@ def _solver_table(results: dict[str, Any]) -> str:
             f"| {paper['failures'] + paper['warmup_failures']} / {con['failures'] + con['warmup_failures']} "
             f"| {_fmt(con['setup_ms'], 1)} |"
         )
-    last = ref["controller"].get(f"qp-constrained/{refname}", {}).get("last_command")
     if last:
         lines.append(
             f"\nThe constrained QP has {last['n_rows']} inequality rows here (collision and stretching) besides the "
