@@ -165,11 +165,19 @@ def _figure(panels: int) -> tuple[Any, list[Any]]:
 
 
 def plot_success_vs_noise(summary: Mapping[str, Any], path: Path) -> None:
-    """Success rate against noise, a line per mode (and solver), 95 % Wilson intervals as error bars."""
-    noise = summary["grid"]["noise"]
+    """Success rate against noise: a point per mode (and solver) and noise level, no lines.
+
+    The noise axis is numeric (mm), so unequal steps look unequal.  The 95 % Wilson interval is
+    the error bar (none for a deterministic cell of one run).  Series that coincide are set a
+    little apart along the axis, by a fixed fraction of the noise range, and each has its own
+    marker, so that every point stays visible; the caption says so.
+    """
+    noise = [float(v) for v in summary["grid"]["noise"]]
     series, panels = _series(summary), _panels(summary)
     fig, axes = _figure(len(panels))
-    width = 0.6 / max(1, len(series))
+    span = 1e3 * (max(noise) - min(noise)) if len(noise) > 1 else 1.0
+    step = 0.025 * span  # mm between neighbouring series at one noise level
+    markers = "osD^vP*X"
     for ax, (obstacle, nodes) in zip(axes, panels):
         for k, name in enumerate(series):
             xs, ys, lo, hi = [], [], [], []
@@ -177,7 +185,7 @@ def plot_success_vs_noise(summary: Mapping[str, Any], path: Path) -> None:
                 cell = _cell(c)
                 if cell.series != name or c["obstacle"] != obstacle or c["nodes"] != nodes or not c["runs"]:
                     continue
-                xs.append(noise.index(c["noise"]) + (k - (len(series) - 1) / 2) * width)
+                xs.append(1e3 * float(c["noise"]) + (k - (len(series) - 1) / 2) * step)
                 ys.append(100 * c["success_rate"])
                 if c.get("deterministic") and c["runs"] == 1:  # one deterministic run: no interval
                     lo.append(0.0)
@@ -186,17 +194,22 @@ def plot_success_vs_noise(summary: Mapping[str, Any], path: Path) -> None:
                     lo.append(max(0.0, 100 * (c["success_rate"] - c["success_ci95"][0])))
                     hi.append(max(0.0, 100 * (c["success_ci95"][1] - c["success_rate"])))
             if xs:
-                ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, label=name)
-        ax.set_xticks(range(len(noise)), [f"{1e3 * v:g}" for v in noise])
-        ax.set_xlim(-0.5, len(noise) - 0.5)
+                ax.errorbar(
+                    xs, ys, yerr=[lo, hi], marker=markers[k % len(markers)], linestyle="none", capsize=3, label=name
+                )
+        ax.set_xticks([1e3 * v for v in noise], [f"{1e3 * v:g}" for v in noise])
+        ax.set_xlim(1e3 * min(noise) - 0.06 * span, 1e3 * max(noise) + 0.06 * span)
         ax.set_ylim(-3, 103)
         ax.set_xlabel("sensing noise std per coordinate (mm)")
-        ax.set_ylabel("success rate (%)")
+        ax.set_ylabel("success rate (% of runs)")
         ax.set_title(f"{nodes} nodes per side, obstacle {'on' if obstacle else 'off'}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
     fig.suptitle(
-        "Fold success rate\n(error bars: 95 % Wilson interval; no noise: one deterministic run)", fontsize="medium"
+        "Fold success rate; error bars: 95 % Wilson interval\n"
+        "(no noise: one deterministic run, no bar; the series at one\n"
+        "noise level are drawn slightly apart so that equal rates show)",
+        fontsize="medium",
     )
     fig.savefig(path, dpi=110)
 
