@@ -106,6 +106,29 @@ class ControllerConfig:
             When positive, sensed pair lengths are low-pass filtered (``stretch_filter_time``)
             and the default pair set uses pairs long enough that noise does not trigger the
             stretching term or rows (:func:`dr_qp.noise_baseline`).
+            With 0 and ``noise_estimation``, the controller estimates the noise online and uses
+            the estimate in the same way (:class:`dr_qp.sensing.PointTracker`).
+        noise_estimation: estimate the sensing noise online when ``sensing_noise`` is 0
+            (default True): from the second differences in time of the points' residuals
+            against the model (:func:`dr_qp.sensing.noise_from_differences`), averaged over
+            0.5 s, reported per tick (``Command.sensing``).  An estimate below
+            :func:`dr_qp.sensing.noise_floor` (where noise cannot trigger the stretching term
+            on neighbour pairs) counts as no noise.  Measured on the fold: undeclared noise of
+            1.25 mm had ended the fold 93 to 98 % of the side off symmetric (docs' Sensing page).
+        outlier_gate: a sensed point farther from the model's prediction than this many robust
+            standard deviations of the residual (and at least a quarter of the rest spacing)
+            is not believed for that frame, unless the next frame confirms it (default 6; None:
+            no gating).  A depth camera's flying pixels jump several cm for one frame.
+        sensing_latency: how old the sensed points are when :meth:`dr_qp.Controller.step`
+            gets them, s (default 0).  The controller carries them forward over it with its
+            model and the twists it sent (a camera and tracker: 30 to 60 ms).
+        unseen_horizon: how long an unseen point (a NaN row) is predicted from the model
+            before it leaves the task and the stretching pairs, s (default 0.5).
+        gain_estimation: measure the model's gain online (actual over predicted motion of the
+            points, one scalar, :class:`dr_qp.sensing.GainEstimate`) and scale the Jacobian by
+            it (default True), so that the loop gain per tick is what the task asks for.  A
+            cloth moved about 2.2 times what the diminishing-rigidity model predicts, which made
+            the fold's symmetry gain of 33 /s a limit cycle of about 25 Hz (docs' Sensing page).
         stretch_filter_time: time constant of that filter, s (default 0.05 s, five ticks).
         control_period: time between two calls of :meth:`Controller.step`, s (default 0.01,
             the reference's 100 Hz).  Sets the filter's step and the default stretching gain.
@@ -179,6 +202,11 @@ class ControllerConfig:
     stretch_limit: float = 1.15
     constrained_stretching_term: bool = True
     sensing_noise: float = 0.0
+    noise_estimation: bool = True
+    outlier_gate: float | None = 6.0
+    sensing_latency: float = 0.0
+    unseen_horizon: float = 0.5
+    gain_estimation: bool = True
     stretch_filter_time: float = 0.05
     control_period: float = 0.01
     collision_avoidance: bool = True
@@ -214,6 +242,7 @@ class ControllerConfig:
         "damping",
         "qp_regularization",
         "adaptive_min_motion",
+        "sensing_latency",
     )
     _POSITIVE = (
         "max_speed",
@@ -221,8 +250,16 @@ class ControllerConfig:
         "collision_horizon",
         "stretch_filter_time",
         "control_period",
+        "unseen_horizon",
     )
-    _FLAGS = ("stretching_avoidance", "constrained_stretching_term", "collision_avoidance", "warm_start")
+    _FLAGS = (
+        "stretching_avoidance",
+        "constrained_stretching_term",
+        "collision_avoidance",
+        "warm_start",
+        "noise_estimation",
+        "gain_estimation",
+    )
 
     def __post_init__(self) -> None:
         for name in self._NON_NEGATIVE + self._POSITIVE:
@@ -236,6 +273,11 @@ class ControllerConfig:
             ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
             if not ok or not np.isfinite(value) or not value > 0:
                 raise InvalidInputError("solver_time_limit", "None or a positive time (s)", repr(value))
+        if self.outlier_gate is not None:
+            value = self.outlier_gate
+            ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+            if not ok or not np.isfinite(value) or not value > 0:
+                raise InvalidInputError("outlier_gate", "None or a positive number of standard deviations", repr(value))
         if self.collision_influence is not None:
             value = self.collision_influence
             ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
@@ -276,6 +318,11 @@ class ControllerConfig:
         to 1e-6, ``d_min + ln(1e6) / beta`` (infinite for beta = 0), and the distance where the
         constrained QP's row allows the full speed, ``d_min + max_speed * collision_horizon``.
         """
+        if self.outlier_gate is not None:
+            value = self.outlier_gate
+            ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+            if not ok or not np.isfinite(value) or not value > 0:
+                raise InvalidInputError("outlier_gate", "None or a positive number of standard deviations", repr(value))
         if self.collision_influence is not None:
             return float(self.collision_influence)
         fade = np.inf if self.beta == 0 else self.min_distance + np.log(1e6) / self.beta
@@ -289,7 +336,8 @@ class ControllerConfig:
         Full 6-DoF twists without a weight on rotation (``rotation_length=0``), the paper's
         stretching term ``Pdot_s`` added to the desired point velocities in the task's rows
         (``stretching_form="paper"``, gain 1), no sensing-noise handling, and the reference's
-        speed clamp (``speed_limit="clamp"``).  What stays from the reference implementation:
+        speed clamp (``speed_limit="clamp"``), and none of the sensing treatment (no noise
+        estimate, no outlier gate, no model gain).  What stays from the reference implementation:
         Tikhonov damping of a nearly
         singular Jacobian (``damping_threshold``), which leaves the pseudo-inverse exact
         wherever the Jacobian is well conditioned.
@@ -298,7 +346,14 @@ class ControllerConfig:
             **changes: parameters to change on top of the preset.
         """
         preset = cls(
-            rotation_length=0.0, stretching_form="paper", stretching_gain=1.0, sensing_noise=0.0, speed_limit="clamp"
+            rotation_length=0.0,
+            stretching_form="paper",
+            stretching_gain=1.0,
+            sensing_noise=0.0,
+            speed_limit="clamp",
+            noise_estimation=False,
+            outlier_gate=None,
+            gain_estimation=False,
         )
         return preset.replace(**changes) if changes else preset
 

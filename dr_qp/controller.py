@@ -23,11 +23,12 @@ from .collision import GripperShape, Obstacle, ObstacleSet, Proximity, _fcl_tran
 from .config import ControllerConfig
 from .errors import InvalidInputError
 from .formulations import ConstrainedQP, Formulation, PaperQP, Pinv, QPRunner
-from .geometry import baseline_pairs, neighbour_pairs, rest_distances
+from .geometry import neighbour_pairs, rest_distances
 from .least_squares import LeastSquares
 from .limits import CollisionLimit, Limit, SpeedLimit, StretchLimit
 from .models import DiminishingRigidity, Model
-from .stretching import PairFilter, _correction, filter_factor, noise_baseline, pair_separation_rows
+from .sensing import PointTracker, TrackerReport, as_sensed
+from .stretching import StretchPairs, _correction, filter_factor, pair_separation_rows
 from .tick import Tick, TickRecord
 
 __all__ = ["Controller", "Command", "MODES", "FORMULATIONS", "MODEL_NAMES"]
@@ -74,6 +75,9 @@ class Command:
             proximities, the least-squares terms).
         model: the model that acted, e.g. ``"DiminishingRigidity(k_trans=14, k_rot=14)"`` (for
             a :class:`dr_qp.bandits.ModelSelector`, the arm the bandit picked).
+        sensing: what the point tracker made of the sensed points: the noise used and its
+            online estimate, the points seen, rejected as outliers, predicted and unknown, the
+            model's measured gain (:class:`dr_qp.sensing.TrackerReport`).
     """
 
     twists: FloatArray
@@ -96,6 +100,7 @@ class Command:
     problems: dict[str, Any] = field(default_factory=dict)
     tick: Tick | None = None
     model: str = ""
+    sensing: TrackerReport | None = None
 
     @property
     def build_time(self) -> float:
@@ -141,6 +146,12 @@ def _make_model(model: Any, config: ControllerConfig) -> Any:
     return model
 
 
+def _nanmax(values: FloatArray) -> float:
+    """The largest non-NaN value, or NaN when there is none."""
+    finite = values[~np.isnan(values)]
+    return float(finite.max()) if finite.size else float("nan")
+
+
 class Controller:
     """Model-based controller of a deformable object held by G grippers (the paper's model by default).
 
@@ -172,7 +183,7 @@ class Controller:
             the correlated :class:`dr_qp.KFMANDB`, which evaluates every arm every tick).  Any model works in every mode and
             formulation; a learning one learns from consecutive steps (see ``applied_twists``).
         limits: the constrained formulation's limits (:mod:`dr_qp.limits`); default
-            ``[CollisionLimit(config), StretchLimit(config, pairs, rest_lengths)]``.  The speed
+            ``[CollisionLimit(config), StretchLimit(config)]``.  The speed
             bounds are always there.
         **params: overrides of single config parameters, e.g. ``k_trans=10.0``.
     """
@@ -213,25 +224,32 @@ class Controller:
         self.edges = None if edges is None else as_pairs("edges", edges, n)
         self.distances = rest_distances(self.rest_points, self.gripper_nodes, self.edges if geodesic else None)
         alpha, noise_factor = filter_factor(self.config.control_period, self.config.stretch_filter_time)
-        self.stretch_baseline = noise_baseline(
-            self.config.sensing_noise, self.config.stretching_threshold, noise_factor
+        links = (
+            as_pairs("pairs", pairs, n)
+            if pairs is not None
+            else (self.edges if self.edges is not None else neighbour_pairs(self.rest_points))
         )
-        self._pair_filter = PairFilter(alpha) if self.config.sensing_noise > 0 else None
-        if pairs is not None:
-            self.pairs = as_pairs("pairs", pairs, n)
-        else:
-            self.pairs = self.edges if self.edges is not None else neighbour_pairs(self.rest_points)
-            spacing = float(np.median(np.linalg.norm(np.diff(self.rest_points[self.pairs], axis=1)[:, 0], axis=1)))
-            if self.stretch_baseline > 1.2 * spacing:
-                self.pairs = baseline_pairs(self.rest_points, self.stretch_baseline, self.pairs)
-        self.rest_lengths = np.linalg.norm(
-            self.rest_points[self.pairs[:, 1]] - self.rest_points[self.pairs[:, 0]], axis=1
-        )
-        if np.any(self.rest_lengths <= 0):
+        lengths = np.linalg.norm(self.rest_points[links[:, 1]] - self.rest_points[links[:, 0]], axis=1)
+        if np.any(lengths <= 0):
             raise InvalidInputError("pairs", "pairs of points distinct at rest", "a pair of coincident rest points")
-        # contiguous pair ends for the tick: x.take(idx, axis=0) is ~5x faster than x[pairs[:, k]]
-        self._pair_i = np.ascontiguousarray(self.pairs[:, 0])
-        self._pair_j = np.ascontiguousarray(self.pairs[:, 1])
+        cfg0 = self.config
+        self._stretch = StretchPairs(
+            self.rest_points, links, cfg0.stretching_threshold, alpha, noise_factor, fixed=pairs is not None
+        )
+        self._stretch.use(cfg0.sensing_noise, exact=True)  # a declared noise: its pairs from the start
+        self.tracker = PointTracker(
+            n,
+            self._stretch.spacing,
+            cfg0.control_period,
+            cfg0.stretching_threshold,
+            declared_noise=cfg0.sensing_noise,
+            estimate_noise=cfg0.noise_estimation,
+            outlier_gate=cfg0.outlier_gate,
+            latency=cfg0.sensing_latency,
+            unseen_horizon=cfg0.unseen_horizon,
+            estimate_gain=cfg0.gain_estimation,
+        )
+        self._tracked: tuple[Any, FloatArray, Any] | None = None  # (input, estimate, known) of track()
 
         g = len(self.gripper_nodes)
         shapes = GripperShape() if gripper_shapes is None else gripper_shapes
@@ -248,9 +266,7 @@ class Controller:
         self._least_squares = LeastSquares(self.config, g)
         self._runner = QPRunner(self.solver, self.config) if self.mode == "qp" and self.solver else None
         self.limits: list[Limit] = (
-            [CollisionLimit(self.config), StretchLimit(self.config, self.pairs, self.rest_lengths)]
-            if limits is None
-            else list(limits)
+            [CollisionLimit(self.config), StretchLimit(self.config)] if limits is None else list(limits)
         )
         for limit in self.limits:
             if not isinstance(limit, Limit):
@@ -270,6 +286,21 @@ class Controller:
         return ConstrainedQP(ls, self._runner, self.limits, SpeedLimit(self.config))
 
     # -- public helpers -------------------------------------------------------------------
+    @property
+    def pairs(self) -> IntArray:
+        """(P, 2) the stretch pairs in use (they follow the estimated sensing noise)."""
+        return self._stretch.pairs
+
+    @property
+    def rest_lengths(self) -> FloatArray:
+        """(P,) rest lengths of :attr:`pairs`, m."""
+        return self._stretch.rest_lengths
+
+    @property
+    def stretch_baseline(self) -> float:
+        """Length of the stretch pairs that the sensing noise asks for, m (0: neighbour links)."""
+        return self._stretch.baseline
+
     @property
     def n_points(self) -> int:
         """Number of points N of the object."""
@@ -291,8 +322,38 @@ class Controller:
             self._runner.reset()
         self._least_squares.reset()
         self._previous = None
-        if self._pair_filter is not None:
-            self._pair_filter.reset()
+        if self._stretch.filter is not None:
+            self._stretch.filter.reset()
+        self.tracker.reset()
+        self._tracked = None
+
+    def track(self, points: Any) -> FloatArray:
+        """This tick's estimate of the points from what the camera gave (call it before the task).
+
+        Unseen points (NaN rows) are predicted from the model, outliers are not believed, the
+        estimate is carried over ``sensing_latency``, and the noise and the model's gain are
+        estimated (:class:`dr_qp.sensing.PointTracker`, docs' Sensing page).  Pass what it
+        returns to your task and then to :meth:`step`, which then does not track again:
+
+            x = ctrl.track(sensed)
+            velocity, weights = task.command(x)
+            cmd = ctrl.step(x, poses, velocity, weights)
+
+        :meth:`step` given the sensed points themselves tracks them too (the stretching and the
+        Jacobian then use the estimate; the task has followed the raw points).
+
+        Args:
+            points: (N, 3) sensed positions, m; NaN rows for points not seen.
+
+        Returns:
+            (N, 3) the estimate, m; NaN rows for the points without one (never seen, or
+            unseen for longer than ``unseen_horizon``).
+        """
+        raw = as_sensed("points", points, self.n_points)
+        estimate, known = self.tracker.update(raw)
+        out = np.where(known[:, None], estimate, np.nan)
+        self._tracked = (out, estimate, known)
+        return out
 
     def predict(self, points: Any, gripper_poses: Any, twists: Any) -> FloatArray:
         """Point velocities (N, 3) that the model predicts for gripper twists, m/s.
@@ -319,9 +380,14 @@ class Controller:
         """One control tick.
 
         Args:
-            points: (N, 3) sensed point positions, m.
+            points: (N, 3) sensed point positions, m; NaN rows for points not seen this tick
+                (or the estimate :meth:`track` returned).  The controller tracks them
+                (:class:`dr_qp.sensing.PointTracker`): a point without an estimate leaves the
+                task and the stretching pairs, and with no point known the twists are zero
+                (``Command.sensing.unknown`` says so).
             gripper_poses: (G, 7) rows ``[x, y, z, qx, qy, qz, qw]``, m.
-            point_velocity: (N, 3) desired point velocity ``Pdot``, m/s.
+            point_velocity: (N, 3) desired point velocity ``Pdot``, m/s (NaN allowed in the rows
+                of points without an estimate, which get weight 0).
             weights: (N,) non-negative row weights (0: no target), or None for all ones.
             obstacles: dr_qp obstacles (or an :class:`ObstacleSet`) the grippers must avoid.
             applied_twists: (G, 6) what the grippers did since the last step, if not the twists
@@ -338,11 +404,13 @@ class Controller:
         record = TickRecord(deadline=None if limit is None else t_start + limit)
         record.limited = np.zeros(self.n_grippers, dtype=bool)
         tick = self._tick(points, gripper_poses, point_velocity, weights, obstacles, record, applied_twists)
-        q = self._formulation.solve(tick, record)
         twists = np.zeros((self.n_grippers, 6))
-        twists.reshape(-1)[self._least_squares.columns] = q
+        if self.tracker.report.unknown < self.n_points:  # with no point known, nothing to do
+            twists.reshape(-1)[self._least_squares.columns] = self._formulation.solve(tick, record)
         clamped = self._least_squares.clamp(twists) | record.limited
         self._previous = (tick.points, twists)
+        # what the twists will do, as the model sees it: the tracker's prediction of the next frame
+        self.tracker.sent(cfg.control_period * self.model.predict(tick.points, tick.origins, twists))
         timings = record.timings
         timings["total"] = time.perf_counter() - t_start
         for key in ("build", "solve"):
@@ -360,7 +428,7 @@ class Controller:
             clamped=clamped,
             fallback_used=record.fallback_reason is not None,
             fallback_reason=record.fallback_reason,
-            max_stretch_ratio=float(tick.pair_ratio.max()) if len(tick.pair_ratio) else float("nan"),
+            max_stretch_ratio=_nanmax(tick.pair_ratio),
             stretched_pairs=int(tick.stretched.size),
             relaxed_rows=record.relaxed,
             least_violation_only=record.least_violation_only,
@@ -368,6 +436,7 @@ class Controller:
             problems=record.problems,
             tick=tick,
             model=repr(self.model),
+            sensing=self.tracker.report,
         )
 
     def _tick(
@@ -382,24 +451,36 @@ class Controller:
     ) -> Tick:
         """Validate a tick's input and compute what the formulation reads."""
         cfg = self.config
-        x = as_points("points", points, self.n_points)
+        x, known = self._sense(points)
         poses = self._poses(gripper_poses)
         if applied_twists is not None:
             applied_twists = as_array("applied_twists", applied_twists, (self.n_grippers, 6))
         if self._previous is not None:  # what the last tick's twists did: a learning model learns
             before, commanded = self._previous
             self.model.observe(before, x, commanded if applied_twists is None else applied_twists, cfg.control_period)
-        vel = as_points("point_velocity", point_velocity, self.n_points)
         w = self._weights(weights)
+        everywhere = bool(known.all())
+        if not everywhere:
+            w = np.where(known, w, 0.0)
+        vel = as_array("point_velocity", point_velocity, (self.n_points, 3), finite=everywhere)
+        if not everywhere:
+            vel = np.where(known[:, None], vel, 0.0)
+            if not np.isfinite(vel).all():
+                raise InvalidInputError("point_velocity", "finite rows for the points with an estimate", "NaN")
         obstacle_set = self._obstacles(obstacles)
         origins = poses[:, :3]
 
         t0 = time.perf_counter()  # the three stages timed inline: this runs every tick
-        diff = x.take(self._pair_j, axis=0) - x.take(self._pair_i, axis=0)
-        if self._pair_filter is not None:  # noisy sensing: low-pass the pair vectors (P, 3), not the points
-            diff = self._pair_filter.update(diff)
+        sp = self._stretch
+        if not sp.fixed or cfg.sensing_noise == 0:
+            sp.use(self.tracker.noise)  # an estimated noise: the pairs and the filter follow it
+        diff = x.take(sp.j, axis=0) - x.take(sp.i, axis=0)
+        if sp.filter is not None:  # noisy sensing: low-pass the pair vectors (P, 3), not the points
+            diff = sp.filter.update(diff)
         length = np.sqrt(np.einsum("ij,ij->i", diff, diff))  # 3x faster than norm(axis=1) on (P, 3)
-        ratio = length / self.rest_lengths
+        ratio = length / sp.rest_lengths
+        if not everywhere:  # a pair with an end without estimate is not watched
+            ratio = np.where(known.take(sp.i) & known.take(sp.j), ratio, np.nan)
         on = cfg.stretching_avoidance
         hit = np.flatnonzero(ratio > cfg.stretching_threshold) if on else np.zeros(0, np.intp)
         term = on and cfg.stretching_gain > 0 and hit.size > 0
@@ -407,20 +488,25 @@ class Controller:
         target = vel
         if term and cfg.stretching_form == "paper":
             target = vel.copy()
-            excess = cfg.stretching_gain * (length[hit] - self.rest_lengths[hit])
-            _correction(self.n_points, diff[hit], excess, self._pair_i[hit], self._pair_j[hit], out=target)
+            excess = cfg.stretching_gain * (length[hit] - sp.rest_lengths[hit])
+            _correction(self.n_points, diff[hit], excess, sp.i[hit], sp.j[hit], out=target)
 
         t1 = time.perf_counter()
         # the normal equations first: a model that picks among arms picks this tick's arm here
         hessian, gradient = self.model.normal_equations(x, origins, w, target)
+        gain = self.tracker.gain.value if cfg.gain_estimation else 1.0
+        if gain != 1.0:  # the model's measured gain: J scaled by it, so J^T W J by its square
+            hessian, gradient = (gain * gain) * hessian, gain * gradient
         separation = None
         if hit.size and ((term and cfg.stretching_form == "rates") or self.formulation == "constrained"):
             unit = diff[hit] / length[hit, None]
-            ends = np.concatenate([self._pair_i[hit], self._pair_j[hit]])
+            ends = np.concatenate([sp.i[hit], sp.j[hit]])
             separation = pair_separation_rows(self.model.point_rows(x, origins, ends), unit)  # (H, 6G)
+            if gain != 1.0:
+                separation = gain * separation
         if term and cfg.stretching_form == "rates" and separation is not None:
             # each over-stretched pair's own row: u^T (J_j - J_i) q = -gain (r - threshold l)
-            rates = -cfg.stretching_gain * (length[hit] - cfg.stretching_threshold * self.rest_lengths[hit])
+            rates = -cfg.stretching_gain * (length[hit] - cfg.stretching_threshold * sp.rest_lengths[hit])
             total = float(w.sum())
             weight = cfg.stretching_weight * (total if total > 0 else 1.0)
             hessian = hessian + weight * (separation.T @ separation)
@@ -447,6 +533,8 @@ class Controller:
             target=target,
             pair_vector=diff,
             pair_length=length,
+            pairs=sp.pairs,
+            rest_lengths=sp.rest_lengths,
             pair_ratio=ratio,
             stretched=hit,
             separation=separation,
@@ -457,6 +545,18 @@ class Controller:
             hessian=hessian,
             gradient=gradient,
         )
+
+    def _sense(self, points: Any) -> tuple[FloatArray, Any]:
+        """This tick's estimate (N, 3), finite (rest positions where unknown), and what is known (N,)."""
+        tracked, self._tracked = self._tracked, None
+        if tracked is not None and points is tracked[0]:
+            estimate, known = tracked[1], tracked[2]
+        else:
+            estimate, known = self.tracker.update(as_sensed("points", points, self.n_points))
+        if not known.all():
+            estimate = np.where(known[:, None], estimate, self.rest_points)
+            estimate = np.where(np.isnan(estimate), self.rest_points, estimate)
+        return estimate, known
 
     def _proximities(self, poses: FloatArray, obstacle_set: ObstacleSet) -> list[list[Proximity]]:
         if len(obstacle_set) == 0:

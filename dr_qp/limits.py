@@ -111,28 +111,26 @@ class StretchLimit:
 
     Between the trigger (``stretching_threshold``) and ``stretch_limit`` a pair may still
     lengthen, ever more slowly; above the limit it must shorten at ``stretching_gain`` (1/s)
-    times its excess.  The rows are the tick's separation rows (:attr:`dr_qp.Tick.separation`).
+    times its excess.  The rows are the tick's separation rows (:attr:`dr_qp.Tick.separation`),
+    over the pairs the controller uses that tick (:attr:`dr_qp.Tick.pairs`: they follow the
+    sensing noise).
 
     Args:
         config: the controller's configuration.
-        pairs: (P, 2) the controller's stretch pairs.
-        rest_lengths: (P,) their rest lengths, m.
     """
 
-    def __init__(self, config: ControllerConfig, pairs: IntArray, rest_lengths: FloatArray) -> None:
+    def __init__(self, config: ControllerConfig) -> None:
         self.gain = config.stretching_gain
         self.limit = config.stretch_limit
-        self.pairs = pairs
-        self.rest_lengths = rest_lengths
 
     def rows(self, tick: Tick) -> Rows:
         """One row per pair of ``tick.stretched``."""
         hit = tick.stretched
-        if not hit.size or tick.separation is None:
+        if not hit.size or tick.separation is None or tick.pairs is None or tick.rest_lengths is None:
             return Rows.empty(6 * tick.n_grippers)
-        limit = self.limit * self.rest_lengths[hit]
+        limit = self.limit * tick.rest_lengths[hit]
         rhs = self.gain * (limit - tick.pair_length[hit])
-        i, j = self.pairs[hit, 0], self.pairs[hit, 1]
+        i, j = tick.pairs[hit, 0], tick.pairs[hit, 1]
         labels = tuple(f"stretch[{a},{b}]" for a, b in zip(i.tolist(), j.tolist()))
         return Rows(tick.separation, rhs, labels)
 

@@ -39,6 +39,7 @@ __all__ = [
     "noise_baseline",
     "filter_factor",
     "PairFilter",
+    "StretchPairs",
 ]
 
 
@@ -252,3 +253,86 @@ class PairFilter:
         else:
             self._state += self.alpha * (sample - self._state)
         return self._state
+
+
+class StretchPairs:
+    """The stretch pairs for the sensing noise at hand, switched as an online noise estimate moves.
+
+    Under noise the pairs must be long enough that noise cannot trigger the stretching term
+    (:func:`noise_baseline`); without it they are the neighbour links.  An estimated noise
+    changes over a run, so the pair set is chosen from baselines quantised to whole rest
+    spacings (each built once, :func:`dr_qp.baseline_pairs`), longer as soon as the noise asks
+    for it and shorter only once the noise has fallen to 3/4 of what the current set needs.
+    Each switch restarts the pair filter.
+
+    Args:
+        rest_points: (N, 3) rest positions, m.
+        links: (P, 2) the neighbour links (the pairs without noise).
+        threshold: stretching trigger ratio.
+        alpha: the pair filter's step; noise_factor: how much it shrinks noise
+            (:func:`filter_factor`).
+        fixed: always use ``links`` (the caller chose the pairs); only the filter follows the noise.
+
+    Attributes:
+        pairs: (P, 2) the pairs in use; rest_lengths: (P,) theirs, m; i, j: (P,) their ends.
+        filter: the :class:`PairFilter` of the pair vectors (None without noise).
+    """
+
+    def __init__(
+        self,
+        rest_points: FloatArray,
+        links: IntArray,
+        threshold: float,
+        alpha: float,
+        noise_factor: float,
+        *,
+        fixed: bool = False,
+    ) -> None:
+        self.fixed = fixed
+        self.rest_points = rest_points
+        self.links = links
+        self.threshold = threshold
+        self.alpha = alpha
+        self.noise_factor = noise_factor
+        lengths = np.linalg.norm(rest_points[links[:, 1]] - rest_points[links[:, 0]], axis=1)
+        self.spacing = float(np.median(lengths)) if len(lengths) else 0.0
+        self._sets: dict[float, tuple[IntArray, FloatArray]] = {}
+        self.baseline = 0.0
+        self.noise = -1.0
+        self.filter: PairFilter | None = None
+        self.use(0.0, exact=True)
+
+    def _pairs_for(self, baseline: float) -> tuple[IntArray, FloatArray]:
+        if baseline not in self._sets:
+            from .geometry import baseline_pairs
+
+            pairs = (
+                self.links if baseline <= 1.2 * self.spacing else baseline_pairs(self.rest_points, baseline, self.links)
+            )
+            rest = np.linalg.norm(self.rest_points[pairs[:, 1]] - self.rest_points[pairs[:, 0]], axis=1)
+            self._sets[baseline] = (pairs, rest)
+        return self._sets[baseline]
+
+    def use(self, noise: float, *, exact: bool = False) -> bool:
+        """Choose the pair set for ``noise`` (m), exactly its baseline with ``exact``; True when it changed."""
+        if noise == self.noise:
+            return False
+        need = noise_baseline(noise, self.threshold, self.noise_factor) if noise > 0 and not self.fixed else 0.0
+        if need <= 1.2 * self.spacing:
+            need = 0.0
+        if not exact and need > 0:
+            need = math.ceil(need / self.spacing) * self.spacing
+        changed = self.noise < 0
+        if exact or need > self.baseline or need < 0.75 * self.baseline:
+            changed = changed or need != self.baseline
+            self.baseline = need
+        self.noise = noise
+        want_filter = noise > 0
+        if changed or want_filter != (self.filter is not None):
+            self.filter = PairFilter(self.alpha) if want_filter else None
+            changed = True
+        pairs, rest = self._pairs_for(self.baseline)
+        self.pairs, self.rest_lengths = pairs, rest
+        self.i = np.ascontiguousarray(pairs[:, 0])
+        self.j = np.ascontiguousarray(pairs[:, 1])
+        return changed

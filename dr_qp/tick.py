@@ -42,8 +42,11 @@ class Tick:
         distance: (G,) distance to the nearest obstacle (``inf`` when none), m; measured also
             when ``collision_avoidance`` is off.
         gamma: (G,) equation (2)'s blend factor.
-        hessian: (6G, 6G) ``J^T W J`` plus the stretching rates' rows (``stretching_form="rates"``).
+        hessian: (6G, 6G) ``J^T W J`` plus the stretching rates' rows (``stretching_form="rates"``),
+            with ``J`` scaled by the model's measured gain (``gain_estimation``).
         gradient: (6G,) ``J^T W b`` plus theirs.
+        pairs: (P, 2) the stretch pairs of this tick (they follow the sensing noise).
+        rest_lengths: (P,) their rest lengths, m.
     """
 
     points: FloatArray
@@ -63,6 +66,8 @@ class Tick:
     gamma: FloatArray
     hessian: FloatArray
     gradient: FloatArray
+    pairs: IntArray | None = None
+    rest_lengths: FloatArray | None = None
 
     @property
     def n_grippers(self) -> int:

@@ -52,7 +52,9 @@ def test_non_finite_step_input(setup, argument, bad):
     target = args[argument]
     target.flat[4] = bad
     ctrl = dr_qp.Controller(rest, nodes)
-    err = _raises(dr_qp.InvalidInputError, argument, lambda: ctrl.step(**args), "finite", "NaN or infinite")
+    # points: a NaN row is an unseen point; a partly NaN row or an infinite entry is refused
+    got = ("infinite" if np.isinf(bad) else "partly NaN") if argument == "points" else "NaN or infinite"
+    err = _raises(dr_qp.InvalidInputError, argument, lambda: ctrl.step(**args), "finite", got)
     assert isinstance(err, ValueError)
     assert "first at index" in err.got
 

@@ -65,16 +65,23 @@ def test_baseline_pairs_are_straight_chains_that_cover_the_grid() -> None:
 
 def test_sensing_noise_does_not_fire_the_stretching_term_at_rest() -> None:
     """A 25 x 25 cloth at rest sensed with the paper's noise: a neighbour pair's length has 8.5 %
-    noise, so the plain 1.1 trigger fires at random; told the noise, the controller does not.
+    noise, so the plain 1.1 trigger fires at random; told the noise, or estimating it (the
+    default), the controller does not.
     """
     rest = _grid(25)
     nodes = [[0, 1, 25, 26], [23, 24, 48, 49]]
-    naive = dr_qp.Controller(rest, nodes, mode="qp", solver="daqp", formulation="constrained")
-    told = dr_qp.Controller(rest, nodes, mode="qp", solver="daqp", formulation="constrained", sensing_noise=PAPER_NOISE)
-    a = _ticks(naive, rest, np.random.default_rng(1), PAPER_NOISE)
+    kw = {"mode": "qp", "solver": "daqp", "formulation": "constrained"}
+    blind = dr_qp.Controller(rest, nodes, noise_estimation=False, **kw)
+    told = dr_qp.Controller(rest, nodes, sensing_noise=PAPER_NOISE, **kw)
+    undeclared = dr_qp.Controller(rest, nodes, **kw)
+    a = _ticks(blind, rest, np.random.default_rng(1), PAPER_NOISE)
     b = _ticks(told, rest, np.random.default_rng(1), PAPER_NOISE)
-    assert np.mean([c.stretched_pairs > 0 for c in a]) > 0.9  # spurious, almost every tick
-    assert sum(c.stretched_pairs for c in b[20:]) == 0 and all(c.n_rows == 0 for c in b[20:])
+    c = _ticks(undeclared, rest, np.random.default_rng(1), PAPER_NOISE)
+    assert np.mean([t.stretched_pairs > 0 for t in a]) > 0.9  # spurious, almost every tick
+    assert sum(t.stretched_pairs for t in b[20:]) == 0 and all(t.n_rows == 0 for t in b[20:])
+    # the estimate: within 20 % of the truth after 20 ticks, and then the declared run's pairs
+    assert all(abs(t.sensing.noise_estimate / PAPER_NOISE - 1) < 0.2 for t in c[20:])
+    assert sum(t.stretched_pairs for t in c[20:]) == 0 and all(t.n_rows == 0 for t in c[20:])
 
 
 @pytest.mark.parametrize("factor", [1, 4])

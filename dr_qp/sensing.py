@@ -1,0 +1,356 @@
+"""What a real camera gives, and what the controller makes of it: the point tracker.
+
+A pipeline passes the points its camera and tracker give.  They are noisy (1 to 5 mm per
+coordinate is usual for a tracked RGB-D point, and nobody may say how noisy), some jump for one
+frame (a depth camera's flying pixels at edges), some are not seen (NaN rows: the inner layer of
+a folded cloth, points behind a gripper), frames are late (a camera and tracker are 30 to 60 ms
+old) and some repeat (a tracker that gives its last answer again).  :class:`PointTracker` keeps
+one estimate of every point per tick from that, with the model's prediction of what the sent
+twists did:
+
+* **unseen** (NaN) rows are predicted from the model for up to ``unseen_horizon`` s, then
+  unknown: an unknown point leaves the task and the stretching pairs;
+* **outliers**: a seen point farther from its prediction than the gate (``outlier_gate``
+  robust standard deviations of the tick-to-tick residuals, and at least a quarter of the rest
+  spacing) is not believed for that frame; a jump that the next frame confirms is real motion
+  and is taken;
+* **noise** is estimated online (:func:`noise_from_differences`) from the second differences in
+  time of every point's residual against the model, and used as if it had been declared;
+* **latency** (``sensing_latency``): the estimate is carried forward over it with the model and
+  the twists the controller sent since the frame was taken;
+* **stale** frames (equal to the last one) bring nothing new: the estimate is the frame as it
+  is (the fold measured them harmless), and neither the gate nor the estimates learn from it;
+* the **model's gain** (actual over predicted motion, one scalar, :class:`GainEstimate`) is
+  measured online; the controller scales its Jacobian by it, so the loop gain per tick is what
+  the task asked for, whatever the object does (docs' Sensing page).
+
+All of it is vectorised over the points (no Python loop over nodes).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._validation import FloatArray, as_array
+from .errors import InvalidInputError
+
+BoolArray = NDArray[np.bool_]
+
+__all__ = ["PointTracker", "TrackerReport", "GainEstimate", "noise_from_differences", "noise_floor", "as_sensed"]
+
+#: The normal distribution's ratio of standard deviation to median absolute value.
+MAD_TO_STD = 1.482602218505602
+
+
+def as_sensed(name: str, value: object, n: int) -> FloatArray:
+    """(n, 3) sensed points: finite rows, or NaN rows for points not seen this tick.
+
+    A row with some but not all coordinates NaN, or an infinite entry, is refused: a camera
+    either saw a point or did not.
+    """
+    arr = as_array(name, value, (n, 3), finite=False)
+    if np.isinf(arr).any():
+        bad = np.argwhere(np.isinf(arr))
+        raise InvalidInputError(
+            name, "finite rows, or NaN rows for unseen points", f"{len(bad)} infinite entries, first at index {tuple(bad[0])}"
+        )
+    nan = np.isnan(arr)
+    partial = nan.any(axis=1) & ~nan.all(axis=1)
+    if partial.any():
+        rows = np.flatnonzero(partial)
+        raise InvalidInputError(
+            name,
+            "finite rows, or rows all NaN for unseen points",
+            f"{len(rows)} partly NaN rows, first at index ({int(rows[0])},)",
+        )
+    return arr
+
+
+def noise_from_differences(second_differences: FloatArray) -> float:
+    """Standard deviation of white sensing noise per coordinate from second differences in time, m.
+
+    ``x_k - 2 x_{k-1} + x_{k-2}`` of white noise of standard deviation ``sigma`` has variance
+    ``6 sigma^2``; the motion itself adds its acceleration times the period squared (0.01 mm at
+    1 m/s^2 and 100 Hz).  The median absolute value makes the estimate robust to the few points
+    that accelerate (grasped ones, outliers): ``1.4826 median |d| / sqrt(6)``.
+
+    Args:
+        second_differences: (K,) or (K, 3) second differences, m (NaN entries ignored).
+
+    Returns:
+        The estimate, m (0 for no data).
+    """
+    d = np.abs(np.asarray(second_differences, dtype=np.float64)).ravel()
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return 0.0
+    return float(MAD_TO_STD * np.median(d) / math.sqrt(6.0))
+
+
+def noise_floor(spacing: float, threshold: float) -> float:
+    """Sensing noise below which it cannot trigger the stretching term on neighbour pairs, m.
+
+    Six standard deviations of a neighbour pair's unfiltered length noise, ``6 sqrt(2) sigma``,
+    within half the margin ``(threshold - 1) spacing``: ``sigma <= (threshold - 1) spacing /
+    (12 sqrt(2))`` (0.12 mm on a 25 x 25, 0.5 m cloth at trigger 1.1).  An estimate below it is
+    treated as no noise, so that a clean sensor gives the noise-free controller exactly.
+    """
+    return (threshold - 1.0) * spacing / (12.0 * math.sqrt(2.0))
+
+
+class GainEstimate:
+    """The model's gain: how much the object moves per unit of predicted motion (one scalar).
+
+    ``g = (sum <dx_seen, dx_pred> + c) / (sum |dx_pred|^2 + c)``, exponentially forgotten with
+    time constant ``time_constant`` (s), with a prior of weight ``c`` at 1 so that an object at
+    rest leaves the model as it is.  Sensing noise in ``dx_seen`` averages out of the numerator;
+    the estimate is clipped to ``[1 / clip, clip]``.
+
+    Args:
+        period: control period, s.
+        time_constant: forgetting time, s.
+        prior: ``c``, m^2 of predicted motion per tick that count as one observation of gain 1.
+        clip: largest factor either way.
+    """
+
+    def __init__(self, period: float, time_constant: float, prior: float, clip: float = 4.0) -> None:
+        self.keep = math.exp(-period / time_constant)
+        self.prior = prior
+        self.clip = clip
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the gain is 1 again."""
+        self._num = 0.0
+        self._den = 0.0
+        self.value = 1.0
+
+    def update(self, seen: FloatArray, predicted: FloatArray) -> float:
+        """One more tick: ``seen`` and ``predicted`` (K, 3) point motions over it, m."""
+        self._num = self.keep * self._num + float(np.einsum("ij,ij->", seen, predicted))
+        self._den = self.keep * self._den + float(np.einsum("ij,ij->", predicted, predicted))
+        c = self.prior
+        self.value = float(np.clip((self._num + c) / (self._den + c), 1.0 / self.clip, self.clip))
+        return self.value
+
+
+@dataclass(frozen=True)
+class TrackerReport:
+    """What the point tracker made of one tick's sensed points.
+
+    Attributes:
+        noise: the sensing noise the controller used, m per coordinate (declared, or the
+            estimate; 0 below :func:`noise_floor`).
+        noise_estimate: the online estimate, m (NaN before three frames).
+        seen: points with a finite row this tick.
+        rejected: seen points taken for outliers (farther from their prediction than the gate).
+        predicted: unseen or rejected points whose estimate is the model's prediction.
+        unknown: points without an estimate (never seen, or unseen longer than the horizon):
+            out of the task and the stretching pairs.
+        stale: the frame repeated the last one.
+        model_gain: the model's measured gain (1 when not estimated).
+        gate: the outlier gate this tick, m.
+    """
+
+    noise: float
+    noise_estimate: float
+    seen: int
+    rejected: int
+    predicted: int
+    unknown: int
+    stale: bool
+    model_gain: float
+    gate: float
+
+    def to_dict(self) -> dict[str, float | int | bool]:
+        """Plain dict (for a metrics file)."""
+        return dict(self.__dict__)
+
+
+class PointTracker:
+    """One estimate per point per tick from what a camera gives (see the module's docstring).
+
+    The controller owns one (:attr:`dr_qp.Controller.tracker`); it calls :meth:`update` with
+    the sensed points and :meth:`sent` with the predicted motion of the twists it sends.
+
+    Args:
+        n_points: N.
+        spacing: the object's median rest spacing, m (the gate's floor, the noise floor).
+        period: control period, s.
+        threshold: the stretching trigger (for :func:`noise_floor`).
+        declared_noise: the pipeline's own noise, m (0: estimate it).
+        estimate_noise: estimate the noise online when none is declared.
+        outlier_gate: the gate in robust standard deviations of the residual (None: no gating).
+        latency: how old a frame is when it arrives, s.
+        unseen_horizon: how long an unseen point is predicted, s.
+        estimate_gain: measure the model's gain online.
+        noise_time: time constant of the noise estimate's average, s.
+        gain_time: the gain estimate's forgetting time, s.
+    """
+
+    def __init__(
+        self,
+        n_points: int,
+        spacing: float,
+        period: float,
+        threshold: float,
+        *,
+        declared_noise: float = 0.0,
+        estimate_noise: bool = True,
+        outlier_gate: float | None = 6.0,
+        latency: float = 0.0,
+        unseen_horizon: float = 0.5,
+        estimate_gain: bool = True,
+        noise_time: float = 0.5,
+        gain_time: float = 0.5,
+    ) -> None:
+        self.n = n_points
+        self.spacing = spacing
+        self.period = period
+        self.floor = noise_floor(spacing, threshold)
+        self.declared = declared_noise
+        self.estimate_noise = estimate_noise
+        self.outlier_gate = outlier_gate
+        self.lag = int(round(latency / period))
+        self.horizon = max(1, int(round(unseen_horizon / period)))
+        self.estimate_gain = estimate_gain
+        self.noise_keep = math.exp(-period / noise_time)
+        # prior: 10 % of the reference speed (0.2 m/s) at every point, for one forgetting time
+        prior = n_points * (0.02 * period) ** 2 * (gain_time / period)
+        self.gain = GainEstimate(period, gain_time, prior)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every estimate (e.g. after a re-grasp, or when the camera restarts)."""
+        self.frame: FloatArray | None = None  # the estimate at the newest frame's time (N, 3)
+        self.known = np.zeros(self.n, dtype=bool)
+        self.age = np.zeros(self.n, dtype=np.intp)  # ticks since each point was last believed
+        self.last_raw: FloatArray | None = None
+        self._residual: FloatArray | None = None  # last frame's residual against the prediction
+        self._motions: deque[FloatArray] = deque(maxlen=self.lag + 1)  # predicted motion of sent twists
+        self._noise_var = math.nan
+        self._resid_scale = math.nan
+        self.gain.reset()
+        self.report = TrackerReport(self.declared, math.nan, 0, 0, 0, self.n, False, 1.0, math.inf)
+
+    @property
+    def noise(self) -> float:
+        """The sensing noise to use now, m: declared, or the estimate (0 below the floor)."""
+        if self.declared > 0 or not self.estimate_noise or not math.isfinite(self._noise_var):
+            return self.declared
+        sigma = math.sqrt(self._noise_var)
+        return sigma if sigma > self.floor else 0.0
+
+    def sent(self, motion: FloatArray) -> None:
+        """The model's predicted motion (N, 3), m, of the twists sent this tick (over one period)."""
+        self._motions.append(motion)
+
+    def _frame_motion(self) -> FloatArray | None:
+        """Predicted motion between the last frame and this one: the twists sent ``lag`` ticks ago."""
+        if len(self._motions) <= self.lag:
+            return None
+        return self._motions[0]
+
+    def update(self, raw: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The estimate now from this tick's sensed points.
+
+        Args:
+            raw: (N, 3) sensed points, NaN rows for unseen ones (checked by :func:`as_sensed`).
+
+        Returns:
+            ``(points (N, 3), known (N,) bool)``: the estimate of every point now (carried over
+            the latency), and which points have one; unknown rows hold the rest-free fill the
+            caller chose (they are the previous estimate, or NaN before any).
+        """
+        seen = ~np.isnan(raw[:, 0])
+        stale = self.last_raw is not None and np.array_equal(raw, self.last_raw, equal_nan=True)
+        motion = self._frame_motion()
+        if self.frame is None:
+            predicted = np.where(seen[:, None], raw, np.nan)
+        else:
+            predicted = self.frame if motion is None else self.frame + self.gain.value * motion
+        rejected = np.zeros(self.n, dtype=bool)
+        gate = math.inf
+        if stale:  # nothing new: the estimate is the frame as given, and nothing is learnt from it
+            new = np.where(seen[:, None], raw, predicted)
+            believed = seen
+        else:
+            residual = raw - predicted  # NaN where unseen or unknown
+            dist = np.sqrt(np.einsum("ij,ij->i", np.nan_to_num(residual), np.nan_to_num(residual)))
+            comparable = seen & self.known
+            if self.outlier_gate is not None and comparable.any():
+                gate = self._gate(dist[comparable])
+                rejected = comparable & (dist > gate)
+                if self.last_raw is not None:  # a jump that the last frame saw too is real motion
+                    confirm = np.linalg.norm(np.nan_to_num(raw - self.last_raw, nan=np.inf), axis=1) <= gate
+                    rejected &= ~confirm
+            believed = seen & ~rejected
+            new = np.where(believed[:, None], raw, predicted)
+            self._learn(raw, residual, believed, comparable, motion)
+            self.last_raw = raw.copy()
+        self.age = np.where(believed, 0, self.age + 1)
+        self.known = (believed | (self.known & (self.age <= self.horizon))) & ~np.isnan(new[:, 0])
+        self.frame = new
+        now = new
+        if self.lag:  # carry the frame over the latency with the twists sent since
+            ahead = list(self._motions)[1:] if len(self._motions) > self.lag else list(self._motions)
+            if ahead:
+                now = new + self.gain.value * np.sum(ahead, axis=0)
+        sigma = math.sqrt(self._noise_var) if math.isfinite(self._noise_var) else math.nan
+        self.report = TrackerReport(
+            noise=self.noise,
+            noise_estimate=sigma,
+            seen=int(seen.sum()),
+            rejected=int(rejected.sum()),
+            predicted=int((self.known & ~believed).sum()),
+            unknown=int((~self.known).sum()),
+            stale=bool(stale),
+            model_gain=self.gain.value,
+            gate=gate,
+        )
+        return now, self.known.copy()
+
+    def _gate(self, dist: FloatArray) -> float:
+        """The outlier gate, m: ``outlier_gate`` robust standard deviations of the residual norms.
+
+        The scale is the residual's per-coordinate standard deviation (its median norm over
+        ``sqrt(2 ln 2)``, the median of a 3-D Gaussian norm being about 1.54 sigma), averaged over
+        time; never below a quarter of the rest spacing, so that a clean, fast motion is not gated.
+        """
+        tick_scale = float(np.median(dist)) / 1.5382
+        if math.isfinite(self._resid_scale):
+            self._resid_scale = self.noise_keep * self._resid_scale + (1 - self.noise_keep) * tick_scale
+        else:
+            self._resid_scale = tick_scale
+        assert self.outlier_gate is not None
+        return max(self.outlier_gate * math.sqrt(3.0) * self._resid_scale, 0.25 * self.spacing)
+
+    def _learn(
+        self,
+        raw: FloatArray,
+        residual: FloatArray,
+        believed: BoolArray,
+        comparable: BoolArray,
+        motion: FloatArray | None,
+    ) -> None:
+        """Update the noise and gain estimates from a new frame."""
+        ok = believed & comparable
+        if self._residual is not None and self.estimate_noise:
+            both = ok & ~np.isnan(self._residual[:, 0])
+            if both.sum() >= 3:
+                sigma = noise_from_differences(residual[both] - self._residual[both])
+                var = sigma * sigma
+                if math.isfinite(self._noise_var):
+                    self._noise_var = self.noise_keep * self._noise_var + (1 - self.noise_keep) * var
+                else:
+                    self._noise_var = var
+        self._residual = np.where(ok[:, None], residual, np.nan)
+        if self.estimate_gain and motion is not None and self.last_raw is not None and ok.any():
+            step = raw - self.last_raw
+            use = ok & ~np.isnan(step[:, 0])
+            self.gain.update(step[use], motion[use])
