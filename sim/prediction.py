@@ -134,7 +134,10 @@ def tracking_table(study: Mapping[str, Any]) -> str:
 
 
 def plot_tracking(study: Mapping[str, Any], path: Path, window: int = 25) -> None:
-    """The prediction error over time (running median over ``window`` ticks) and the column scales."""
+    """The prediction error over time (running median over ``window`` ticks) and the column scales.
+
+    Both axes are logarithmic and nothing is clipped: every model's line is on the figure.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -157,8 +160,9 @@ def plot_tracking(study: Mapping[str, Any], path: Path, window: int = 25) -> Non
         for a in (ax, bx):
             a.axvline(ph["start"], color="0.85", lw=0.8, zorder=0)
         ax.text(ph["start"], 1.02, ph["name"], transform=ax.get_xaxis_transform(), fontsize=7, color="0.4")
-    ax.set_ylabel("one-step prediction error\n(running median)")
-    ax.set_ylim(0, 2.0)
+    ax.axhline(1.0, color="0.3", ls="--", lw=0.8, label="1: as good as predicting no motion")
+    ax.set_ylabel("one-step prediction error\n(running median, log scale)")
+    ax.set_yscale("log")  # no clipping: the diverging adaptive arms reach 1e2, least squares 1e-7
     bx.set_ylabel("rotation columns\n|J_rot| / |J_rot(start)|")
     bx.set_xlabel("time (s)")
     bx.set_yscale("log")
