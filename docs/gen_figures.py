@@ -3,10 +3,13 @@
     python docs/gen_figures.py                       # runs `dr-qp fold` (scripted user) in a scratch folder
     python docs/gen_figures.py --run-dir runs/fold   # uses the output of a run you already made
     python docs/gen_figures.py -- --noise 0.00125    # arguments after -- go to `dr-qp fold`
+    python docs/gen_figures.py --replot              # symmetry.png again from the committed metrics
 
 It copies ``fold.png`` and ``symmetry.png`` of the run into ``docs/generated/`` and rewrites
 ``docs/generated/fold_figures.md``, the snippet that ``docs/folding.md`` includes, with the two
-images and a caption from the run's ``metrics.json``.  Until this script has run, the snippet
+images and a caption from the run's ``metrics.json``, which it keeps as
+``docs/generated/fold_metrics.json`` so that ``--replot`` can redraw ``symmetry.png``
+(:func:`dr_qp_sim.figures.symmetry_plot`) without a run.  Until this script has run, the snippet
 holds a placeholder, so that ``mkdocs build --strict`` never links to a missing image.
 """
 
@@ -25,13 +28,14 @@ DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
 GENERATED = DOCS / "generated"
 FIGURES = ("fold.png", "symmetry.png")
+METRICS = GENERATED / "fold_metrics.json"
 
 
 def run_fold(out: Path, extra: list[str]) -> None:
     """Run ``dr-qp fold`` from the checkout, writing into ``out``."""
     command = [sys.executable, "-m", "dr_qp_cli", "fold", "--out", str(out), "--no-gif", "--quiet", *extra]
     done = subprocess.run(command, cwd=ROOT, check=False)
-    if done.returncode == 2:  # the run finished but the fold did not succeed: the caption says so
+    if done.returncode == 3:  # the run finished but the fold did not succeed: the caption says so
         print("dr-qp fold: the fold did not succeed (see metrics.json)", file=sys.stderr)
     elif done.returncode != 0:
         sys.exit(f"dr-qp fold failed with exit code {done.returncode}; is the [sim] extra installed?")
@@ -78,9 +82,17 @@ def write_snippet(note: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run-dir", type=Path, help="output directory of an existing `dr-qp fold` run")
+    parser.add_argument("--replot", action="store_true", help="redraw symmetry.png from fold_metrics.json")
     parser.add_argument("fold_args", nargs="*", help="arguments passed to `dr-qp fold` (after --)")
     args = parser.parse_args(argv)
     GENERATED.mkdir(parents=True, exist_ok=True)
+    if args.replot:
+        sys.path.insert(0, str(ROOT))
+        from dr_qp_sim.figures import symmetry_plot
+
+        symmetry_plot(json.loads(METRICS.read_text(encoding="utf-8")), GENERATED / "symmetry.png")
+        print(f"wrote symmetry.png to {GENERATED} from {METRICS.name}")
+        return 0
     with tempfile.TemporaryDirectory() as scratch:
         run_dir = args.run_dir
         if run_dir is None:
@@ -93,7 +105,10 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         for name, path in sources.items():
             shutil.copyfile(path, GENERATED / name)  # type: ignore[arg-type]
-        write_snippet(caption(find(run_dir, "metrics.json")))
+        metrics = find(run_dir, "metrics.json")
+        if metrics is not None:
+            shutil.copyfile(metrics, METRICS)
+        write_snippet(caption(metrics))
     print(f"wrote {', '.join(FIGURES)} and fold_figures.md to {GENERATED}")
     return 0
 

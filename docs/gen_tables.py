@@ -61,6 +61,31 @@ def _run(job: tuple[str, dict[str, Any]]) -> tuple[str, dict[str, Any]]:
     return key, out
 
 
+def fold_controller(**changes: Any) -> dict[str, Any]:
+    """The fold's controller overrides (``FoldConfig.controller``: its k = 20 /m) with ``changes``.
+
+    A run that switches a term off passes its change through this, so that it keeps the fold's
+    controller: ``controller={...}`` alone replaces the fold's overrides and runs at the
+    library's k = 14 /m.
+    """
+    sys.path.insert(0, str(ROOT))
+    from dr_qp_sim.experiment import FoldConfig
+
+    return {**FoldConfig().controller, **changes}
+
+
+def configs(nodes: int = 25) -> dict[str, Any]:
+    """``{key: FoldConfig}`` of every run the tables need (what the docs test compares with the pages)."""
+    sys.path.insert(0, str(ROOT))
+    from dr_qp_sim.experiment import FoldConfig
+
+    out = {}
+    for key, kwargs in jobs(nodes):
+        kwargs = dict(kwargs)
+        out[key] = FoldConfig.from_mode(kwargs.pop("mode"), gif=False, **kwargs)
+    return out
+
+
 def jobs(nodes: int) -> list[tuple[str, dict[str, Any]]]:
     """Every run the tables need, by key."""
     out: list[tuple[str, dict[str, Any]]] = []
@@ -77,14 +102,19 @@ def jobs(nodes: int) -> list[tuple[str, dict[str, Any]]]:
                         "mode": mode,
                         "nodes": nodes,
                         "scenario": "overstretch",
-                        "controller": {"stretching_avoidance": on},
+                        "controller": fold_controller(stretching_avoidance=on),
                     },
                 )
             )
             out.append(
                 (
                     f"obstacle/{mode}/{tag}",
-                    {"mode": mode, "nodes": nodes, "obstacle": True, "controller": {"collision_avoidance": on}},
+                    {
+                        "mode": mode,
+                        "nodes": nodes,
+                        "obstacle": True,
+                        "controller": fold_controller(collision_avoidance=on),
+                    },
                 )
             )
         for factor in (1, 4):

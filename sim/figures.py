@@ -190,12 +190,22 @@ def fold_strip(result: Any, path: Path) -> None:
 
 
 def symmetry_plot(metrics: dict[str, Any], path: Path) -> None:
-    """Symmetry error (percent of the side) against time, phases shaded, as a PNG."""
+    """Symmetry error and largest stretch against time, one axis each, phases shaded, as a PNG.
+
+    Top: the symmetry error (% of the side) with each phase's limit at its end (dotted).
+    Bottom: the largest stretch ratio of a structural pair with the allowed stretch (dashed).
+    Every line is in a legend.
+    """
     L = metrics["cloth_side"]
     series = np.array(metrics["symmetry_error"], dtype=float).reshape(-1, 2)
-    fig, ax = plt.subplots(figsize=(7.0, 3.2))
-    for k, ph in enumerate(metrics["phases"]):
-        ax.axvspan(ph["start"], ph["end"], color=PHASE_COLOURS[k % len(PHASE_COLOURS)], zorder=0)
+    stretch = np.array(metrics.get("stretch_ratio") or [], dtype=float).reshape(-1, 2)
+    rows = 2 if len(stretch) else 1
+    fig, axes = plt.subplots(rows, 1, figsize=(7.0, 2.4 + 1.6 * rows), sharex=True, squeeze=False)
+    ax = axes[0, 0]
+    for a in axes[:, 0]:
+        for k, ph in enumerate(metrics["phases"]):
+            a.axvspan(ph["start"], ph["end"], color=PHASE_COLOURS[k % len(PHASE_COLOURS)], zorder=0)
+    for ph in metrics["phases"]:
         ax.text(
             0.5 * (ph["start"] + ph["end"]),
             1.0,
@@ -207,15 +217,31 @@ def symmetry_plot(metrics: dict[str, Any], path: Path) -> None:
         )
     if len(series):
         ax.plot(series[:, 0], 100 * series[:, 1] / L, color="black", lw=1.2, label="symmetry error")
-    stretch = np.array(metrics.get("stretch_ratio") or [], dtype=float).reshape(-1, 2)
-    if len(stretch):
-        ax2 = ax.twinx()
-        ax2.plot(stretch[:, 0], 100 * (stretch[:, 1] - 1), color="tab:orange", lw=0.8, label="max stretch")
-        ax2.axhline(100 * (metrics["allowed_stretch"] - 1), color="tab:orange", ls="--", lw=0.8)
-        ax2.set_ylabel("largest stretch (%)", color="tab:orange")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("symmetry error (% of side)")
+    limits = metrics.get("symmetry_limits") or {}
+    labelled = False
+    for ph in metrics["phases"]:
+        if ph["name"] in limits:
+            ax.hlines(
+                100 * limits[ph["name"]],
+                ph["start"],
+                ph["end"],
+                colors="tab:red",
+                linestyles=":",
+                lw=1.2,
+                label=None if labelled else "limit at the end of the phase",
+            )
+            labelled = True
+    ax.set_ylabel("symmetry error\n(% of side)")
     ax.set_ylim(bottom=0)
+    ax.legend(fontsize=7, loc="upper left")
+    if len(stretch):
+        ax2 = axes[1, 0]
+        ax2.plot(stretch[:, 0], stretch[:, 1], color="tab:orange", lw=0.8, label="largest stretch ratio")
+        allowed = metrics["allowed_stretch"]
+        ax2.axhline(allowed, color="tab:orange", ls="--", lw=0.8, label=f"allowed stretch ({allowed:g})")
+        ax2.set_ylabel("current / rest\nlength")
+        ax2.legend(fontsize=7, loc="upper left")
+    axes[-1, 0].set_xlabel("time (s)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
