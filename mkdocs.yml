@@ -44,6 +44,9 @@ nav:
   - Gymnasium environment: gym.md
   - Benchmarks: benchmarks.md
   - Sweeps: sweeps.md
+  - A real robot and camera: robot.md
+  - Troubleshooting: troubleshooting.md
+  - How to cite: cite.md
   - API reference:
       - api/index.md
       - Controller: api/controller.md
@@ -63,6 +66,13 @@ nav:
       - Geometry: api/geometry.md
       - QP building and solving: api/qp.md
       - Errors: api/errors.md
+      - The harness (dr_qp_sim):
+          - api/harness/index.md
+          - Experiment: api/harness/experiment.md
+          - Gymnasium environment: api/harness/gym_env.md
+          - Scripted user: api/harness/user.md
+          - Cloth: api/harness/cloth.md
+          - Sweeps: api/harness/sweep.md
 
 markdown_extensions:
   - admonition
