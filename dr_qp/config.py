@@ -126,9 +126,10 @@ class ControllerConfig:
             before it leaves the task and the stretching pairs, s (default 0.5).
         gain_estimation: measure the model's gain online (actual over predicted motion of the
             points, one scalar, :class:`dr_qp.sensing.GainEstimate`) and scale the Jacobian by
-            it (default True), so that the loop gain per tick is what the task asks for.  A
-            cloth moved about 2.2 times what the diminishing-rigidity model predicts, which made
-            the fold's symmetry gain of 33 /s a limit cycle of about 25 Hz (docs' Sensing page).
+            it, so that the loop gain per tick is what the task asks for.  Default False: on the
+            noise-free 25 x 25 fold the estimate (median 1.47) did not remove the swing at the
+            end of the first fold (1.87 % of the side over its last 0.2 s, 1.85 % without it)
+            and the move to the plane ended 12.1 % off instead of 5.8 % (docs' Sensing page).
         stretch_filter_time: time constant of that filter, s (default 0.05 s, five ticks).
         control_period: time between two calls of :meth:`Controller.step`, s (default 0.01,
             the reference's 100 Hz).  Sets the filter's step and the default stretching gain.
@@ -182,7 +183,7 @@ class ControllerConfig:
             iteration limit (:func:`dr_qp.qp.time_limit_options`); a solve past it is a
             :class:`~dr_qp.NoSolutionFound` (or the fallback), and the constrained
             formulation's later steps use what they have by then: a tick never hangs.  Default
-            0.05 s, half the reference's 10 Hz control period and about 100 times what a fold
+            0.05 s, five of the reference's 0.01 s (100 Hz) control periods and about 100 times what a fold
             tick's QP takes here.  A tick whose solve comes near the limit depends on the
             machine's speed; None makes every tick reproducible.  The environment variable
             ``DR_QP_SOLVER_TIME_LIMIT`` (seconds, or ``none``) changes the default, e.g. for a
@@ -206,7 +207,7 @@ class ControllerConfig:
     outlier_gate: float | None = 6.0
     sensing_latency: float = 0.0
     unseen_horizon: float = 0.5
-    gain_estimation: bool = True
+    gain_estimation: bool = False
     stretch_filter_time: float = 0.05
     control_period: float = 0.01
     collision_avoidance: bool = True

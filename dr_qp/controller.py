@@ -239,6 +239,7 @@ class Controller:
         self._stretch.use(cfg0.sensing_noise, exact=True)  # a declared noise: its pairs from the start
         self.tracker = PointTracker(
             n,
+            links,
             self._stretch.spacing,
             cfg0.control_period,
             cfg0.stretching_threshold,

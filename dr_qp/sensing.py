@@ -14,8 +14,8 @@ twists did:
   robust standard deviations of the tick-to-tick residuals, and at least a quarter of the rest
   spacing) is not believed for that frame; a jump that the next frame confirms is real motion
   and is taken;
-* **noise** is estimated online (:func:`noise_from_differences`) from the second differences in
-  time of every point's residual against the model, and used as if it had been declared;
+* **noise** is estimated online (:class:`NoiseEstimate`) from how each point's offset to its
+  neighbours changes from tick to tick, and used as if it had been declared;
 * **latency** (``sensing_latency``): the estimate is carried forward over it with the model and
   the twists the controller sent since the frame was taken;
 * **stale** frames (equal to the last one) bring nothing new: the estimate is the frame as it
@@ -36,12 +36,20 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validation import FloatArray, as_array
+from ._validation import FloatArray, IntArray, as_array
 from .errors import InvalidInputError
 
 BoolArray = NDArray[np.bool_]
 
-__all__ = ["PointTracker", "TrackerReport", "GainEstimate", "noise_from_differences", "noise_floor", "as_sensed"]
+__all__ = [
+    "PointTracker",
+    "TrackerReport",
+    "GainEstimate",
+    "NoiseEstimate",
+    "noise_from_differences",
+    "noise_floor",
+    "as_sensed",
+]
 
 #: The normal distribution's ratio of standard deviation to median absolute value.
 MAD_TO_STD = 1.482602218505602
@@ -57,7 +65,9 @@ def as_sensed(name: str, value: object, n: int) -> FloatArray:
     if np.isinf(arr).any():
         bad = np.argwhere(np.isinf(arr))
         raise InvalidInputError(
-            name, "finite rows, or NaN rows for unseen points", f"{len(bad)} infinite entries, first at index {tuple(bad[0])}"
+            name,
+            "finite rows, or NaN rows for unseen points",
+            f"{len(bad)} infinite entries, first at index {tuple(bad[0])}",
         )
     nan = np.isnan(arr)
     partial = nan.any(axis=1) & ~nan.all(axis=1)
@@ -71,25 +81,88 @@ def as_sensed(name: str, value: object, n: int) -> FloatArray:
     return arr
 
 
-def noise_from_differences(second_differences: FloatArray) -> float:
-    """Standard deviation of white sensing noise per coordinate from second differences in time, m.
+def noise_from_differences(differences: FloatArray, variance_factor: FloatArray | float = 1.0) -> float:
+    """Robust standard deviation of white sensing noise per coordinate from differences of it, m.
 
-    ``x_k - 2 x_{k-1} + x_{k-2}`` of white noise of standard deviation ``sigma`` has variance
-    ``6 sigma^2``; the motion itself adds its acceleration times the period squared (0.01 mm at
-    1 m/s^2 and 100 Hz).  The median absolute value makes the estimate robust to the few points
-    that accelerate (grasped ones, outliers): ``1.4826 median |d| / sqrt(6)``.
+    ``differences`` are linear combinations of the noise whose variance is ``variance_factor``
+    times ``sigma^2`` (for example 2 (1 + 1/d) for the change over one tick of a point's
+    offset from the mean of its d neighbours, :class:`NoiseEstimate`).  Each is divided by the
+    square root of its factor, and the median absolute value makes the estimate robust to the
+    few that something else moved (a crease that forms, an outlier):
+    ``1.4826 median |d / sqrt(f)|``.
 
     Args:
-        second_differences: (K,) or (K, 3) second differences, m (NaN entries ignored).
+        differences: (K,) or (K, 3), m (NaN entries ignored).
+        variance_factor: scalar or (K,) factor of each row.
 
     Returns:
         The estimate, m (0 for no data).
     """
-    d = np.abs(np.asarray(second_differences, dtype=np.float64)).ravel()
+    d = np.asarray(differences, dtype=np.float64)
+    f = np.sqrt(np.asarray(variance_factor, dtype=np.float64))
+    d = np.abs(d / (f[:, None] if d.ndim == 2 and f.ndim == 1 else f)).ravel()
     d = d[np.isfinite(d)]
     if d.size == 0:
         return 0.0
-    return float(MAD_TO_STD * np.median(d) / math.sqrt(6.0))
+    return float(MAD_TO_STD * np.median(d))
+
+
+class NoiseEstimate:
+    """Online estimate of white sensing noise from how each point's offset to its neighbours changes.
+
+    A point's offset from the mean of its neighbours, ``x_i - mean_j x_j`` (a graph Laplacian
+    over the object's links), does not move when the object translates, and changes slowly as
+    it bends; its change over one tick is almost only noise, of variance ``2 (1 + 1/d_i)
+    sigma^2`` for ``d_i`` neighbours.  The robust scale of those changes
+    (:func:`noise_from_differences`) is averaged over ``time_constant``.  Measured on a
+    noise-free 25 x 25 fold, while the cloth swung in a limit cycle: at most 0.03 mm, where the
+    second difference in time of the points gave up to 0.66 mm; with 1.25 and 5 mm of noise the
+    estimate was within 13 % of the truth on every tick.
+
+    Args:
+        n_points: N.
+        links: (P, 2) the object's neighbour links.
+        keep: the average's factor per tick, ``exp(-period / time_constant)``.
+    """
+
+    def __init__(self, n_points: int, links: IntArray, keep: float) -> None:
+        from scipy import sparse
+
+        i, j = links[:, 0], links[:, 1]
+        ones = np.ones(len(links))
+        adjacency = sparse.coo_matrix((np.r_[ones, ones], (np.r_[i, j], np.r_[j, i])), shape=(n_points, n_points))
+        adjacency = adjacency.tocsr()
+        degree = np.asarray(adjacency.sum(axis=1)).ravel()
+        self.has = degree > 0
+        inv = np.where(self.has, 1.0 / np.maximum(degree, 1.0), 0.0)
+        self.mean = sparse.diags(inv) @ adjacency  # row i: the mean of i's neighbours
+        self.adjacency = adjacency
+        self.factor = 2.0 * (1.0 + inv)
+        self.keep = keep
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last offsets and the average."""
+        self._offset: FloatArray | None = None
+        self._valid: BoolArray | None = None
+        self.variance = math.nan
+
+    def update(self, points: FloatArray, believed: BoolArray) -> float:
+        """One more frame (N, 3), with the points to believe (N,); returns the estimate, m (NaN before two)."""
+        bad = ~believed
+        clean = np.where(believed[:, None], points, 0.0)
+        offset = clean - self.mean @ clean
+        valid = believed & self.has & ((self.adjacency @ bad.astype(np.float64)) == 0)
+        if self._offset is not None and self._valid is not None:
+            both = valid & self._valid
+            if both.sum() >= 3:
+                sigma = noise_from_differences(offset[both] - self._offset[both], self.factor[both])
+                var = sigma * sigma
+                self.variance = (
+                    var if not math.isfinite(self.variance) else self.keep * self.variance + (1 - self.keep) * var
+                )
+        self._offset, self._valid = offset, valid
+        return math.sqrt(self.variance) if math.isfinite(self.variance) else math.nan
 
 
 def noise_floor(spacing: float, threshold: float) -> float:
@@ -180,6 +253,7 @@ class PointTracker:
 
     Args:
         n_points: N.
+        links: (P, 2) the object's neighbour links (for the noise estimate).
         spacing: the object's median rest spacing, m (the gate's floor, the noise floor).
         period: control period, s.
         threshold: the stretching trigger (for :func:`noise_floor`).
@@ -196,6 +270,7 @@ class PointTracker:
     def __init__(
         self,
         n_points: int,
+        links: IntArray,
         spacing: float,
         period: float,
         threshold: float,
@@ -220,6 +295,7 @@ class PointTracker:
         self.horizon = max(1, int(round(unseen_horizon / period)))
         self.estimate_gain = estimate_gain
         self.noise_keep = math.exp(-period / noise_time)
+        self.noise_estimate = NoiseEstimate(n_points, links, self.noise_keep)
         # prior: 10 % of the reference speed (0.2 m/s) at every point, for one forgetting time
         prior = n_points * (0.02 * period) ** 2 * (gain_time / period)
         self.gain = GainEstimate(period, gain_time, prior)
@@ -231,9 +307,8 @@ class PointTracker:
         self.known = np.zeros(self.n, dtype=bool)
         self.age = np.zeros(self.n, dtype=np.intp)  # ticks since each point was last believed
         self.last_raw: FloatArray | None = None
-        self._residual: FloatArray | None = None  # last frame's residual against the prediction
         self._motions: deque[FloatArray] = deque(maxlen=self.lag + 1)  # predicted motion of sent twists
-        self._noise_var = math.nan
+        self.noise_estimate.reset()
         self._resid_scale = math.nan
         self.gain.reset()
         self.report = TrackerReport(self.declared, math.nan, 0, 0, 0, self.n, False, 1.0, math.inf)
@@ -241,9 +316,9 @@ class PointTracker:
     @property
     def noise(self) -> float:
         """The sensing noise to use now, m: declared, or the estimate (0 below the floor)."""
-        if self.declared > 0 or not self.estimate_noise or not math.isfinite(self._noise_var):
+        if self.declared > 0 or not self.estimate_noise or not math.isfinite(self.noise_estimate.variance):
             return self.declared
-        sigma = math.sqrt(self._noise_var)
+        sigma = math.sqrt(self.noise_estimate.variance)
         return sigma if sigma > self.floor else 0.0
 
     def sent(self, motion: FloatArray) -> None:
@@ -291,7 +366,7 @@ class PointTracker:
                     rejected &= ~confirm
             believed = seen & ~rejected
             new = np.where(believed[:, None], raw, predicted)
-            self._learn(raw, residual, believed, comparable, motion)
+            self._learn(raw, believed, comparable, motion)
             self.last_raw = raw.copy()
         self.age = np.where(believed, 0, self.age + 1)
         self.known = (believed | (self.known & (self.age <= self.horizon))) & ~np.isnan(new[:, 0])
@@ -301,7 +376,8 @@ class PointTracker:
             ahead = list(self._motions)[1:] if len(self._motions) > self.lag else list(self._motions)
             if ahead:
                 now = new + self.gain.value * np.sum(ahead, axis=0)
-        sigma = math.sqrt(self._noise_var) if math.isfinite(self._noise_var) else math.nan
+        var = self.noise_estimate.variance
+        sigma = math.sqrt(var) if math.isfinite(var) else math.nan
         self.report = TrackerReport(
             noise=self.noise,
             noise_estimate=sigma,
@@ -330,26 +406,11 @@ class PointTracker:
         assert self.outlier_gate is not None
         return max(self.outlier_gate * math.sqrt(3.0) * self._resid_scale, 0.25 * self.spacing)
 
-    def _learn(
-        self,
-        raw: FloatArray,
-        residual: FloatArray,
-        believed: BoolArray,
-        comparable: BoolArray,
-        motion: FloatArray | None,
-    ) -> None:
+    def _learn(self, raw: FloatArray, believed: BoolArray, comparable: BoolArray, motion: FloatArray | None) -> None:
         """Update the noise and gain estimates from a new frame."""
+        if self.estimate_noise:
+            self.noise_estimate.update(raw, believed)
         ok = believed & comparable
-        if self._residual is not None and self.estimate_noise:
-            both = ok & ~np.isnan(self._residual[:, 0])
-            if both.sum() >= 3:
-                sigma = noise_from_differences(residual[both] - self._residual[both])
-                var = sigma * sigma
-                if math.isfinite(self._noise_var):
-                    self._noise_var = self.noise_keep * self._noise_var + (1 - self.noise_keep) * var
-                else:
-                    self._noise_var = var
-        self._residual = np.where(ok[:, None], residual, np.nan)
         if self.estimate_gain and motion is not None and self.last_raw is not None and ok.any():
             step = raw - self.last_raw
             use = ok & ~np.isnan(step[:, 0])

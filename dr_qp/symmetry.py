@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 
 from ._validation import FloatArray, IntArray, as_array, as_points, as_scalar, check_choice
 from .errors import InvalidInputError
+from .sensing import as_sensed
 
 __all__ = ["SymmetryPlane", "SymmetryTask"]
 
@@ -120,31 +121,43 @@ class SymmetryTask:
         self.user_nodes: IntArray = user[k]
 
     def targets(self, points: Any) -> FloatArray:
-        """(M, 3) targets of the autonomous-side nodes: reflections of the paired user-side nodes."""
-        x = as_points("points", points, self.n_points)
+        """(M, 3) targets of the autonomous-side nodes: reflections of the paired user-side nodes.
+
+        ``points`` (N, 3) may have NaN rows (not seen); a target whose user-side node was not
+        seen is NaN.
+        """
+        x = as_sensed("points", points, self.n_points)
         return self.plane.reflect(x[self.user_nodes])
 
     def errors(self, points: Any) -> FloatArray:
-        """(M,) distance of each autonomous-side node to its target, m."""
-        x = as_points("points", points, self.n_points)
+        """(M,) distance of each autonomous-side node to its target, m (NaN where either is unseen)."""
+        x = as_sensed("points", points, self.n_points)
         return np.linalg.norm(self.plane.reflect(x[self.user_nodes]) - x[self.robot_nodes], axis=1)
 
     def error(self, points: Any) -> float:
-        """Symmetry error: mean distance between autonomous-side nodes and their targets, m."""
-        return float(self.errors(points).mean())
+        """Symmetry error: mean distance between autonomous-side nodes and their targets, m.
+
+        Over the pairs seen on both sides; NaN when none is.
+        """
+        e = self.errors(points)
+        e = e[~np.isnan(e)]
+        return float(e.mean()) if e.size else float("nan")
 
     def command(self, points: Any) -> tuple[FloatArray, FloatArray]:
         """Desired point velocity and weights for the controller.
 
         Args:
-            points: (N, 3) sensed positions, m.
+            points: (N, 3) sensed positions, m; NaN rows for points not seen this tick (or the
+                estimate of :meth:`dr_qp.Controller.track`, NaN where it has none).
 
         Returns:
             ``(point_velocity (N, 3) m/s, weights (N,))``; user-side nodes get zero velocity
-            and weight 0.
+            and weight 0, and so does an autonomous-side node when it or its user-side mate
+            was not seen (no target, or no point to move towards it).
         """
-        x = as_points("points", points, self.n_points)
+        x = as_sensed("points", points, self.n_points)
         err = self.plane.reflect(x[self.user_nodes]) - x[self.robot_nodes]
+        err[np.isnan(err[:, 0])] = 0.0
         vel = self.gain * err
         if self.max_speed is not None:
             speed = np.linalg.norm(vel, axis=1, keepdims=True)
@@ -153,4 +166,6 @@ class SymmetryTask:
         velocity[self.robot_nodes] = vel
         weights = np.zeros(self.n_points)
         weights[self.robot_nodes] = np.linalg.norm(err, axis=1) if self.weighting == "error" else 1.0
+        if self.weighting == "uniform":
+            weights[self.robot_nodes[~np.isfinite(x[self.robot_nodes, 0] + x[self.user_nodes, 0])]] = 0.0
         return velocity, weights
