@@ -28,12 +28,13 @@ import numpy as np
 import pybullet as p
 
 import dr_qp
-from dr_qp import Controller, SymmetryPlane, SymmetryTask, add_sensing_noise
+from dr_qp import Controller, SymmetryPlane, SymmetryTask
 
-from .cloth import ClothSpec, default_grasp_radius, jaw_width, make_cloth, required_substeps
+from .cloth import ClothSpec, default_grasp_radius, grid_faces, jaw_width, make_cloth, required_substeps
 from .grippers import Gripper, move_towards
 from .obstacles import create_obstacle
 from .render import Scene, grid_quads, obstacle_mesh
+from .sensing import SensingConfig, Sensor
 from .user import PHASE_NAMES, OverstretchScript, UserScript
 from .world import close_world, make_world
 
@@ -136,6 +137,9 @@ class FoldConfig:
             other re-grasps).
         gif: write fold.gif; frame_period: time between recorded frames, s.
         gui: open the Bullet window.
+        sensing: what is wrong with the camera beyond ``noise``: a
+            :class:`dr_qp_sim.sensing.SensingConfig` or a dict of its fields (undeclared noise,
+            outliers, dropout, camera occlusion, latency, stale frames; default none).
     """
 
     scenario: str = "fold"
@@ -166,8 +170,10 @@ class FoldConfig:
     gif: bool = True
     frame_period: float = 0.1
     gui: bool = False
+    sensing: Any = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "sensing", SensingConfig.from_any(self.sensing))
         if int(self.nodes) != self.nodes or self.nodes < 5 or self.nodes % 2 == 0:
             raise dr_qp.InvalidInputError("nodes", "an odd integer >= 5 (a node column on the plane)", repr(self.nodes))
         for name in ("side", "dt", "control_period", "gain", "phase_time", "user_speed", "frame_period"):
@@ -283,6 +289,9 @@ class _Recorder:
         self.stretched_ticks = 0
         self.relaxed_ticks = 0
         self.events: list[dict[str, Any]] = []
+        self.noise_estimate: list[list[float]] = []
+        self.rejected = 0
+        self.unknown_ticks = 0
 
 
 def run_fold(
@@ -528,6 +537,10 @@ def _run(
     state["solver"] = controller.solver
     state["stretch_pairs"] = len(controller.pairs)
     rng = np.random.default_rng(cfg.seed)
+    sensor = Sensor(
+        cfg.sensing, cfg.noise, rng, cfg.seed, faces=grid_faces(spec.n), rest_points=cloth.rest_points, client=client
+    )
+    state["sensor"] = sensor
     picture = Scene(
         grid_quads(spec.n), task.robot_nodes, task.user_nodes, plane, L, obstacle_mesh(obstacles), robot[0].half_extents
     )
@@ -560,12 +573,19 @@ def _run(
             x_true = x_prev  # read at the end of the last tick; events do not move nodes
             active = controlled and phase.control
             if active:
-                sensed = add_sensing_noise(x_true, cfg.noise, rng)
+                # the pipeline of docs' Sensing page: the controller's estimate feeds the task
+                sensed = controller.track(sensor.read(x_true))
                 velocity, weights = task.command(sensed)
                 poses = np.stack([g.pose for g in robot])
                 if last is not None and cfg.robot == "controller":  # the model's one-step prediction
-                    predicted = cfg.control_period * controller.predict(last[0], last[1], last[2])
-                    error = dr_qp.prediction_error(predicted, sensed - last[0], last[3])
+                    predicted = cfg.control_period * controller.predict(np.nan_to_num(last[0]), last[1], last[2])
+                    moved = sensed - last[0]
+                    unseen = np.isnan(moved[:, 0])  # a point unseen now or then tells nothing
+                    error = dr_qp.prediction_error(
+                        np.where(unseen[:, None], 0.0, predicted),
+                        np.where(unseen[:, None], 0.0, moved),
+                        np.where(unseen, 0.0, last[3]),
+                    )
                     rec.prediction.append([t, error])
                 t0 = time.perf_counter()
                 cmd = controller.step(sensed, poses, velocity, weights, obstacle_set)
@@ -576,6 +596,10 @@ def _run(
                 rec.damped_ticks += int(cmd.damped)
                 rec.stretched_ticks += int(cmd.stretched_pairs > 0)
                 rec.relaxed_ticks += int(bool(cmd.relaxed_rows))
+                if cmd.sensing is not None:
+                    rec.noise_estimate.append([t, cmd.sensing.noise_estimate, cmd.sensing.noise])
+                    rec.rejected += cmd.sensing.rejected
+                    rec.unknown_ticks += int(cmd.sensing.unknown > 0)
                 rec.rotation.append(float(np.abs(twists[:, 3:]).max()))
                 if hook is not None:
                     twists = np.asarray(hook(t, sensed, robot, twists, controller), dtype=np.float64)
@@ -644,7 +668,8 @@ def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper]) -> Contr
     """The fold's controller for the autonomous grippers ``robot`` on ``cloth``.
 
     The library's defaults, told what a pipeline knows about its own setup: the sensing noise
-    (``sensing_noise = cfg.noise``), the control period, and that it runs in simulated time
+    (``sensing_noise = cfg.noise``, 0 with ``sensing.undeclared``), the camera's latency
+    (``sensing_latency``), the control period, and that it runs in simulated time
     (``solver_time_limit = None``: the simulation waits for the controller, and a wall-clock
     limit made a run depend on the machine's load: an osqp tick of the over-stretch scenario
     took 74 ms on a loaded machine and failed the run); then ``cfg.controller`` on top.
@@ -652,7 +677,8 @@ def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper]) -> Contr
     without noise).
     """
     overrides: dict[str, Any] = {
-        "sensing_noise": cfg.noise,
+        "sensing_noise": 0.0 if cfg.sensing.undeclared else cfg.noise,
+        "sensing_latency": cfg.sensing.latency * cfg.control_period,
         "control_period": cfg.control_period,
         "solver_time_limit": None,
         "model_seed": cfg.seed,  # the bandit's draws follow the run's seed, as the noise does
@@ -823,6 +849,7 @@ def _metrics(
         "stretch_ratio": [[round(t, 4), s] for t, s in rec.stretch[::5]],
         "stretching_avoidance": bool(controller_cfg.get("stretching_avoidance", True)),
         "collision_avoidance": bool(controller_cfg.get("collision_avoidance", True)),
+        "sensing": _sensing_summary(state, rec),
         "stretched_ticks": rec.stretched_ticks,
         "relaxed_ticks": rec.relaxed_ticks,
         "stretch_pairs": state.get("stretch_pairs"),
@@ -849,6 +876,29 @@ def _metrics(
         "config": {**asdict(cfg), "controller_config": state.get("controller_config")},
         "versions": {"dr_qp": dr_qp.__version__, "pybullet": _pybullet_version(), "numpy": np.__version__},
     }
+
+
+def _sensing_summary(state: dict[str, Any], rec: _Recorder) -> dict[str, Any]:
+    """The ``sensing`` block: the camera's faults, what they did, and what the controller made of them."""
+    sensor = state.get("sensor")
+    out: dict[str, Any] = sensor.summary() if sensor is not None else {}
+    est = np.array([e for _, e, _ in rec.noise_estimate], dtype=float)
+    used = np.array([u for _, _, u in rec.noise_estimate], dtype=float)
+    finite = est[np.isfinite(est)]
+    out["noise_estimate"] = (
+        {
+            "median": float(np.median(finite)),
+            "p5": float(np.percentile(finite, 5)),
+            "p95": float(np.percentile(finite, 95)),
+        }
+        if finite.size
+        else None
+    )
+    out["noise_used_max"] = float(used.max()) if used.size else None
+    out["rejected_points"] = rec.rejected
+    out["ticks_with_unknown_points"] = rec.unknown_ticks
+    out.pop("latency_s", None)
+    return out
 
 
 def _value_at(series: list[list[float]], t: float | None) -> float | None:
