@@ -117,10 +117,69 @@ def _add_fold(sub: argparse._SubParsersAction) -> None:
         help="with --web: the address to listen on (default %(default)s, this machine only; 0.0.0.0: every "
         "interface, anyone who can reach it can drive the user's grippers)",
     )
+    add_sensing_arguments(fold)
     fold.add_argument("--no-gif", action="store_true", help="do not write fold.gif")
     fold.add_argument("--out", type=Path, default=Path("runs/fold"), help="output folder (default %(default)s)")
     fold.add_argument("--quiet", action="store_true", help="no progress bar")
     fold.set_defaults(func=_run_fold)
+
+
+def probability(text: str) -> float:
+    """An argparse type: a probability in [0, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {text}")
+    return value
+
+
+def ticks(text: str) -> int:
+    """An argparse type: a whole number of control ticks >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of control ticks >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number of control ticks >= 0, got {text}")
+    return value
+
+
+def add_sensing_arguments(parser: argparse.ArgumentParser) -> None:
+    """The camera's faults (:class:`dr_qp_sim.sensing.SensingConfig`) as options of ``parser``."""
+    group = parser.add_argument_group("sensing (what is wrong with the camera; docs' Sensing page)")
+    group.add_argument(
+        "--undeclared-noise", action="store_true", help="do not tell the controller the noise (it estimates it)"
+    )
+    group.add_argument(
+        "--outliers", type=probability, default=0.0, metavar="P", help="probability per point and tick of a 10 cm jump"
+    )
+    group.add_argument(
+        "--dropout", type=probability, default=0.0, metavar="P", help="probability per point and tick of being unseen"
+    )
+    group.add_argument(
+        "--occlusion", choices=("camera",), default=None, help="hide the points a camera in front cannot see"
+    )
+    group.add_argument("--latency", type=ticks, default=0, metavar="TICKS", help="age of a frame, control ticks")
+    group.add_argument(
+        "--stale", type=probability, default=0.0, metavar="P", help="probability per tick of a repeated frame"
+    )
+
+
+def sensing_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``FoldConfig.sensing`` fields that the options set (only those that differ from no fault)."""
+    out: dict[str, Any] = {}
+    if args.undeclared_noise:
+        out["undeclared"] = True
+    for name in ("outliers", "dropout", "stale"):
+        if getattr(args, name):
+            out[name] = getattr(args, name)
+    if args.occlusion:
+        out["occlusion"] = args.occlusion
+    if args.latency:
+        out["latency"] = args.latency
+    return out
 
 
 def fold_config_from_args(args: argparse.Namespace) -> Any:
@@ -151,6 +210,7 @@ def fold_config_from_args(args: argparse.Namespace) -> Any:
         obstacle=args.obstacle,
         gui=args.gui,
         gif=not args.no_gif,
+        sensing=sensing_from_args(args),
     )
 
 

@@ -123,7 +123,10 @@ class ControllerConfig:
             gets them, s (default 0).  The controller carries them forward over it with its
             model and the twists it sent (a camera and tracker: 30 to 60 ms).
         unseen_horizon: how long an unseen point (a NaN row) is predicted from the model
-            before it leaves the task and the stretching pairs, s (default 0.5).
+            before it leaves the task, s (default 0.05, five ticks: long enough to bridge a
+            dropped point or a rejected outlier, short enough that the model's drift does not
+            become a target: with 0.5 s the camera-occluded fold ended 67 % off).  The
+            stretching pairs watch only points seen this tick.
         gain_estimation: measure the model's gain online (actual over predicted motion of the
             points, one scalar, :class:`dr_qp.sensing.GainEstimate`) and scale the Jacobian by
             it, so that the loop gain per tick is what the task asks for.  Default False: on the
@@ -206,7 +209,7 @@ class ControllerConfig:
     noise_estimation: bool = True
     outlier_gate: float | None = 6.0
     sensing_latency: float = 0.0
-    unseen_horizon: float = 0.5
+    unseen_horizon: float = 0.05
     gain_estimation: bool = False
     stretch_filter_time: float = 0.05
     control_period: float = 0.01

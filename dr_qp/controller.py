@@ -476,12 +476,14 @@ class Controller:
         if not sp.fixed or cfg.sensing_noise == 0:
             sp.use(self.tracker.noise)  # an estimated noise: the pairs and the filter follow it
         diff = x.take(sp.j, axis=0) - x.take(sp.i, axis=0)
+        fresh = self.tracker.believed  # seen this tick and believed: a pair is watched on fresh ends only
+        watched = None if fresh.all() else fresh.take(sp.i) & fresh.take(sp.j)
         if sp.filter is not None:  # noisy sensing: low-pass the pair vectors (P, 3), not the points
-            diff = sp.filter.update(diff)
+            diff = sp.filter.update(diff, watched)
         length = np.sqrt(np.einsum("ij,ij->i", diff, diff))  # 3x faster than norm(axis=1) on (P, 3)
         ratio = length / sp.rest_lengths
-        if not everywhere:  # a pair with an end without estimate is not watched
-            ratio = np.where(known.take(sp.i) & known.take(sp.j), ratio, np.nan)
+        if watched is not None:  # a predicted end would make a stretch of the model's own making
+            ratio = np.where(watched, ratio, np.nan)
         on = cfg.stretching_avoidance
         hit = np.flatnonzero(ratio > cfg.stretching_threshold) if on else np.zeros(0, np.intp)
         term = on and cfg.stretching_gain > 0 and hit.size > 0
@@ -554,8 +556,7 @@ class Controller:
             estimate, known = tracked[1], tracked[2]
         else:
             estimate, known = self.tracker.update(as_sensed("points", points, self.n_points))
-        if not known.all():
-            estimate = np.where(known[:, None], estimate, self.rest_points)
+        if not known.all():  # the last estimate where there is one (weight 0), the rest position before any
             estimate = np.where(np.isnan(estimate), self.rest_points, estimate)
         return estimate, known
 

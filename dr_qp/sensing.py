@@ -279,7 +279,7 @@ class PointTracker:
         estimate_noise: bool = True,
         outlier_gate: float | None = 6.0,
         latency: float = 0.0,
-        unseen_horizon: float = 0.5,
+        unseen_horizon: float = 0.05,
         estimate_gain: bool = True,
         noise_time: float = 0.5,
         gain_time: float = 0.5,
@@ -305,6 +305,7 @@ class PointTracker:
         """Forget every estimate (e.g. after a re-grasp, or when the camera restarts)."""
         self.frame: FloatArray | None = None  # the estimate at the newest frame's time (N, 3)
         self.known = np.zeros(self.n, dtype=bool)
+        self.believed = np.zeros(self.n, dtype=bool)  # seen this tick and not rejected
         self.age = np.zeros(self.n, dtype=np.intp)  # ticks since each point was last believed
         self.last_raw: FloatArray | None = None
         self._motions: deque[FloatArray] = deque(maxlen=self.lag + 1)  # predicted motion of sent twists
@@ -369,6 +370,7 @@ class PointTracker:
             self._learn(raw, believed, comparable, motion)
             self.last_raw = raw.copy()
         self.age = np.where(believed, 0, self.age + 1)
+        self.believed = believed
         self.known = (believed | (self.known & (self.age <= self.horizon))) & ~np.isnan(new[:, 0])
         self.frame = new
         now = new

@@ -245,13 +245,24 @@ class PairFilter:
     def reset(self) -> None:
         """Forget the filtered vectors (e.g. after a re-grasp or a jump in sensing)."""
         self._state = None
+        self._valid: np.ndarray | None = None
 
-    def update(self, sample: FloatArray) -> FloatArray:
-        """Filtered vectors after one more sample, same shape (e.g. (P, 3)), m."""
+    def update(self, sample: FloatArray, valid: np.ndarray | None = None) -> FloatArray:
+        """Filtered vectors after one more sample, same shape (e.g. (P, 3)), m.
+
+        ``valid`` (P,) bool marks the rows sensed this tick (both ends of a pair seen); the
+        others keep their filtered value, and a row that comes back starts again from its sample.
+        """
         if self._state is None or self._state.shape != sample.shape:
             self._state = np.array(sample, dtype=np.float64)
-        else:
+        elif valid is None and self._valid is None:
             self._state += self.alpha * (sample - self._state)
+        else:
+            now = np.ones(len(sample), dtype=bool) if valid is None else valid
+            before = np.ones(len(sample), dtype=bool) if self._valid is None else self._valid
+            step = np.where(now & before, self.alpha, np.where(now, 1.0, 0.0))
+            self._state += step[:, None] * (sample - self._state)
+        self._valid = None if valid is None else valid.copy()
         return self._state
 
 
