@@ -58,11 +58,11 @@ import pybullet as p
 from gymnasium import spaces
 
 import dr_qp
-from dr_qp import add_sensing_noise
 
-from .cloth import ClothSpec, required_substeps
+from .cloth import ClothSpec, grid_faces, required_substeps
 from .experiment import FoldConfig, FoldScene, _make_script, build_controller, build_scene
 from .grippers import move_towards
+from .sensing import Sensor
 from .user import Event, Phase
 from .world import close_world, make_world
 
@@ -271,11 +271,36 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._rest_robot = scene.cloth.rest_points[scene.task.robot_nodes]
         self._x = scene.cloth.positions()
         self._start_phase()
-        self._sensed = add_sensing_noise(self._x, cfg.noise, self.np_random)
+        # the camera's faults draw from a generator of their own (no draw without a fault, so an
+        # episode without one is the same as before)
+        fault_seed = int(self.np_random.integers(2**31)) if cfg.sensing.faulty else 0
+        self._sensor = Sensor(
+            cfg.sensing,
+            cfg.noise,
+            self.np_random,
+            fault_seed,
+            faces=grid_faces(self._spec.n),
+            rest_points=scene.cloth.rest_points,
+            client=self._client,
+        )
+        self._sensed = self._sense(self._x, None)
         self._done = False
         self.timings = {"controller_s": 0.0, "simulation_s": 0.0}
         info = self._info(self._x, [])
         return self._observation(), info
+
+    def _sense(self, x: np.ndarray, last: np.ndarray | None) -> np.ndarray:
+        """What the camera gives of ``x`` (kept for the controller, NaN rows unseen), and the observation's points.
+
+        The observation holds a point the camera did not see at its last observed value (at its
+        true position on the first tick), so that it stays in its space.
+        """
+        self._raw = self._sensor.read(x)
+        unseen = np.isnan(self._raw[:, 0])
+        if not unseen.any():
+            return self._raw
+        fill = x if last is None else last
+        return np.where(unseen[:, None], fill, self._raw)
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         """One control tick: the storyboard's events, the twists over the tick, the cloth sensed.
@@ -302,9 +327,10 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         t0 = time.perf_counter()
         if self._controller is not None:
             user_twists = twists
-            velocity, weights = scene.task.command(self._sensed)
+            estimate = self._controller.track(self._raw)  # the pipeline of docs' Sensing page
+            velocity, weights = scene.task.command(estimate)
             poses = np.stack([g.pose for g in scene.robot])
-            robot_twists = self._controller.step(self._sensed, poses, velocity, weights, scene.obstacle_set).twists
+            robot_twists = self._controller.step(estimate, poses, velocity, weights, scene.obstacle_set).twists
         else:
             user_twists = None
             robot_twists = twists
@@ -339,7 +365,7 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             self._tick_in_phase = 0
             if self._phase_index < len(self._phases):
                 self._start_phase()
-        self._sensed = add_sensing_noise(self._x, cfg.noise, self.np_random)
+        self._sensed = self._sense(self._x, self._sensed)
         self.timings = {"controller_s": controller_s, "simulation_s": simulation_s}
         info = self._info(self._x, events)
         info["simulation_blow_up"] = blow_up
