@@ -41,6 +41,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="sweep a ControllerConfig parameter, e.g. --set k_trans=10,14,20 (repeatable: every combination)",
     )
     p.add_argument("--noise", help="comma-separated sensing-noise std per coordinate, m (default 0)")
+    faults = p.add_argument_group("sensing axes (the camera's faults, comma-separated values; docs' Sensing page)")
+    faults.add_argument(
+        "--undeclared-noise", dest="undeclared", help="off, on or off,on: the controller is not told the noise"
+    )
+    faults.add_argument("--outliers", help="probabilities per point and tick of a 10 cm jump, e.g. 0,0.01")
+    faults.add_argument("--dropout", help="probabilities per point and tick of being unseen, e.g. 0,0.1")
+    faults.add_argument("--occlusion", help="none, camera or none,camera")
+    faults.add_argument("--latency", help="frame ages in control ticks, e.g. 0,3")
+    faults.add_argument("--stale", help="probabilities per tick of a repeated frame, e.g. 0,0.3")
     p.add_argument("--obstacle", help="off, on or off,on (default off)")
     p.add_argument("--nodes", help=f"comma-separated nodes per cloth side, odd (default {d.nodes[0]})")
     p.add_argument(

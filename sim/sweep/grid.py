@@ -26,6 +26,18 @@ _GRID_FIELDS = ("mode", "formulation", "solver", "model", "noise", "obstacle", "
 # --------------------------------------------------------------------------- grid
 
 
+#: The sweep's sensing axes (:class:`dr_qp_sim.sensing.SensingConfig` fields) and the random ones.
+SENSING_AXES = ("undeclared", "outliers", "dropout", "occlusion", "latency", "stale")
+RANDOM_FAULTS = ("outliers", "dropout", "stale")
+
+
+def _fault_label(name: str, value: Any) -> str:
+    """``undeclared-noise``, ``occlusion=camera``, ``latency=3``, ``outliers=0.01``."""
+    if name == "undeclared":
+        return "undeclared-noise"
+    return f"{name}={value:g}" if isinstance(value, float) else f"{name}={value}"
+
+
 @dataclass(frozen=True)
 class Cell:
     """One combination of the grid's factors; ``solver`` is None for pinv.  noise: m.
@@ -41,17 +53,20 @@ class Cell:
     nodes: int
     model: str = "dr"
     params: tuple[tuple[str, float], ...] = ()
+    sensing: tuple[tuple[str, Any], ...] = ()
 
     @property
     def deterministic(self) -> bool:
-        """Whether every seed gives the same run: no sensing noise and a model that draws nothing."""
-        return self.noise == 0.0 and self.model not in SEEDED_MODELS
+        """Whether every seed gives the same run: no sensing noise, no random camera fault, a model that draws nothing."""
+        random_fault = any(k in RANDOM_FAULTS and v for k, v in self.sensing)
+        return self.noise == 0.0 and self.model not in SEEDED_MODELS and not random_fault
 
     @property
     def variant(self) -> str:
-        """The model and the set parameters, e.g. ``adaptive k_trans=10``; empty for the defaults."""
+        """The model, the set parameters and the camera's faults, e.g. ``adaptive k_trans=10 outliers=0.01``."""
         parts = [] if self.model == "dr" else [self.model]
         parts += [f"{k}={v:g}" for k, v in self.params]
+        parts += [_fault_label(k, v) for k, v in self.sensing if v not in (None, 0, 0.0, False)]
         return " ".join(parts)
 
     @property
@@ -107,6 +122,8 @@ class Grid:
         set: controller parameters to sweep, ``{name: values}`` (``dr_qp.ControllerConfig``
             fields, e.g. ``{"k_trans": (10, 14, 20)}``): every combination is a cell, on top
             of the fold's own controller settings.
+        sensing: the camera's faults to sweep, ``{name: values}`` of :data:`SENSING_AXES`
+            (e.g. ``{"outliers": (0.0, 0.01), "latency": (0, 3)}``): every combination is a cell.
     """
 
     modes: tuple[str, ...] = MODE_CHOICES
@@ -121,6 +138,7 @@ class Grid:
     gif: bool = False
     models: tuple[str, ...] = ("dr",)
     set: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    sensing: Mapping[str, tuple[Any, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("modes", "solvers", "noise", "obstacle", "nodes", "models"):
@@ -156,18 +174,29 @@ class Grid:
         if any(not v for v in values.values()):
             raise SweepError("set: every parameter needs at least one value")
         object.__setattr__(self, "set", values)
+        unknown = sorted(set(self.sensing) - set(SENSING_AXES))
+        if unknown:
+            raise SweepError(f"sensing: unknown axes {', '.join(unknown)} (known: {', '.join(SENSING_AXES)})")
+        faults = {k: tuple(dict.fromkeys(v)) for k, v in self.sensing.items()}
+        if any(not v for v in faults.values()):
+            raise SweepError("sensing: every axis needs at least one value")
+        object.__setattr__(self, "sensing", faults)
 
     def cells(self) -> list[Cell]:
         """Every cell, in the order of the grid's values."""
         out = []
         names = list(self.set)
         combos = [tuple(zip(names, combo)) for combo in itertools.product(*(self.set[k] for k in names))]
+        axes = list(self.sensing)
+        faults = [tuple(zip(axes, combo)) for combo in itertools.product(*(self.sensing[k] for k in axes))]
         for mode, model, noise, obstacle, nodes in itertools.product(
             self.modes, self.models, self.noise, self.obstacle, self.nodes
         ):
             for solver in (None,) if mode == "pinv" else self.solvers:
                 for params in combos:
-                    out.append(Cell(mode, solver, float(noise), bool(obstacle), int(nodes), model, params))
+                    for fault in faults:
+                        cell = Cell(mode, solver, float(noise), bool(obstacle), int(nodes), model, params, fault)
+                        out.append(cell)
         return out
 
     def config(self, cell: Cell, seed: int) -> FoldConfig:
@@ -183,6 +212,9 @@ class Grid:
         if cell.params:
             base = self.fold.get("controller", FoldConfig().controller)
             kwargs["controller"] = {**base, **dict(cell.params)}
+        if cell.sensing:
+            base_sensing = dict(self.fold.get("sensing") or {})
+            kwargs["sensing"] = {**base_sensing, **dict(cell.sensing)}
         return FoldConfig.from_mode(cell.mode, **kwargs)
 
     def runs(self) -> list[RunSpec]:
@@ -296,6 +328,7 @@ _GRID_KEYS = (
     "gif",
     "fold",
     "set",
+    *SENSING_AXES,
 )
 
 
@@ -363,6 +396,20 @@ def grid_from_settings(settings: Mapping[str, Any]) -> Grid:
         kwargs["models"] = _strs(settings["models"], "models")
     if settings.get("set") is not None:
         kwargs["set"] = _parameter_values(settings["set"])
+    sensing: dict[str, tuple[Any, ...]] = {}
+    for name in ("outliers", "dropout", "stale"):
+        if settings.get(name) is not None:
+            sensing[name] = _floats(settings[name], name)
+    if settings.get("latency") is not None:
+        sensing["latency"] = _ints(settings["latency"], "latency")
+    if settings.get("undeclared") is not None:
+        sensing["undeclared"] = _bools(settings["undeclared"], "undeclared")
+    if settings.get("occlusion") is not None:
+        sensing["occlusion"] = tuple(
+            None if v in ("none", "off") else v for v in _strs(settings["occlusion"], "occlusion")
+        )
+    if sensing:
+        kwargs["sensing"] = sensing
     grid = Grid(**kwargs)
     for cell in grid.cells():  # FoldConfig's own checks (odd nodes >= 5, ...), before anything starts
         grid.config(cell, 0)

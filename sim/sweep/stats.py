@@ -78,6 +78,7 @@ def summarise(grid: Grid, rows: Mapping[str, Mapping[str, str]]) -> dict[str, An
                 "solver": cell.solver,
                 "model": cell.model,
                 "params": dict(cell.params),
+                "sensing": dict(cell.sensing),
                 "noise": cell.noise,
                 "obstacle": cell.obstacle,
                 "nodes": cell.nodes,

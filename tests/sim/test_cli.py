@@ -30,6 +30,13 @@ BAD = {
     "sweep workers": (["sweep", "--workers", "0", "--dry-run"], "workers"),
     "probe nodes": (["probe", "--nodes", "-3"], "nodes"),
     "bench sizes": (["bench", "--sizes", "x"], "--sizes"),
+    "outliers above 1": (["fold", "--outliers", "1.5"], "--outliers"),
+    "dropout below 0": (["fold", "--dropout", "-0.1"], "--dropout"),
+    "stale not a number": (["fold", "--stale", "often"], "--stale"),
+    "negative latency": (["fold", "--latency", "-1"], "--latency"),
+    "unknown occlusion": (["fold", "--occlusion", "lidar"], "--occlusion"),
+    "sweep outliers above 1": (["sweep", "--outliers", "0,2", "--dry-run"], "outliers"),
+    "sweep negative latency": (["sweep", "--latency", "-3", "--dry-run"], "latency"),
 }
 
 
