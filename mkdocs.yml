@@ -45,6 +45,7 @@ nav:
   - Benchmarks: benchmarks.md
   - Sweeps: sweeps.md
   - A real robot and camera: robot.md
+  - Sensing: sensing.md
   - Troubleshooting: troubleshooting.md
   - How to cite: cite.md
   - API reference:
@@ -63,6 +64,7 @@ nav:
       - Collision: api/collision.md
       - Symmetry task: api/symmetry.md
       - Sensing noise: api/noise.md
+      - Sensing: api/sensing.md
       - Geometry: api/geometry.md
       - QP building and solving: api/qp.md
       - Errors: api/errors.md
@@ -73,6 +75,7 @@ nav:
           - Scripted user: api/harness/user.md
           - Cloth: api/harness/cloth.md
           - Sweeps: api/harness/sweep.md
+          - Sensing and camera: api/harness/sensing.md
 
 markdown_extensions:
   - admonition
