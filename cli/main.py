@@ -1,13 +1,17 @@
-"""The ``dr-qp`` command line: ``dr-qp fold``, ``dr-qp bench``, ``dr-qp sweep``, ``dr-qp probe``.
+"""The ``dr-qp`` command line: ``dr-qp run SCENARIO``, ``dr-qp fold``, ``dr-qp bench``, ``dr-qp sweep``, ``dr-qp probe``.
 
-Each subcommand's options live beside the code that runs it (``dr_qp_sim.experiment`` for the
-fold, ``dr_qp_bench.run`` for the benchmarks, ``dr_qp_sim.sweep`` for sweeps); this module only
-dispatches.
+``dr-qp run SCENARIO`` runs a registered scenario (:data:`dr_qp_sim.scenarios.REGISTRY`);
+``dr-qp fold`` is the same command with the fold as its scenario (``--scenario`` picks another).
+The benchmarks' options live in ``dr_qp_bench.run``, the sweeps' in ``dr_qp_sim.sweep``, the
+probe's in ``dr_qp_sim.probe``; this module only dispatches.
 
-Exit status: 0 done (for ``fold``: the fold succeeded), 1 the run failed, 2 a bad argument (one
-line on stderr, nothing run), 3 ``fold`` completed without meeting every check, 130 interrupted
-(Ctrl-C or SIGTERM).  A fold that fails or is interrupted leaves the previous outputs in ``--out`` as they
-were and writes what it recorded to ``<out>.incomplete-metrics.json`` beside the folder.
+Exit status: 0 done (for ``run`` and ``fold``: the run succeeded), 1 the run failed, 2 a bad
+argument or a missing extra (one line on stderr, nothing run), 3 the run completed without
+meeting every check, 130 interrupted.  Ctrl-C (SIGINT) and SIGTERM end a command the same way
+whenever they come: 130 while something runs; after a ``--web`` run, while its page shows the
+end state, the run's own status.  A run that fails or is interrupted leaves the previous outputs
+in ``--out`` as they were and writes what it recorded to ``<out>.incomplete-metrics.json``
+beside the folder.
 """
 
 from __future__ import annotations
@@ -42,13 +46,33 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _add_fold(sub: argparse._SubParsersAction) -> None:
-    from dr_qp_sim.experiment import FoldConfig
+def _add_run(sub: argparse._SubParsersAction) -> None:
+    """``dr-qp run SCENARIO`` and ``dr-qp fold`` (the fold's name for it, with ``--scenario``)."""
+    from dr_qp_sim.scenarios import REGISTRY
+
+    names = ", ".join(f"{e.name} ({e.summary})" for e in REGISTRY.values())
+    run = sub.add_parser(
+        "run", help="run a scenario: " + ", ".join(REGISTRY), description=f"Run a scenario once. Scenarios: {names}."
+    )
+    run.add_argument("scenario", choices=tuple(REGISTRY), help="the scenario")
+    _add_run_options(run)
+    fold = sub.add_parser("fold", help="run the collaborative cloth fold of the paper (Fig. 1)")
+    fold.add_argument(
+        "--scenario",
+        choices=tuple(REGISTRY),
+        default="fold",
+        help="the scenario (default %(default)s): " + names,
+    )
+    _add_run_options(fold)
+
+
+def _add_run_options(fold: argparse.ArgumentParser) -> None:
+    """The options of a scenario's run (``dr-qp run`` and ``dr-qp fold``)."""
+    from dr_qp_sim.config import FoldConfig
 
     import dr_qp
 
     d = FoldConfig()
-    fold = sub.add_parser("fold", help="run the collaborative cloth fold of the paper (Fig. 1)")
     fold.add_argument("--mode", choices=("pinv", "qp"), default=d.mode, help="controller mode (default %(default)s)")
     fold.add_argument(
         "--formulation",
@@ -74,13 +98,6 @@ def _add_fold(sub: argparse._SubParsersAction) -> None:
         "--nodes", type=int, default=d.nodes, help="nodes per cloth side, odd (default %(default)s; reference 45)"
     )
     fold.add_argument("--side", type=float, default=d.side, help="cloth side, m (default %(default)s)")
-    fold.add_argument(
-        "--scenario",
-        choices=("fold", "overstretch"),
-        default=d.scenario,
-        help="fold: the paper's storyboard; overstretch: the user pulls its side further than the cloth allows "
-        "(default %(default)s)",
-    )
     fold.add_argument(
         "--obstacle", action="store_true", help="put an obstacle on the autonomous grippers' mirrored path"
     )
@@ -129,7 +146,7 @@ def fold_config_from_args(args: argparse.Namespace) -> Any:
     The fold's own controller settings (``FoldConfig().controller``) are kept; the ablation flags
     add to them.
     """
-    from dr_qp_sim.experiment import FoldConfig
+    from dr_qp_sim.config import FoldConfig
 
     controller: dict[str, Any] = dict(FoldConfig().controller)
     if args.no_stretching:
@@ -219,10 +236,10 @@ def _run_fold(args: argparse.Namespace) -> int:
     try:
         result = run_fold(cfg, args.out, progress=not args.quiet)
     except KeyboardInterrupt:
-        print(f"dr-qp fold: interrupted; {kept}", file=sys.stderr)
+        print(f"dr-qp {args.command}: interrupted; {kept}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as exc:  # the metrics were written; say where and why
-        print(f"dr-qp fold: run failed: {type(exc).__name__}: {exc}\n  {kept}", file=sys.stderr)
+        print(f"dr-qp {args.command}: run failed: {type(exc).__name__}: {exc}\n  {kept}", file=sys.stderr)
         return EXIT_FAILED
     return _report_fold(args, result)
 
@@ -242,37 +259,43 @@ def _run_web_fold(args: argparse.Namespace, cfg: Any) -> int:
         try:
             run_web_interactive(cfg, args.out, host=args.host, port=args.port)
         except KeyboardInterrupt:
-            print(f"dr-qp fold: interrupted; wrote {args.out}/metrics.json", file=sys.stderr)
+            print(f"dr-qp {args.command}: interrupted; wrote {args.out}/metrics.json", file=sys.stderr)
             return EXIT_INTERRUPTED
         return 0
     kept = f"{args.out} is as it was; what was recorded is in {incomplete_metrics_path(args.out)}"
     try:
         result, viewer = run_web_fold(cfg, args.out, host=args.host, port=args.port, progress=not args.quiet)
     except KeyboardInterrupt:
-        print(f"dr-qp fold: interrupted; {kept}", file=sys.stderr)
+        print(f"dr-qp {args.command}: interrupted; {kept}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as exc:
         from dr_qp import InvalidInputError
 
         if isinstance(exc, InvalidInputError):
             raise
-        print(f"dr-qp fold: run failed: {type(exc).__name__}: {exc}\n  {kept}", file=sys.stderr)
+        print(f"dr-qp {args.command}: run failed: {type(exc).__name__}: {exc}\n  {kept}", file=sys.stderr)
         return EXIT_FAILED
-    status = _report_fold(args, result)
-    rate = viewer.rate()
-    print(
-        f"viewer: {viewer.updates} updates"
-        + ("" if rate is None else f" at {rate:.1f} Hz")
-        + f"; the page {viewer.url} shows the end state until Ctrl-C",
-        flush=True,
-    )
+    # the run is over and its outputs are written: from here on an interrupt (Ctrl-C or SIGTERM,
+    # whenever it comes) only closes the page, and the exit status is the run's
+    status = 0 if result.success else EXIT_NOT_SUCCESSFUL
     try:
+        _report_fold(args, result)
+        rate = viewer.rate()
+        print(
+            f"viewer: {viewer.updates} updates"
+            + ("" if rate is None else f" at {rate:.1f} Hz")
+            + f"; the page {viewer.url} shows the end state until Ctrl-C",
+            flush=True,
+        )
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:
         pass
     finally:
-        viewer.close()
+        try:
+            viewer.close()
+        except KeyboardInterrupt:  # a second interrupt while the page closes
+            viewer.close()
     return status
 
 
@@ -303,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The parser of ``dr-qp`` with every subcommand."""
     parser = _Parser(prog="dr-qp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    _add_fold(sub)
+    _add_run(sub)
     try:
         from dr_qp_bench.run import add_parser as add_bench
     except ImportError:  # pragma: no cover - bench/ is part of the source tree
@@ -324,13 +347,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``dr-qp``: the exit status (see the module's docstring)."""
-    from dr_qp_sim._quiet import import_pybullet_muted
-
-    import_pybullet_muted()  # the parser reads the fold's defaults, whose module imports pybullet
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    previous = _terminate_as_interrupt()
+    previous = _terminate_as_interrupt()  # first: SIGTERM is Ctrl-C from the start
+    args = argparse.Namespace(command="")
     try:
+        missing = _missing_sim()
+        if missing:
+            print(missing, file=sys.stderr)
+            return EXIT_USAGE
+        parser = build_parser()
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # said by the subcommand's own parser, which points to its own --help
+            sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+            sub.choices[args.command].error("unrecognized arguments: " + " ".join(extra))
         return int(args.func(args) or 0)
     except UsageError as exc:
         print(f"dr-qp {args.command}: error: {exc}", file=sys.stderr)
@@ -343,11 +371,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"dr-qp {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:  # before or after a run's own handling: no traceback
-        print(f"dr-qp {args.command}: interrupted", file=sys.stderr)
+        print(f"dr-qp {args.command}: interrupted".replace("dr-qp :", "dr-qp:"), file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _missing_sim() -> str | None:
+    """One line naming the extra to install when the harness cannot be imported (pybullet missing), else None.
+
+    pybullet is imported here, muted (:func:`dr_qp_sim._quiet.import_pybullet_muted`): the parser
+    reads the runs' defaults, and every subcommand but ``bench`` runs the simulator.
+    """
+    from dr_qp_sim._quiet import import_pybullet_muted
+
+    import_pybullet_muted()
+    try:
+        import pybullet  # noqa: F401
+    except ImportError:
+        return 'dr-qp: the simulator (pybullet) is not installed: pip install -e ".[sim]" (the sim extra)'
+    return None
 
 
 def _interrupt(signum: int, frame: Any) -> None:

@@ -34,6 +34,7 @@ __all__ = [
     "Panel",
     "write_gif",
     "CAMERA_ANGLES",
+    "FrameRenderer",
 ]
 
 RED_TO_BLACK = LinearSegmentedColormap.from_list("red_black", [BLACK_RGB, (1.0, 0.0, 0.0)])
@@ -251,3 +252,40 @@ def write_gif(images: list[np.ndarray], path: Path, fps: int = 10, colours: int 
     palette = sample.quantize(colors=colours, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
     frames = [Image.fromarray(im).quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
     frames[0].save(path, save_all=True, append_images=frames[1:], duration=round(1000 / fps), loop=0)
+
+
+class FrameRenderer:
+    """Frames as RGB images, headless (matplotlib's Agg canvas): a Gymnasium environment's ``rgb_array``.
+
+    One camera and one zoom for every image, fitted to the first frame's box grown by ``margin``
+    on every side (so the cloth stays in view as it folds), the same picture as ``fold.gif``.
+
+    Args:
+        first: the first frame (``dr_qp_sim.scene.frame``).
+        size: ``(width, height)`` of the images, pixels.
+        margin: how far the box grows on every side, fraction of the cloth side.
+    """
+
+    def __init__(self, first: dict[str, Any], size: tuple[int, int] = (320, 320), margin: float = 0.3) -> None:
+        lo, hi = _bounds([first])
+        grow = margin * float(first["scene"].side)
+        bounds = (lo - grow, hi + grow)
+        azimuth, elevation = CAMERA_ANGLES
+        centre = 0.5 * (bounds[0] + bounds[1])
+        side = float(first["scene"].side)
+        camera = Camera((float(centre[0]), float(centre[1]), float(centre[2])), azimuth, elevation, 3.0 * side)
+        width, height = size
+        self.fig = plt.figure(figsize=(width / 80, height / 80), dpi=80)
+        ax = self.fig.add_axes((0.0, 0.0, 1.0, 0.93))
+        self.panel = Panel(ax, camera, bounds, _screen_limits([first], camera, bounds, 0.93 * height / width))
+        self.size = (width, height)
+
+    def render(self, frame: dict[str, Any]) -> np.ndarray:
+        """(height, width, 3) uint8 image of ``frame``."""
+        self.panel.show(frame)
+        self.fig.canvas.draw()
+        return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+
+    def close(self) -> None:
+        """Free the figure (safe to call twice)."""
+        plt.close(self.fig)

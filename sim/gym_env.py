@@ -1,4 +1,10 @@
-"""The collaborative fold as a Gymnasium environment: ``dr_qp/CollabFold-v0``.
+"""Every scenario as a Gymnasium environment: ``dr_qp/CollabFold-v0`` (the fold) and the others.
+
+Each registered scenario (:data:`dr_qp_sim.scenarios.REGISTRY`) is an id ``dr_qp/<Name>-v0``
+(:data:`ENV_IDS`): ``dr_qp/CollabFold-v0`` the fold, ``dr_qp/Overstretch-v0`` the over-stretch
+scenario, ``dr_qp/CollabFoldObstacle-v0`` the fold with the obstacle.  A step is one
+:meth:`dr_qp_sim.engine.Session.tick`, the harness's own control tick.  What follows describes
+the fold; another scenario has its own phases and success rule.
 
 One episode is the part of the storyboard (:mod:`dr_qp_sim.user`) in which the autonomous
 grippers are controlled: the phases ``fold``, ``regrasp_1`` and ``to_plane`` (13.5 s at the
@@ -34,6 +40,10 @@ true ones plus the configured noise, ``FoldConfig.noise``, drawn from the genera
 ``A``, ``B``, ``R0``, ``R1`` (m, unit quaternion); ``time`` (1,), the time since the episode's
 start, s.
 
+Rendering: ``render_mode="rgb_array"`` makes :meth:`ScenarioEnv.render` return a (320, 320, 3)
+uint8 picture of the scene now, drawn on the CPU as ``fold.gif`` is (:class:`dr_qp_sim.figures.FrameRenderer`):
+no display is needed.
+
 Reward: ``-symmetry_error``, the negative mean distance between each autonomous-side node and the
 mirror image of its user-side partner, m (:meth:`dr_qp.SymmetryTask.error`, on the true
 positions).  The ``info`` and the end of an episode are described in the docs' Gymnasium page
@@ -42,14 +52,12 @@ positions).  The ``info`` and the end of an episode are described in the docs' G
 Registration: gymnasium 1.x loads no plugin entry points (its ``gymnasium.envs`` plugin system
 was removed in 1.0), so ``import gymnasium`` alone does not know the id.  Either
 ``gymnasium.make("dr_qp_sim.gym_env:dr_qp/CollabFold-v0")`` (gymnasium imports the module, which
-registers the id) or ``import dr_qp_sim.gym_env`` and then ``gymnasium.make("dr_qp/CollabFold-v0")``.
+registers every id) or ``import dr_qp_sim.gym_env`` and then ``gymnasium.make("dr_qp/CollabFold-v0")``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-import time
 from typing import Any
 
 import gymnasium as gym
@@ -58,18 +66,33 @@ import pybullet as p
 from gymnasium import spaces
 
 import dr_qp
-from dr_qp import add_sensing_noise
 
-from .cloth import ClothSpec, required_substeps
-from .experiment import FoldConfig, FoldScene, _make_script, build_controller, build_scene
-from .grippers import move_towards
-from .user import Event, Phase
-from .world import close_world, make_world
+from .config import BLOW_UP_SPEED, WORKSPACE, FoldConfig, SimulationBlowUp
+from .engine import Session, controlled_phases
+from .scenarios import REGISTRY, gym_id, load_scenario
+from .scenarios.base import Outcome
+from .scene import FoldScene
+from .user import Phase
 
-__all__ = ["ENV_ID", "AGENTS", "CollabFoldEnv", "StoryboardPolicy", "DrQPPolicy", "register_envs", "USER_ANGULAR_SPEED"]
+__all__ = [
+    "ENV_ID",
+    "ENV_IDS",
+    "AGENTS",
+    "ScenarioEnv",
+    "CollabFoldEnv",
+    "StoryboardPolicy",
+    "DrQPPolicy",
+    "register_envs",
+    "USER_ANGULAR_SPEED",
+    "WORKSPACE",
+    "BLOW_UP_SPEED",
+]
 
-ENV_ID = "dr_qp/CollabFold-v0"
-"""The id under which :func:`register_envs` registers :class:`CollabFoldEnv`."""
+ENV_ID = gym_id("fold")
+"""The fold's id, ``dr_qp/CollabFold-v0`` (:class:`CollabFoldEnv`)."""
+
+ENV_IDS: dict[str, str] = {name: gym_id(name) for name in REGISTRY}
+"""Every registered scenario's id, by scenario name."""
 
 AGENTS = ("user", "robot")
 """Which side the agent drives: the user's grippers (dr_qp drives the autonomous ones) or the
@@ -78,32 +101,30 @@ autonomous grippers (the user follows the storyboard)."""
 USER_ANGULAR_SPEED = 1.0
 """Largest angular speed of a user gripper, rad/s (the harness's ``move_towards`` default)."""
 
-WORKSPACE = 5.0
-"""Bound of every observed coordinate, m; a node beyond it ends the episode as a blow-up."""
-
-BLOW_UP_SPEED = 20.0
-"""Node speed above which the simulation counts as blown up, m/s (as in ``run_fold``)."""
-
-_GRIPPERS = ("A", "B", "R0", "R1")
+RENDER_SIZE = (320, 320)
+"""``(width, height)`` of a rendered picture, pixels."""
 
 
 def register_envs() -> None:
-    """Register ``dr_qp/CollabFold-v0`` with gymnasium (once; importing this module does it)."""
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="dr_qp_sim.gym_env:CollabFoldEnv")
+    """Register every scenario's id with gymnasium (once; importing this module does it)."""
+    for name, env_id in ENV_IDS.items():
+        if env_id not in gym.registry:
+            entry = "dr_qp_sim.gym_env:CollabFoldEnv" if name == "fold" else "dr_qp_sim.gym_env:ScenarioEnv"
+            gym.register(id=env_id, entry_point=entry, kwargs={} if name == "fold" else {"scenario": name})
 
 
-class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
-    """The collaborative fold, one control tick per step (see the module docstring).
+class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
+    """A scenario, one control tick per step (see the module docstring).
 
     Args:
+        scenario: the scenario's name (:data:`dr_qp_sim.scenarios.SCENARIO_NAMES`).
         agent: ``"user"`` (the agent drives the user's grippers, dr_qp the autonomous ones) or
             ``"robot"`` (the agent replaces dr_qp; the user follows the storyboard).
-        render_mode: None (the environment does not render; ``gui=True`` opens the Bullet window).
-        **config: fields of :class:`dr_qp_sim.experiment.FoldConfig` (``nodes``, ``noise``,
-            ``mode``, ``solver``, ``obstacle``, ...).  ``scenario`` must be ``"fold"`` and
-            ``robot`` ``"controller"``; ``seed`` is not used (the noise and the bandit's draws come from
-            ``reset(seed=...)``).
+        render_mode: None or ``"rgb_array"`` (:meth:`render` returns a picture; ``gui=True``
+            opens the Bullet window either way).
+        **config: fields of :class:`dr_qp_sim.config.FoldConfig` (``nodes``, ``noise``,
+            ``mode``, ``solver``, ``obstacle``, ...).  ``robot`` must be ``"controller"``;
+            ``seed`` is not used (the noise and the bandit's draws come from ``reset(seed=...)``).
 
     Attributes:
         config: the :class:`FoldConfig`.
@@ -116,33 +137,32 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             is a function of the seed and the actions.
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, agent: str = "user", render_mode: str | None = None, **config: Any) -> None:
+    def __init__(
+        self, scenario: str = "fold", agent: str = "user", render_mode: str | None = None, **config: Any
+    ) -> None:
         if agent not in AGENTS:
             raise dr_qp.InvalidInputError("agent", "one of " + ", ".join(map(repr, AGENTS)), repr(agent))
-        if render_mode is not None:
+        if render_mode not in (None, "rgb_array"):
             raise dr_qp.InvalidInputError(
-                "render_mode", "None (no render modes; gui=True opens the Bullet window)", repr(render_mode)
+                "render_mode", "None or 'rgb_array' (gui=True opens the Bullet window)", repr(render_mode)
             )
-        known = {f.name for f in dataclasses.fields(FoldConfig)}
+        known = {f.name for f in dataclasses.fields(FoldConfig)} - {"scenario"}
         for name in sorted(set(config) - known):
             raise dr_qp.InvalidInputError(
                 name, "a FoldConfig field (nodes, noise, mode, solver, ...)", repr(config[name])
             )
         config.setdefault("gif", False)
-        cfg = FoldConfig(**config)
-        if cfg.scenario != "fold":
-            raise dr_qp.InvalidInputError("scenario", "'fold' (the storyboard of the environment)", repr(cfg.scenario))
+        cfg = FoldConfig(scenario=scenario, **config)
         if cfg.robot != "controller":
             raise dr_qp.InvalidInputError("robot", "'controller' (agent='robot' replaces dr_qp)", repr(cfg.robot))
         self.config = cfg
         self.agent = agent
-        self.render_mode = None
-        self._spec = ClothSpec(side=cfg.side, n=cfg.nodes, **cfg.cloth)
-        self._substeps = required_substeps(self._spec, cfg.dt)
-        self._steps_per_tick = int(round(cfg.control_period / cfg.dt))
-        phases = self._episode_phases()
+        self.render_mode = render_mode
+        self.scenario = load_scenario(scenario)
+        self._spec = cfg.cloth_spec()
+        phases = controlled_phases(self.scenario.script(cfg, self._spec).phases())
         self._phase_ticks = [int(round(ph.duration / cfg.control_period)) for ph in phases]
         self.max_ticks = sum(self._phase_ticks)
         self.time_limit = self.max_ticks * cfg.control_period
@@ -163,24 +183,29 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 "time": spaces.Box(0.0, np.float64(self.time_limit + 1.0), (1,), np.float64),
             }
         )
-        self._client: int | None = None
+        self._session: Session | None = None
+        self._renderer: Any = None
         self._done = True
 
     # ----------------------------------------------------------------- the storyboard
 
-    def _episode_phases(self) -> list[Phase]:
-        """The storyboard's phases up to the last one in which the autonomous side is controlled."""
-        script = _make_script(self.config, self._spec.side, self._spec.top)
-        phases = script.phases()
-        last = max(k for k, ph in enumerate(phases) if ph.control)
-        out = phases[: last + 1]
-        self._script = script
-        return out
+    @property
+    def _scene(self) -> FoldScene:
+        """The episode's scene (after ``reset``)."""
+        self._check_session()
+        assert self._session is not None
+        return self._session.scene
+
+    @property
+    def _client(self) -> int | None:
+        return None if self._session is None else self._session.client
 
     @property
     def phase(self) -> Phase:
         """The storyboard phase the next step belongs to."""
-        return self._phases[min(self._phase_index, len(self._phases) - 1)]
+        self._check_session()
+        assert self._session is not None
+        return self._session.phase
 
     def storyboard_twists(self) -> np.ndarray:
         """The user's twists the storyboard asks for over the next tick, (2, 6) m/s and rad/s.
@@ -189,8 +214,9 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         the tick, at most at the user's speed limit; the others hold still.
         """
         self._check_running()
+        assert self._session is not None
         period = self.config.control_period
-        tau = self._tick_in_phase * period
+        tau = self._session.state.tick_in_phase * period
         out = np.zeros((2, 6))
         for k, name in enumerate(("A", "B")):
             motion = self.phase.motions.get(name)
@@ -252,33 +278,27 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if options:
             raise dr_qp.InvalidInputError("options", "None or {} (no reset options)", repr(options))
         self.close()
-        cfg = self.config
-        self._client = make_world(cfg.dt, self._substeps, gui=cfg.gui)
-        self._scene: FoldScene = build_scene(cfg, self._client, self._spec)
-        scene = self._scene
         # the controller's own draws (the bandit's) from the episode's generator too
         model_seed = int(self.np_random.integers(2**31))
-        self._controller = (
-            build_controller(dataclasses.replace(cfg, seed=model_seed), scene.cloth, scene.robot)
-            if self.agent == "user"
-            else None
+        self._session = Session(
+            self.config,
+            scenario=self.scenario,
+            rng=self.np_random,
+            model_seed=model_seed,
+            controller=self.agent == "user",
+            until_last_controlled=True,
+            record_frames=False,
         )
-        self._phases = self._episode_phases()
-        self._phase_index = 0
-        self._tick_in_phase = 0
-        self._tick = 0
-        self._phase_end: dict[str, float] = {}
+        scene = self._session.scene
         self._rest_robot = scene.cloth.rest_points[scene.task.robot_nodes]
-        self._x = scene.cloth.positions()
-        self._start_phase()
-        self._sensed = add_sensing_noise(self._x, cfg.noise, self.np_random)
+        self._ticks = 0
+        self._session.sensed()
         self._done = False
         self.timings = {"controller_s": 0.0, "simulation_s": 0.0}
-        info = self._info(self._x, [])
-        return self._observation(), info
+        return self._observation(), self._info([])
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        """One control tick: the storyboard's events, the twists over the tick, the cloth sensed.
+        """One control tick (:meth:`dr_qp_sim.engine.Session.tick`): the storyboard's events, the twists over the tick, the cloth sensed.
 
         Args:
             action: (12,) in [-1, 1], the twists of the agent's two grippers in units of their
@@ -286,114 +306,86 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
         Returns:
             ``(observation, reward, terminated, truncated, info)``.  ``terminated`` on success
-            (``info["success"]``: the four corners within ``corner_tolerance`` of the side of one
-            another, the symmetry error within the ``to_plane`` limit, and every finished
-            phase within its limit), on over-stretch (a structural pair longer than
-            ``allowed_stretch`` times its rest length) or on a simulation blow-up; ``truncated``
-            at the end of ``to_plane`` (``time_limit``).
+            (``info["success"]``: the scenario's success rule,
+            :meth:`dr_qp_sim.scenarios.base.Scenario.checks`, as if the episode ended now, in
+            a scenario that ends on success: the fold), on over-stretch (a structural pair
+            longer than ``allowed_stretch`` times its rest length) or on a simulation blow-up;
+            ``truncated`` at the end of the episode's last phase (``time_limit``).
         """
         self._check_running()
+        assert self._session is not None
         twists = self.action_to_twists(action)
-        cfg, scene = self.config, self._scene
-        tau = self._tick_in_phase * cfg.control_period
-        events = []
-        while self._events and self._events[0].time <= tau + 1e-9:
-            events.append(self._apply_event(self._events.pop(0)))
-        t0 = time.perf_counter()
-        if self._controller is not None:
-            user_twists = twists
-            velocity, weights = scene.task.command(self._sensed)
-            poses = np.stack([g.pose for g in scene.robot])
-            robot_twists = self._controller.step(self._sensed, poses, velocity, weights, scene.obstacle_set).twists
-        else:
-            user_twists = None
-            robot_twists = twists
-        controller_s = time.perf_counter() - t0
-        simulation_s = 0.0
-        clock = tau  # phase time, advanced step by step as run_fold does
-        for _ in range(self._steps_per_tick):
-            for g, tw in zip(scene.robot, robot_twists):
-                g.apply_twist(tw, cfg.dt)
-            if user_twists is not None:
-                for g, tw in zip(scene.user.values(), user_twists):
-                    g.apply_twist(tw, cfg.dt)
-            else:  # the scripted user of run_fold: on its path at every simulator step
-                for name, g in scene.user.items():
-                    motion = self.phase.motions.get(name)
-                    if motion is not None:
-                        move_towards(g, motion.position(clock + cfg.dt), 2.0 * cfg.user_speed, cfg.dt)
-            t1 = time.perf_counter()
-            p.stepSimulation(physicsClientId=self._client)
-            simulation_s += time.perf_counter() - t1
-            clock += cfg.dt
-        x_now = scene.cloth.positions()
-        speed = float(np.max(np.linalg.norm(x_now - self._x, axis=1))) / cfg.control_period
-        blow_up = not (math.isfinite(speed) and speed <= BLOW_UP_SPEED and np.abs(x_now).max() < WORKSPACE)
-        if not blow_up:
-            self._x = x_now
-        self._tick += 1
-        self._tick_in_phase += 1
-        if self._tick_in_phase >= self._phase_ticks[self._phase_index]:
-            self._phase_end[self.phase.name] = scene.task.error(self._x) / self._spec.side
-            self._phase_index += 1
-            self._tick_in_phase = 0
-            if self._phase_index < len(self._phases):
-                self._start_phase()
-        self._sensed = add_sensing_noise(self._x, cfg.noise, self.np_random)
-        self.timings = {"controller_s": controller_s, "simulation_s": simulation_s}
-        info = self._info(self._x, events)
+        session = self._session
+        blow_up = False
+        try:
+            if self.agent == "user":
+                report = session.tick(user_twists=twists)
+            else:
+                report = session.tick(robot_twists=twists)
+            events, timings = report.events, (report.controller_s, report.simulation_s)
+        except SimulationBlowUp:
+            blow_up, events, timings = True, [], (0.0, 0.0)
+        self._ticks += 1
+        session.sensed()  # the reading the next tick's controller uses, drawn now for the observation
+        self.timings = {"controller_s": timings[0], "simulation_s": timings[1]}
+        info = self._info([_describe(e) for e in events])
         info["simulation_blow_up"] = blow_up
-        terminated = bool(info["success"] or info["overstretched"] or blow_up)
-        truncated = bool(not terminated and self._tick >= self.max_ticks)
+        goal = info["success"] and self.scenario.ends_on_success
+        terminated = bool(goal or info["overstretched"] or blow_up)
+        truncated = bool(not terminated and self._ticks >= self.max_ticks)
         self._done = terminated or truncated
         return self._observation(), -info["symmetry_error"], terminated, truncated, info
 
+    def render(self) -> np.ndarray | None:  # type: ignore[override]
+        """(320, 320, 3) uint8 picture of the scene now with ``render_mode="rgb_array"`` (else None)."""
+        if self.render_mode is None:
+            return None
+        self._check_session()
+        assert self._session is not None
+        frame = self._session.frame()
+        if self._renderer is None:
+            from .figures import FrameRenderer
+
+            self._renderer = FrameRenderer(frame, RENDER_SIZE)
+        image: np.ndarray = self._renderer.render(frame)
+        return image
+
     def close(self) -> None:
         """Disconnect the episode's pybullet world (safe to call twice)."""
-        if self._client is not None:
-            close_world(self._client)
-            self._client = None
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
         self._done = True
 
     # ----------------------------------------------------------------- internals
 
+    def _check_session(self) -> None:
+        if self._session is None:
+            raise gym.error.ResetNeeded("call reset() first")
+
     def _check_running(self) -> None:
-        if self._client is None or self._done:
+        if self._session is None or self._done:
             raise gym.error.ResetNeeded("call reset() before step() (and after an episode ended)")
 
-    def _start_phase(self) -> None:
-        """Plan the phase's cloth-dependent motions (as the scripted user does) and queue its events."""
-        phase, scene = self.phase, self._scene
-        grippers = {k: g.position for k, g in scene.user.items()}
-        self._script.plan_dynamic(phase, scene.cloth.positions, scene.user_side, grippers)
-        self._events: list[Event] = list(phase.events)
-
-    def _apply_event(self, ev: Event) -> str:
-        """Carry out a user's grasp or release of the storyboard; returns what happened."""
-        scene = self._scene
-        g = scene.user[ev.who]
-        if ev.kind == "grasp":
-            if len(scene.cloth.nodes_within(g.position, ev.radius)) == 0:
-                g.release()
-                return f"{ev.who} grasps 0 nodes"
-            return f"{ev.who} grasps {len(g.grasp(scene.cloth, ev.radius))} nodes"
-        if ev.kind == "release":
-            g.release()
-            return f"{ev.who} releases"
-        raise dr_qp.InvalidInputError("event", "a user's grasp or release in a controlled phase", repr(ev))
-
     def _observation(self) -> dict[str, np.ndarray]:
-        scene = self._scene
+        assert self._session is not None
+        scene = self._session.scene
         poses = np.stack([g.pose for g in (*scene.user.values(), *scene.robot)])
         bound = np.float64(WORKSPACE)
         return {
-            "points": np.clip(self._sensed, -bound, bound).astype(np.float64),
+            "points": np.clip(self._session.sensed(), -bound, bound).astype(np.float64),
             "grippers": np.clip(poses, -bound, bound).astype(np.float64),
-            "time": np.array([self._tick * self.config.control_period], dtype=np.float64),
+            "time": np.array([self._ticks * self.config.control_period], dtype=np.float64),
         }
 
-    def _info(self, x: np.ndarray, events: list[str]) -> dict[str, Any]:
-        cfg, scene = self.config, self._scene
+    def _info(self, events: list[str]) -> dict[str, Any]:
+        assert self._session is not None
+        session, cfg = self._session, self.config
+        scene, st = session.scene, session.state
+        x = st.positions
         side = self._spec.side
         error = scene.task.error(x)
         reference = float(
@@ -402,9 +394,10 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         corners = x[list(scene.corners.values())]
         spread = float(np.linalg.norm(corners[:, None, :] - corners[None, :, :], axis=2).max())
         stretch = float(scene.cloth.stretch(x).max())
-        limits = cfg.limits
-        phases_ok = all(v <= limits.get(k, math.inf) for k, v in self._phase_end.items())
-        success = spread <= cfg.corner_tolerance * side and error <= limits["to_plane"] * side and phases_ok
+        phase_end = {k: v / side for k, v in st.phase_end_error.items()}
+        now = dict(phase_end) if session.done else {**phase_end, session.phase.name: error / side}
+        most = max([stretch, *(s for _, s in st.series.stretch)])
+        checks = self.scenario.checks(cfg, Outcome(True, most, spread, side, now))
         collisions, contacts, distance = self._contacts()
         return {
             "symmetry_error": error,
@@ -418,10 +411,11 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "gripper_contacts": contacts,
             "min_obstacle_distance": distance,
             "corner_spread": spread,
-            "success": bool(success),
-            "phase_end_symmetry": dict(self._phase_end),
-            "phase": self.phase.name if self._phase_index < len(self._phases) else "end",
-            "time": self._tick * cfg.control_period,
+            "success": bool(all(checks.values())),
+            "success_checks": checks,
+            "phase_end_symmetry": phase_end,
+            "phase": "end" if session.done else session.phase.name,
+            "time": self._ticks * cfg.control_period,
             "events": events,
             "grasped_nodes": [len(g.grasped_nodes) for g in (*scene.user.values(), *scene.robot)],
         }
@@ -436,11 +430,11 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         scene, client = self._scene, self._client
         grippers = [*scene.user.values(), *scene.robot]
         collisions = 0
-        distance = math.inf
+        distance = float("inf")
         for ob in scene.obstacle_bodies:
             for g in grippers:
                 pts = p.getClosestPoints(g.body_id, ob, 1.0, physicsClientId=client)
-                d = min((c[8] for c in pts), default=math.inf)
+                d = min((c[8] for c in pts), default=float("inf"))
                 collisions += int(d <= 0.0)
                 if g in scene.robot:
                     distance = min(distance, d)
@@ -453,54 +447,30 @@ class CollabFoldEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return collisions, contacts, distance
 
 
-class StoryboardPolicy:
-    """The scripted storyboard as a policy for ``agent="user"``: the user's twists of the script.
+class CollabFoldEnv(ScenarioEnv):
+    """The collaborative fold, ``dr_qp/CollabFold-v0`` (:class:`ScenarioEnv` of the ``"fold"`` scenario).
 
     Args:
-        env: a :class:`CollabFoldEnv` (or a wrapper of one) with ``agent="user"``.
-
-    Call it with the observation (ignored: the storyboard reads the environment's clock and,
-    at a phase's start, the cloth, as the scripted user of ``run_fold`` does).
+        agent: ``"user"`` or ``"robot"``.  render_mode: None or ``"rgb_array"``.
+        **config: fields of :class:`dr_qp_sim.config.FoldConfig`; ``scenario`` must be ``"fold"``.
     """
 
-    def __init__(self, env: gym.Env[Any, Any]) -> None:
-        unwrapped = env.unwrapped
-        if not isinstance(unwrapped, CollabFoldEnv) or unwrapped.agent != "user":
-            raise dr_qp.InvalidInputError("env", "a CollabFoldEnv with agent='user'", repr(unwrapped))
-        self.env = unwrapped
-
-    def __call__(self, observation: Any = None) -> np.ndarray:
-        """(12,) action: the storyboard's twists of ``A`` and ``B`` for the next tick."""
-        return self.env.storyboard_action()
+    def __init__(self, agent: str = "user", render_mode: str | None = None, **config: Any) -> None:
+        scenario = config.pop("scenario", "fold")
+        if scenario != "fold":
+            raise dr_qp.InvalidInputError(
+                "scenario", "'fold' (the storyboard of this environment; ScenarioEnv takes the others)", repr(scenario)
+            )
+        super().__init__("fold", agent, render_mode, **config)
 
 
-class DrQPPolicy:
-    """dr_qp's controller as a policy for ``agent="robot"``: what ``run_fold`` commands.
+def _describe(event: dict[str, Any]) -> str:
+    """An event record as ``info["events"]`` gives it: ``"A grasps 4 nodes"``, ``"B releases"``."""
+    if "nodes" in event:
+        return f"{event['event']} {event['nodes']} nodes"
+    return str(event["event"])
 
-    Built after ``reset`` (it takes the nodes the autonomous grippers hold); with it the
-    environment runs the harness's fold (the user's storyboard, dr_qp's twists).
 
-    Args:
-        env: a :class:`CollabFoldEnv` (or a wrapper of one) with ``agent="robot"``, reset.
-    """
-
-    def __init__(self, env: gym.Env[Any, Any]) -> None:
-        unwrapped = env.unwrapped
-        if not isinstance(unwrapped, CollabFoldEnv) or unwrapped.agent != "robot":
-            raise dr_qp.InvalidInputError("env", "a CollabFoldEnv with agent='robot'", repr(unwrapped))
-        unwrapped._check_running()
-        self.env = unwrapped
-        scene = unwrapped._scene
-        self.controller = build_controller(unwrapped.config, scene.cloth, scene.robot)
-
-    def __call__(self, observation: dict[str, np.ndarray]) -> np.ndarray:
-        """(12,) action: the controller's twists on the observed cloth and autonomous grippers' poses."""
-        scene = self.env._scene
-        points = np.asarray(observation["points"], dtype=np.float64)
-        velocity, weights = scene.task.command(points)
-        poses = np.asarray(observation["grippers"], dtype=np.float64)[2:]
-        cmd = self.controller.step(points, poses, velocity, weights, scene.obstacle_set)
-        return self.env.twists_to_action(cmd.twists)
-
+from .policies import DrQPPolicy, StoryboardPolicy  # noqa: E402 (they take this module's environments)
 
 register_envs()

@@ -6,7 +6,8 @@ symmetry exactly as in the scripted run.  The mapping from events to motion is t
 function :func:`dr_qp_sim.user.interactive_input`; this module only wires it to a GUI session, so it
 needs a display and is not run by the tests.
 
-The scene (:func:`build_scene`), one control tick (:func:`control_tick`) and the metrics
+The scene (:func:`build_scene`, a :class:`~dr_qp_sim.engine.Session` without a storyboard), one
+control tick (:func:`control_tick`, the session's own tick) and the metrics
 (:func:`write_interactive_metrics`) are shared with the browser's user of :mod:`dr_qp_sim.web`.
 """
 
@@ -15,7 +16,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,89 +25,116 @@ import pybullet as p
 
 import dr_qp
 
-from .cloth import Cloth, ClothSpec, required_substeps
-from .experiment import FoldConfig, _json_default, build_controller
-from .experiment import build_scene as build_fold_scene
+from .cloth import Cloth, ClothSpec
+from .config import FoldConfig
+from .engine import Session
 from .grippers import Gripper
+from .outputs import json_default
 from .user import HELP_LINE, interactive_input
-from .world import close_world, make_world
 
 __all__ = ["run_interactive", "InteractiveScene", "build_scene", "control_tick", "write_interactive_metrics"]
 
 
 @dataclass
 class InteractiveScene:
-    """A fold scene whose user is a person: the world, the cloth, the grippers and the controller.
+    """A fold whose user is a person: a :class:`~dr_qp_sim.engine.Session` without a storyboard.
 
     Attributes:
-        client: pybullet client id.
-        spec: the cloth's spec.  cloth: the loaded cloth.
-        user: the two user grippers (A top-left, B bottom-left).
-        robot: the two autonomous grippers.
-        task: the symmetry task.  controller: the dr_qp controller of ``robot``.
-        obstacles: the controller's obstacles (built in pybullet too).
-        rng: the sensing-noise generator.
-        t: simulated time, s.  errors: ``[t, symmetry error in m]`` per tick.
+        session: the session (one endless controlled phase, ``"interactive"``; no events).
+
+    The other attributes read the session: ``client``, ``spec``, ``cloth``, ``user`` (A and B),
+    ``robot``, ``task``, ``controller``, ``obstacles`` (the obstacle set), ``t`` (simulated
+    time, s) and ``errors`` (``[t, symmetry error in m]`` per tick, t at the tick's start).
     """
 
-    client: int
-    spec: ClothSpec
-    cloth: Cloth
-    user: list[Gripper]
-    robot: list[Gripper]
-    task: dr_qp.SymmetryTask
-    controller: dr_qp.Controller
-    obstacles: dr_qp.ObstacleSet
-    rng: np.random.Generator
-    t: float = 0.0
-    errors: list[list[float]] = field(default_factory=list)
+    session: Session
+
+    @property
+    def client(self) -> int:
+        """The pybullet client id."""
+        assert self.session.client is not None
+        return self.session.client
+
+    @property
+    def spec(self) -> ClothSpec:
+        """The cloth's spec."""
+        return self.session.spec
+
+    @property
+    def cloth(self) -> Cloth:
+        """The cloth."""
+        return self.session.scene.cloth
+
+    @property
+    def user(self) -> list[Gripper]:
+        """The two user grippers, A (top-left) and B (bottom-left)."""
+        return list(self.session.scene.user.values())
+
+    @property
+    def robot(self) -> list[Gripper]:
+        """The two autonomous grippers."""
+        return self.session.scene.robot
+
+    @property
+    def task(self) -> dr_qp.SymmetryTask:
+        """The symmetry task."""
+        return self.session.scene.task
+
+    @property
+    def controller(self) -> dr_qp.Controller | None:
+        """The dr_qp controller of the autonomous grippers."""
+        return self.session.controller
+
+    @property
+    def obstacles(self) -> dr_qp.ObstacleSet:
+        """The controller's obstacles (built in pybullet too)."""
+        return self.session.scene.obstacle_set
+
+    @property
+    def t(self) -> float:
+        """Simulated time, s."""
+        return self.session.state.t
+
+    @property
+    def errors(self) -> list[list[float]]:
+        """``[t, symmetry error in m]`` per tick."""
+        return self.session.state.series.error
+
+    def toggle_grasp(self, k: int, radius: float) -> None:
+        """User gripper ``k`` (0: A, 1: B) releases, or grasps within ``radius`` (m) if it holds nothing."""
+        name = self.user[k].name
+        if self.user[k].is_grasping:
+            self.session.release(name)
+        else:
+            self.session.grasp(name, radius)
 
 
 def build_scene(cfg: FoldConfig, *, gui: bool) -> InteractiveScene:
-    """The fold's world with every gripper on its corner, in a Bullet window or headless.
-
-    The world of the scripted fold (:func:`dr_qp_sim.experiment.build_scene`) and its controller.
+    """The scenario's world with every gripper on its corner, in a Bullet window or headless.
 
     Args:
-        cfg: the run's configuration (its ``obstacle`` adds the fold's obstacle).
+        cfg: the run's configuration (its ``scenario`` and ``obstacle`` give the obstacles).
         gui: open the Bullet window (``p.GUI``) instead of ``p.DIRECT``.
 
     Returns:
         An :class:`InteractiveScene` at ``t = 0``; close it with :func:`dr_qp_sim.world.close_world`.
     """
-    spec = ClothSpec(side=cfg.side, n=cfg.nodes, **cfg.cloth)
-    client = make_world(cfg.dt, required_substeps(spec, cfg.dt), gui=gui)
-    fold = build_fold_scene(cfg, client, spec)
-    controller = build_controller(cfg, fold.cloth, fold.robot)
-    rng = np.random.default_rng(cfg.seed)
-    user = [fold.user["A"], fold.user["B"]]
-    return InteractiveScene(client, spec, fold.cloth, user, fold.robot, fold.task, controller, fold.obstacle_set, rng)
+    return InteractiveScene(Session(cfg, storyboard=False, record_frames=False, gui=gui))
 
 
 def control_tick(scene: InteractiveScene, cfg: FoldConfig, move_user: Callable[[float], None]) -> np.ndarray:
-    """One control tick: sense, command the autonomous grippers, move the user's, step the world.
+    """One control tick (:meth:`dr_qp_sim.engine.Session.tick`) with the person's motion.
 
     Args:
-        scene: the scene (its ``t`` and ``errors`` are updated).
-        cfg: the run's configuration (``dt``, ``control_period``, ``noise``).
+        scene: the scene.
+        cfg: the run's configuration (the session's).
         move_user: called with ``dt`` (s) before each simulator step to move the user grippers.
 
     Returns:
         (N, 3) true node positions after the tick, m.
     """
-    sensed = dr_qp.add_sensing_noise(scene.cloth.positions(), cfg.noise, scene.rng)
-    velocity, weights = scene.task.command(sensed)
-    poses = np.stack([g.pose for g in scene.robot])
-    cmd = scene.controller.step(sensed, poses, velocity, weights, scene.obstacles)
-    for _ in range(int(round(cfg.control_period / cfg.dt))):
-        move_user(cfg.dt)
-        for g, tw in zip(scene.robot, cmd.twists):
-            g.apply_twist(tw, cfg.dt)
-        p.stepSimulation(physicsClientId=scene.client)
-        scene.t += cfg.dt
-    x = scene.cloth.positions()
-    scene.errors.append([scene.t, scene.task.error(x)])
-    return x
+    scene.session.tick(move_user=move_user)
+    return scene.session.state.positions
 
 
 def write_interactive_metrics(scene: InteractiveScene, cfg: FoldConfig, out: Path, **extra: Any) -> Path:
@@ -114,14 +142,16 @@ def write_interactive_metrics(scene: InteractiveScene, cfg: FoldConfig, out: Pat
     out.mkdir(parents=True, exist_ok=True)
     metrics = {
         "interactive": True,
+        "scenario": cfg.scenario,
         "cloth_side": cfg.side,
         "nodes": cfg.nodes,
         "symmetry_error": scene.errors,
         "sim_time_s": scene.t,
+        "events": scene.session.state.events,
         **extra,
     }
     path = out / "metrics.json"
-    path.write_text(json.dumps(metrics, indent=1, default=_json_default))
+    path.write_text(json.dumps(metrics, indent=1, default=json_default))
     return path
 
 
@@ -136,7 +166,7 @@ def run_interactive(cfg: FoldConfig, out: Path) -> int:
         Process exit status (0).
     """
     scene = build_scene(cfg, gui=True)
-    client, spec, cloth, user = scene.client, scene.spec, scene.cloth, scene.user
+    client, spec, user = scene.client, scene.spec, scene.user
     for flag in (p.COV_ENABLE_KEYBOARD_SHORTCUTS, p.COV_ENABLE_MOUSE_PICKING):
         p.configureDebugVisualizer(flag, 0, physicsClientId=client)
     p.resetDebugVisualizerCamera(1.0, 0.0, 0.0, [0.0, 0.0, spec.top - spec.side / 2], physicsClientId=client)
@@ -152,16 +182,11 @@ def run_interactive(cfg: FoldConfig, out: Path) -> int:
             drag = ui.drag_position
             selected = selected if ui.select is None else ui.select
             if ui.toggle_grasp:
-                g = user[selected]
-                if g.is_grasping:
-                    g.release()
-                else:
-                    g.grasp(cloth, cfg.grasp_radius)
+                scene.toggle_grasp(selected, cfg.grasp_radius)
             twist = np.concatenate([ui.linear, ui.angular])
             control_tick(scene, cfg, lambda dt, g=user[selected], tw=twist: g.apply_twist(tw, dt))
             time.sleep(max(0.0, cfg.control_period - 0.002))
     finally:
-        if p.isConnected(client):
-            close_world(client)
+        scene.session.close()
     write_interactive_metrics(scene, cfg, out)
     return 0

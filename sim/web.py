@@ -33,10 +33,11 @@ import viser
 import dr_qp
 
 from .cloth import ClothSpec, grid_faces, grid_points
-from .experiment import FoldConfig, FoldResult, default_obstacle, run_fold
+from .config import FoldConfig
+from .experiment import FoldResult, run_fold
 from .grippers import Gripper, move_towards
 from .interactive import InteractiveScene, build_scene, control_tick, write_interactive_metrics
-from .world import close_world
+from .web_camera import Camera, fold_camera
 
 __all__ = [
     "DEFAULT_RATE_HZ",
@@ -102,43 +103,6 @@ def check_port(host: str, port: int) -> None:
         ) from None
 
 
-@dataclass(frozen=True)
-class Camera:
-    """The viewer's initial (and, in the tests, fixed) camera.
-
-    Attributes:
-        position: (3,) eye, m.  look_at: (3,) the point looked at, m.  up: (3,) up direction.
-        fov: vertical field of view, rad.
-    """
-
-    position: tuple[float, float, float]
-    look_at: tuple[float, float, float]
-    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    fov: float = float(np.deg2rad(50.0))
-
-    def project(self, point: Any, width: float, height: float) -> tuple[float, float]:
-        """Pixel ``(u, v)`` of a world point (m) on a ``width x height`` canvas (pinhole, as three.js)."""
-        eye, target = np.asarray(self.position, float), np.asarray(self.look_at, float)
-        forward = (target - eye) / np.linalg.norm(target - eye)
-        right = np.cross(forward, np.asarray(self.up, float))
-        right /= np.linalg.norm(right)
-        up = np.cross(right, forward)
-        d = np.asarray(point, float) - eye
-        depth = float(d @ forward)
-        f = 0.5 * height / np.tan(0.5 * self.fov)
-        return 0.5 * width + f * float(d @ right) / depth, 0.5 * height - f * float(d @ up) / depth
-
-
-def fold_camera(spec: ClothSpec) -> Camera:
-    """A view of the hanging cloth from the side it folds towards (+y), a little from the side and above.
-
-    The user's grippers (x < 0) are on the right of the picture, the autonomous ones on the left.
-    """
-    centre = (0.0, 0.0, spec.top - 0.5 * spec.side)
-    eye = (-0.8 * spec.side, 2.2 * spec.side, centre[2] + 0.5 * spec.side)
-    return Camera(eye, centre)
-
-
 @dataclass
 class _State:
     """What the simulation published last: simulated time, phase, nodes, gripper poses and grasps."""
@@ -195,6 +159,7 @@ class WebViewer:
         self._grippers: list[Any] = []
         self._shown_grasp: tuple[bool, ...] = ()
         self.updates = 0  #: states sent to the browser
+        self.status_time = 0.0  #: the simulated time the status line shows, s
         self._first: float | None = None
         self._last: float | None = None
         self._set_camera()
@@ -308,6 +273,8 @@ class WebViewer:
             if state is not None and version != sent:
                 self._send(state)
                 sent = version
+            elif state is not None and self.status_time != state.t:  # nothing newer: the status shows the last state
+                self._set_status(state)
             next_time += period
             self._stop.wait(max(0.0, next_time - time.perf_counter()))
 
@@ -326,12 +293,17 @@ class WebViewer:
                         ("autonomous", True): AUTONOMOUS_GRASPING_RGB,
                     }[role, grasping]
                 self._shown_grasp = state.grasping
-            if self.updates % 10 == 0:
-                self._handles["status"].content = f"t = {state.t:.2f} s, phase `{state.phase}`"
+            if self.updates % 10 == 0:  # the status line's text costs a message of its own
+                self._set_status(state)
         now = time.perf_counter()
         self._first = now if self._first is None else self._first
         self._last = now
         self.updates += 1
+
+    def _set_status(self, state: _State) -> None:
+        """The status line: the state's time and phase (kept in :attr:`status_time`)."""
+        self._handles["status"].content = f"t = {state.t:.2f} s, phase `{state.phase}`"
+        self.status_time = state.t
 
     def rate(self) -> float | None:
         """Measured rate of the updates sent to the browser, Hz (None before two updates)."""
@@ -351,7 +323,10 @@ class WebViewer:
 
 
 def _obstacles(cfg: FoldConfig, spec: ClothSpec) -> tuple[Any, ...]:
-    return (default_obstacle(spec.side, spec.top),) if cfg.obstacle else ()
+    """The obstacles of the run's scenario."""
+    from .scenarios import load_scenario
+
+    return load_scenario(cfg.scenario).obstacles(cfg, spec)
 
 
 def run_web_fold(
@@ -377,7 +352,7 @@ def run_web_fold(
         The fold's result and the viewer, still serving (close it with :meth:`WebViewer.close`).
         If the run raises, the viewer is closed first.
     """
-    spec = ClothSpec(side=cfg.side, n=cfg.nodes, **cfg.cloth)
+    spec = cfg.cloth_spec()
     viewer = WebViewer(spec, host=host, port=port, obstacles=_obstacles(cfg, spec))
     print(f"dr-qp fold: viewer at {viewer.url}", flush=True)
     try:
@@ -430,11 +405,7 @@ class BrowserUser:
     def apply(self) -> None:
         """Carry out the grasps and releases asked for since the last call (simulation thread)."""
         while not self._toggles.empty():
-            g = self.scene.user[self._toggles.get()]
-            if g.is_grasping:
-                g.release()
-            else:
-                g.grasp(self.scene.cloth, self.cfg.grasp_radius)
+            self.scene.toggle_grasp(self._toggles.get(), self.cfg.grasp_radius)
 
     def move(self, dt: float) -> None:
         """One simulator step of the user grippers towards their targets."""
@@ -471,7 +442,7 @@ def run_web_interactive(
     Returns:
         Process exit status (0).
     """
-    spec = ClothSpec(side=cfg.side, n=cfg.nodes, **cfg.cloth)
+    spec = cfg.cloth_spec()
     viewer = WebViewer(spec, host=host, port=port, obstacles=_obstacles(cfg, spec), camera=camera)
     try:
         scene = build_scene(cfg, gui=False)
@@ -494,7 +465,7 @@ def run_web_interactive(
             viewer.publish(scene.t, "interactive", x, grippers)
             time.sleep(max(0.0, scene.t - (time.perf_counter() - wall0)))  # real time
     finally:
-        close_world(scene.client)
+        scene.session.close()
         viewer.close()
         write_interactive_metrics(
             scene, cfg, out, web=True, viewer_updates=viewer.updates, viewer_rate_hz=viewer.rate()

@@ -9,7 +9,8 @@ from typing import Any
 
 import dr_qp
 
-from ..experiment import MODE_CHOICES, FoldConfig
+from ..config import MODE_CHOICES, FoldConfig
+from ..scenarios import SCENARIO_NAMES
 from .backends import BACKENDS, SweepError
 from .grid import _FILE_OPTIONS, _GRID_KEYS, Grid, grid_from_settings, load_grid_file
 from .report import format_table
@@ -31,6 +32,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     d = Grid()
     p.add_argument("--grid", type=Path, help="TOML grid file (keys as these options; options given here win)")
+    p.add_argument(
+        "--scenarios",
+        "--scenario",
+        dest="scenarios",
+        help=f"comma-separated scenarios, of {','.join(SCENARIO_NAMES)} (default fold)",
+    )
     p.add_argument("--modes", help=f"comma-separated modes, of {','.join(MODE_CHOICES)} (default all)")
     p.add_argument("--solvers", help="comma-separated QP solvers, qp modes only (default osqp)")
     p.add_argument("--models", "--model", dest="models", help="comma-separated models: " + ", ".join(dr_qp.MODEL_NAMES))

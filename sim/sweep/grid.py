@@ -14,13 +14,26 @@ from typing import Any
 from dr_qp import MODEL_NAMES
 from dr_qp.controller import SEEDED_MODELS
 
-from ..experiment import MODE_CHOICES, FoldConfig
+from ..config import MODE_CHOICES, FoldConfig
+from ..scenarios import SCENARIO_NAMES
 from .backends import SweepError
 
 #: FoldConfig fields that change only what is drawn, not what is measured: not part of run_id.
 _OUTPUT_ONLY = ("gif", "gui")
 #: FoldConfig fields the grid sets itself (a ``[fold]`` table may not override them).
-_GRID_FIELDS = ("mode", "formulation", "solver", "model", "noise", "obstacle", "nodes", "seed", "phase_time", "gif")
+_GRID_FIELDS = (
+    "scenario",
+    "mode",
+    "formulation",
+    "solver",
+    "model",
+    "noise",
+    "obstacle",
+    "nodes",
+    "seed",
+    "phase_time",
+    "gif",
+)
 
 
 # --------------------------------------------------------------------------- grid
@@ -31,7 +44,7 @@ class Cell:
     """One combination of the grid's factors; ``solver`` is None for pinv.  noise: m.
 
     ``model`` is the controller's model by name and ``params`` the controller parameters the
-    grid sets, as ``((name, value), ...)``.
+    grid sets, as ``((name, value), ...)``; ``scenario`` the registered scenario's name.
     """
 
     mode: str
@@ -41,6 +54,7 @@ class Cell:
     nodes: int
     model: str = "dr"
     params: tuple[tuple[str, float], ...] = ()
+    scenario: str = "fold"
 
     @property
     def deterministic(self) -> bool:
@@ -49,8 +63,9 @@ class Cell:
 
     @property
     def variant(self) -> str:
-        """The model and the set parameters, e.g. ``adaptive k_trans=10``; empty for the defaults."""
-        parts = [] if self.model == "dr" else [self.model]
+        """The scenario, the model and the set parameters, e.g. ``adaptive k_trans=10``; empty for the defaults."""
+        parts = [] if self.scenario == "fold" else [self.scenario]
+        parts += [] if self.model == "dr" else [self.model]
         parts += [f"{k}={v:g}" for k, v in self.params]
         return " ".join(parts)
 
@@ -81,7 +96,8 @@ def run_id_for(config: FoldConfig) -> str:
     digest = hashlib.sha1(json.dumps(params, sort_keys=True, default=repr).encode()).hexdigest()[:10]
     solver = config.solver if config.mode == "qp" else None
     model = "" if config.model == "dr" else f"-{config.model}"
-    slug = f"{config.label}-{solver or 'nosolver'}{model}-noise{config.noise:g}-obs{int(config.obstacle)}"
+    scenario = "" if config.scenario == "fold" else f"{config.scenario}-"
+    slug = f"{scenario}{config.label}-{solver or 'nosolver'}{model}-noise{config.noise:g}-obs{int(config.obstacle)}"
     return f"{slug}-n{config.nodes}-s{config.seed}-{digest}"
 
 
@@ -90,6 +106,7 @@ class Grid:
     """A sweep's grid.  Units: noise m, phase_time s.
 
     Attributes:
+        scenarios: registered scenarios' names (:data:`dr_qp_sim.scenarios.SCENARIO_NAMES`).
         modes: command-line mode names (:data:`dr_qp_sim.experiment.MODE_CHOICES`).
         solvers: QP solver names (qp modes only; pinv runs once per cell).
         noise: sensing-noise standard deviations per coordinate, m.
@@ -110,6 +127,7 @@ class Grid:
     """
 
     modes: tuple[str, ...] = MODE_CHOICES
+    scenarios: tuple[str, ...] = ("fold",)
     solvers: tuple[str, ...] = ("osqp",)
     noise: tuple[float, ...] = (0.0,)
     obstacle: tuple[bool, ...] = (False,)
@@ -123,11 +141,16 @@ class Grid:
     set: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("modes", "solvers", "noise", "obstacle", "nodes", "models"):
+        for name in ("scenarios", "modes", "solvers", "noise", "obstacle", "nodes", "models"):
             values = tuple(dict.fromkeys(getattr(self, name)))  # drop repeats, keep order
             if not values:
                 raise SweepError(f"{name}: the grid needs at least one value")
             object.__setattr__(self, name, values)
+        bad = [m for m in self.scenarios if m not in SCENARIO_NAMES]
+        if bad:
+            raise SweepError(
+                f"scenarios: expected some of {', '.join(SCENARIO_NAMES)}, got {', '.join(map(repr, bad))}"
+            )
         bad = [m for m in self.modes if m not in MODE_CHOICES]
         if bad:
             raise SweepError(f"modes: expected some of {', '.join(MODE_CHOICES)}, got {', '.join(map(repr, bad))}")
@@ -162,17 +185,20 @@ class Grid:
         out = []
         names = list(self.set)
         combos = [tuple(zip(names, combo)) for combo in itertools.product(*(self.set[k] for k in names))]
-        for mode, model, noise, obstacle, nodes in itertools.product(
-            self.modes, self.models, self.noise, self.obstacle, self.nodes
+        for scenario, mode, model, noise, obstacle, nodes in itertools.product(
+            self.scenarios, self.modes, self.models, self.noise, self.obstacle, self.nodes
         ):
             for solver in (None,) if mode == "pinv" else self.solvers:
                 for params in combos:
-                    out.append(Cell(mode, solver, float(noise), bool(obstacle), int(nodes), model, params))
+                    cell = Cell(mode, solver, float(noise), bool(obstacle), int(nodes), model, params, scenario)
+                    out.append(cell)
         return out
 
     def config(self, cell: Cell, seed: int) -> FoldConfig:
         """The FoldConfig of one run."""
         kwargs: dict[str, Any] = {**self.fold, "noise": cell.noise, "obstacle": cell.obstacle, "nodes": cell.nodes}
+        if cell.scenario != "fold":
+            kwargs["scenario"] = cell.scenario
         kwargs.update(seed=seed, gif=self.gif)
         if self.phase_time is not None:
             kwargs["phase_time"] = self.phase_time
@@ -284,6 +310,7 @@ def _parameter_values(value: Any) -> dict[str, tuple[float, ...]]:
 #: Keys of a grid file besides the grid's own: the sweep options they set.
 _FILE_OPTIONS = ("out", "backend", "workers", "address", "retry_failed")
 _GRID_KEYS = (
+    "scenarios",
     "modes",
     "solvers",
     "models",
@@ -334,6 +361,8 @@ def load_grid_file(path: str | Path) -> dict[str, Any]:
 def grid_from_settings(settings: Mapping[str, Any]) -> Grid:
     """A :class:`Grid` from grid-file keys (lists, scalars or comma-separated strings)."""
     kwargs: dict[str, Any] = {}
+    if settings.get("scenarios") is not None:
+        kwargs["scenarios"] = _strs(settings["scenarios"], "scenarios")
     if settings.get("modes") is not None:
         kwargs["modes"] = _strs(settings["modes"], "modes")
     if settings.get("solvers") is not None:

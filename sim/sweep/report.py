@@ -39,7 +39,8 @@ _COLUMNS = (
 def _cell(c: Mapping[str, Any]) -> Cell:
     """The Cell of a summary's cell."""
     params = tuple((c.get("params") or {}).items())
-    return Cell(c["mode"], c["solver"], c["noise"], c["obstacle"], c["nodes"], c.get("model", "dr"), params)
+    model, scenario = c.get("model", "dr"), c.get("scenario", "fold")
+    return Cell(c["mode"], c["solver"], c["noise"], c["obstacle"], c["nodes"], model, params, scenario)
 
 
 def _pct(value: float | None) -> str:

@@ -74,6 +74,7 @@ def summarise(grid: Grid, rows: Mapping[str, Mapping[str, str]]) -> dict[str, An
         )
         cells.append(
             {
+                "scenario": cell.scenario,
                 "mode": cell.mode,
                 "solver": cell.solver,
                 "model": cell.model,

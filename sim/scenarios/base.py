@@ -1,0 +1,115 @@
+"""What a scenario is: :class:`Scenario`, the base class every registered scenario derives from.
+
+A scenario says what a run is, and nothing about how it is run (that is
+:class:`dr_qp_sim.engine.Session`, the same for every front end):
+
+* the scene: the cloth, the grippers holding its corners, the obstacles
+  (:meth:`Scenario.obstacles`, :meth:`Scenario.build_scene`);
+* the scripted user and its phases (:meth:`Scenario.script`, a :class:`Script`), which the
+  symmetry task of the scene turns into the autonomous grippers' targets;
+* its metrics' limits and its success rule (:meth:`Scenario.symmetry_limits`,
+  :meth:`Scenario.checks`), evaluated on an :class:`Outcome`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar, Protocol
+
+import numpy as np
+
+import dr_qp
+
+from ..user import Phase
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..cloth import ClothSpec
+    from ..config import FoldConfig
+    from ..scene import FoldScene
+
+__all__ = ["Scenario", "Script", "Outcome"]
+
+
+class Script(Protocol):
+    """A scripted user: its phases, and the motions that depend on the cloth, planned when a phase starts."""
+
+    def phases(self) -> list[Phase]:
+        """The phases, in order, with every motion that does not depend on the cloth."""
+        ...
+
+    def plan_dynamic(
+        self,
+        phase: Phase,
+        positions: Callable[[], np.ndarray],
+        user_side: np.ndarray,
+        grippers: dict[str, np.ndarray],
+    ) -> None:
+        """Fill in ``phase``'s motions that depend on the cloth (positions (N, 3) m), as it starts."""
+        ...
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What a success rule looks at: a run at its end, or an episode as if it ended now.
+
+    Attributes:
+        completed: the run went through every phase without an error and was not stopped.
+        max_stretch: largest current/rest length of a structural pair so far (None: not measured).
+        corner_spread: largest distance between two of the cloth's four corners, m (None: not measured).
+        phase_end: symmetry error at the end of each phase that has ended, fraction of the side.
+        side: the cloth's side, m.
+    """
+
+    completed: bool
+    max_stretch: float | None
+    corner_spread: float | None
+    side: float
+    phase_end: dict[str, float] = field(default_factory=dict)
+
+
+class Scenario:
+    """A scenario: the scene, the scripted user, the limits and the success rule (module docstring).
+
+    Subclasses set :attr:`name` (the registry's) and implement :meth:`script`; the rest has
+    defaults that fit a cloth held by its four corners.
+    """
+
+    #: The scenario's name (its :class:`dr_qp_sim.scenarios.Entry`'s).
+    name: ClassVar[str] = ""
+    #: The phase at whose end the user's grasps are the run's final ones (``final_grasp_sizes``).
+    final_grasp_phase: ClassVar[str | None] = None
+    #: Whether a Gymnasium episode ends (terminates) as soon as :meth:`checks` all hold.
+    ends_on_success: ClassVar[bool] = False
+
+    def script(self, cfg: FoldConfig, spec: ClothSpec) -> Script:
+        """The scripted user of a run of ``cfg`` on the cloth ``spec``."""
+        raise NotImplementedError
+
+    def obstacles(self, cfg: FoldConfig, spec: ClothSpec) -> tuple[dr_qp.Obstacle, ...]:
+        """The obstacles: the fold's ball (:func:`dr_qp_sim.scene.default_obstacle`) with ``cfg.obstacle``, else none."""
+        from ..scene import default_obstacle
+
+        return (default_obstacle(spec.side, spec.top),) if cfg.obstacle else ()
+
+    def build_scene(self, cfg: FoldConfig, client: int, spec: ClothSpec) -> FoldScene:
+        """The scene in the world ``client``: :func:`dr_qp_sim.scene.build_scene` with :meth:`obstacles`."""
+        from ..scene import build_scene
+
+        return build_scene(cfg, client, spec, self.obstacles(cfg, spec))
+
+    def symmetry_limits(self, cfg: FoldConfig) -> dict[str, float]:
+        """Largest symmetry error at the end of each limited phase, fraction of the side (default none)."""
+        return {}
+
+    def checks(self, cfg: FoldConfig, outcome: Outcome) -> dict[str, bool]:
+        """The success rule, check by check; the run succeeds when every check holds.
+
+        Default: ``completed`` and ``stretch_within_limit`` (no pair ever longer than
+        ``cfg.allowed_stretch`` times its rest length).
+        """
+        stretch = outcome.max_stretch
+        return {
+            "completed": outcome.completed,
+            "stretch_within_limit": stretch is not None and stretch <= cfg.allowed_stretch,
+        }

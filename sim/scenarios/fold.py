@@ -1,0 +1,54 @@
+"""The collaborative fold of the paper (Fig. 1): the storyboard of :class:`dr_qp_sim.user.UserScript`."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, ClassVar
+
+from ..user import UserScript
+from .base import Outcome, Scenario
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..cloth import ClothSpec
+    from ..config import FoldConfig
+
+__all__ = ["FoldScenario"]
+
+
+class FoldScenario(Scenario):
+    """The fold: the user folds its side twice, the autonomous grippers keep the cloth symmetric.
+
+    Success: the run completed, no pair over-stretched, the four corners end within
+    ``cfg.corner_tolerance`` of the side of one another, and each controlled phase ends within
+    its symmetry limit (:meth:`symmetry_limits`).
+    """
+
+    name: ClassVar[str] = "fold"
+    final_grasp_phase: ClassVar[str | None] = "regrasp_2"
+    ends_on_success: ClassVar[bool] = True
+
+    def script(self, cfg: FoldConfig, spec: ClothSpec) -> UserScript:
+        """The paper's storyboard with the run's phase time, speed and grasp radii."""
+        return UserScript(
+            spec.side,
+            spec.top,
+            phase_time=cfg.phase_time,
+            speed=cfg.user_speed,
+            grasp_radius=cfg.grasp_radius,
+            final_grasp_radius=cfg.final_grasp_radius,
+        )
+
+    def symmetry_limits(self, cfg: FoldConfig) -> dict[str, float]:
+        """``cfg.symmetry_limits``, or :meth:`dr_qp_sim.config.FoldConfig.default_symmetry_limits` of its noise."""
+        if cfg.symmetry_limits is not None:
+            return dict(cfg.symmetry_limits)
+        return cfg.default_symmetry_limits(cfg.noise)
+
+    def checks(self, cfg: FoldConfig, outcome: Outcome) -> dict[str, bool]:
+        """``completed``, ``stretch_within_limit``, ``corners_together`` and ``symmetry_within_limits``."""
+        checks = super().checks(cfg, outcome)
+        spread = outcome.corner_spread
+        checks["corners_together"] = spread is not None and spread <= cfg.corner_tolerance * outcome.side
+        limits = self.symmetry_limits(cfg)
+        checks["symmetry_within_limits"] = all(outcome.phase_end.get(k, math.inf) <= v for k, v in limits.items())
+        return checks
