@@ -57,7 +57,9 @@ def as_sensed(name: str, value: object, n: int) -> FloatArray:
     if np.isinf(arr).any():
         bad = np.argwhere(np.isinf(arr))
         raise InvalidInputError(
-            name, "finite rows, or NaN rows for unseen points", f"{len(bad)} infinite entries, first at index {tuple(bad[0])}"
+            name,
+            "finite rows, or NaN rows for unseen points",
+            f"{len(bad)} infinite entries, first at index {tuple(bad[0])}",
         )
     nan = np.isnan(arr)
     partial = nan.any(axis=1) & ~nan.all(axis=1)

@@ -13,14 +13,19 @@ scene, the outputs), so ``from dr_qp_sim.experiment import FoldConfig, run_fold`
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
 from .config import MODE_CHOICES, ROBOTS, FoldConfig, SimulationBlowUp
 from .engine import Observer, Session, StopRun, TickHook, build_controller
 from .metrics import run_metrics
-from .outputs import incomplete_metrics_path, write_incomplete_metrics, write_outputs, write_outputs_atomically
+from .outputs import (
+    FoldResult,
+    incomplete_metrics_path,
+    write_incomplete_metrics,
+    write_outputs,
+    write_outputs_atomically,
+)
 from .scenarios import SCENARIO_NAMES
 from .scene import FoldScene, build_scene, default_obstacle
 
@@ -47,21 +52,6 @@ __all__ = [
 
 #: The registered scenarios' names (:data:`dr_qp_sim.scenarios.SCENARIO_NAMES`).
 SCENARIOS = SCENARIO_NAMES
-
-
-@dataclass
-class FoldResult:
-    """What a run measured (``metrics`` is what ``metrics.json`` holds)."""
-
-    metrics: dict[str, Any]
-    frames: list[dict[str, Any]]
-    out: Path | None = None
-    positions: Any = None  #: (N, 3) true node positions at the end of the run
-
-    @property
-    def success(self) -> bool:
-        """Whether the fold succeeded (``metrics["success"]``)."""
-        return bool(self.metrics.get("success"))
 
 
 def run_fold(

@@ -7,21 +7,35 @@ import math
 import os
 import shutil
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .experiment import FoldResult
-
 __all__ = [
+    "FoldResult",
     "write_outputs",
     "write_outputs_atomically",
     "write_incomplete_metrics",
     "incomplete_metrics_path",
     "json_default",
 ]
+
+
+@dataclass
+class FoldResult:
+    """What a run measured (``metrics`` is what ``metrics.json`` holds)."""
+
+    metrics: dict[str, Any]
+    frames: list[dict[str, Any]]
+    out: Path | None = None
+    positions: Any = None  #: (N, 3) true node positions at the end of the run
+
+    @property
+    def success(self) -> bool:
+        """Whether the fold succeeded (``metrics["success"]``)."""
+        return bool(self.metrics.get("success"))
 
 
 def incomplete_metrics_path(out: str | Path) -> Path:

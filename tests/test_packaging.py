@@ -1,10 +1,12 @@
-"""The installed distribution puts no generic top-level name into site-packages."""
+"""The installed distribution: no generic top-level name in site-packages, and extras that each work alone."""
 
 from __future__ import annotations
 
 import importlib.metadata
+import re
 from pathlib import Path
 
+import pytest
 import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,3 +26,33 @@ def test_the_command_is_the_cli_package():
     import dr_qp_cli
 
     assert script.load() is dr_qp_cli.main
+
+
+def _extras() -> dict[str, list[str]]:
+    return tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]["optional-dependencies"]
+
+
+def _closure(name: str, extras: dict[str, list[str]]) -> set[str]:
+    """Every requirement an extra installs, its nested ``dr_qp[...]`` extras resolved."""
+    out: set[str] = set()
+    for req in extras[name]:
+        nested = re.fullmatch(r"dr_qp\[(.*)\]", req)
+        if nested:
+            for inner in nested.group(1).split(","):
+                out |= _closure(inner.strip(), extras)
+        else:
+            out.add(req)
+    return out
+
+
+@pytest.mark.parametrize("extra", ["gym", "web"])
+def test_an_extra_whose_code_runs_the_harness_brings_the_sim_extra(extra):
+    extras = _extras()
+    assert set(extras["sim"]) <= _closure(extra, extras), f"pip install -e '.[{extra}]' alone lacks pybullet"
+
+
+def test_the_readme_names_only_extras_that_exist():
+    named = set(re.findall(r'pip install -e "\.\[([\w,]+)\]"', (ROOT / "README.md").read_text(encoding="utf-8")))
+    extras = _extras()
+    for group in named:
+        assert set(group.split(",")) <= set(extras), group

@@ -178,3 +178,64 @@ def test_sigterm_stops_a_sweep_and_its_workers_as_ctrl_c_does(tmp_path):
     assert "Traceback" not in err_text and "resume" in err_text
     _wait_for(lambda: not any(Path(f"/proc/{w}").exists() for w in workers), timeout=30)
     assert 1 <= len(_rows(results)) < 6
+
+
+# ------------------------------------------------------------------ rough edges a new user met
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["fold", "--help"], ["run", "fold"], ["sweep", "--dry-run"], []])
+def test_without_pybullet_every_command_is_one_line_naming_the_sim_extra_and_exit_2(argv):
+    code = (
+        "import sys\n"
+        "sys.modules['pybullet'] = None  # import pybullet raises ImportError, as where it is not installed\n"
+        "from dr_qp_cli import main\n"
+        f"sys.exit(main({argv!r}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2, out.stderr
+    assert len(lines) == 1 and "Traceback" not in out.stderr and not out.stdout, out.stderr
+    assert '".[sim]"' in lines[0] and "pybullet" in lines[0]
+
+
+@pytest.mark.parametrize("command", ["fold", "run", "sweep", "probe", "bench"])
+def test_a_subcommands_usage_error_points_to_its_own_help(command, capsys):
+    argv = [command, "fold", "--frobnicate"] if command == "run" else [command, "--frobnicate"]
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    err = capsys.readouterr().err.strip()
+    assert info.value.code == 2 and len(err.splitlines()) == 1, err
+    assert "--frobnicate" in err and f"(see dr-qp {command} --help)" in err
+
+
+def test_run_names_the_scenario_and_fold_is_its_name_for_the_fold(tmp_path, capsys):
+    assert main(["run", "overstretch", "--nodes", "5", "--no-gif", "--quiet", "--out", str(tmp_path / "o")]) == 0
+    assert json.loads((tmp_path / "o" / "metrics.json").read_text())["scenario"] == "overstretch"
+    code = main(
+        ["fold", "--scenario", "overstretch", "--nodes", "5", "--no-gif", "--quiet", "--out", str(tmp_path / "f")]
+    )
+    assert code == 0
+    a, b = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("o", "f"))
+    assert a["symmetry_error"] == b["symmetry_error"] and a["phases"] == b["phases"]
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_sigint_and_sigterm_during_a_fold_both_exit_130_and_keep_the_outputs(signum, tmp_path):
+    out = tmp_path / "fold"
+    proc = _start(["fold", "--nodes", "9", "--no-gif", "--out", str(out)], Path.cwd())
+    seen = bytearray()
+
+    def pump() -> None:
+        while byte := proc.stderr.read(1):
+            seen.extend(byte)
+
+    reader = threading.Thread(target=pump, daemon=True)
+    reader.start()
+    _wait_for(lambda: b"%" in seen)  # the progress bar is up: the fold is running
+    proc.send_signal(signum)  # to the process, as `kill` sends it
+    code = proc.wait(timeout=60)
+    reader.join(timeout=10)
+    err = seen.decode(errors="replace")
+    assert code == 130, err
+    assert "Traceback" not in err and "interrupted" in err.splitlines()[-1]
+    assert json.loads((tmp_path / "fold.incomplete-metrics.json").read_text())["success"] is False

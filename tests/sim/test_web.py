@@ -121,7 +121,8 @@ def _pump(stream, seen: bytearray) -> threading.Thread:
     return thread
 
 
-def test_a_scripted_web_fold_serves_the_page_writes_its_outputs_and_ends_on_ctrl_c(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_scripted_web_fold_serves_the_page_writes_its_outputs_and_ends_on_ctrl_c_or_sigterm(signum, tmp_path):
     port, out = _free_port(), tmp_path / "fold"
     proc = _start(["fold", "--web", "--port", str(port), "--nodes", "7", "--no-gif", "--quiet", "--out", str(out)])
     seen = bytearray()
@@ -131,15 +132,16 @@ def test_a_scripted_web_fold_serves_the_page_writes_its_outputs_and_ends_on_ctrl
         _wait_for(lambda: b"until Ctrl-C" in seen, timeout=120, what="the end of the fold")
         assert _page_answers(f"http://127.0.0.1:{port}/")  # still up after the fold
     finally:
-        os.killpg(os.getpgid(proc.pid), signal.SIGINT)
+        os.killpg(os.getpgid(proc.pid), signum)
         code = proc.wait(timeout=30)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["nodes"] == 7 and metrics["success_checks"]["completed"]
-    assert code == (0 if metrics["success"] else 3)  # the fold's own status, not the Ctrl-C's
+    assert code == (0 if metrics["success"] else 3)  # the fold's own status, not the signal's
     assert (out / "fold.png").exists()
 
 
-def test_ctrl_c_during_a_scripted_web_fold_is_130_and_keeps_the_previous_outputs(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_ctrl_c_or_sigterm_during_a_scripted_web_fold_is_130_and_keeps_the_previous_outputs(signum, tmp_path):
     port, out = _free_port(), tmp_path / "fold"
     out.mkdir()
     (out / "metrics.json").write_text('{"a": "good run"}')
@@ -149,14 +151,15 @@ def test_ctrl_c_during_a_scripted_web_fold_is_130_and_keeps_the_previous_outputs
     try:
         _wait_for(lambda: b"%" in seen, what="the progress bar")  # the fold is running
     finally:
-        os.killpg(os.getpgid(proc.pid), signal.SIGINT)
+        os.killpg(os.getpgid(proc.pid), signum)
         code = proc.wait(timeout=30)
     assert code == 130 and b"interrupted" in seen
     assert (out / "metrics.json").read_text() == '{"a": "good run"}'
     assert json.loads((tmp_path / "fold.incomplete-metrics.json").read_text())["nodes"] == 9
 
 
-def test_ctrl_c_ends_a_web_interactive_run_with_130_and_its_metrics(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_ctrl_c_or_sigterm_ends_a_web_interactive_run_with_130_and_its_metrics(signum, tmp_path):
     port, out = _free_port(), tmp_path / "run"
     proc = _start(["fold", "--web", "--interactive", "--port", str(port), "--nodes", "7", "--out", str(out)])
     seen = bytearray()
@@ -165,11 +168,28 @@ def test_ctrl_c_ends_a_web_interactive_run_with_130_and_its_metrics(tmp_path):
         _wait_for(lambda: b"you are the user" in seen, what="the interactive run")
         assert _page_answers(f"http://127.0.0.1:{port}/")
     finally:
-        os.killpg(os.getpgid(proc.pid), signal.SIGINT)
+        os.killpg(os.getpgid(proc.pid), signum)
         code = proc.wait(timeout=30)
     assert code == 130
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["interactive"] and metrics["web"] and metrics["viewer_updates"] >= 1
+
+
+def test_the_pages_last_state_is_the_folds_end():
+    from dr_qp_sim.web import run_web_fold
+
+    cfg = FoldConfig(nodes=5, phase_time=1.0, gif=False)
+    result, viewer = run_web_fold(cfg, None, port=0, progress=False)
+    try:
+        end = result.metrics["sim_time_s"]
+        _wait_for(lambda: viewer.status_time == end, timeout=10, what="the status line to show the end")
+        state = viewer.latest()
+        assert state.t == end == pytest.approx(5.5)
+        assert np.array_equal(state.positions, np.asarray(result.positions, dtype=np.float32))
+        assert viewer._handles["status"].content.startswith(f"t = {end:.2f} s, phase `display`")
+        assert np.array_equal(viewer._handles["cloth"].vertices, state.positions)  # what the page was sent
+    finally:
+        viewer.close()
 
 
 # ------------------------------------------------------------------ a real browser
