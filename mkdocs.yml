@@ -40,6 +40,7 @@ nav:
   - Your own pipeline: pipeline.md
   - Models: models.md
   - The folding experiment: folding.md
+  - Scenarios and the engine: scenarios.md
   - The fold in the browser: web.md
   - Gymnasium environment: gym.md
   - Benchmarks: benchmarks.md
@@ -69,6 +70,7 @@ nav:
       - The harness (dr_qp_sim):
           - api/harness/index.md
           - Experiment: api/harness/experiment.md
+          - Engine and scenarios: api/harness/engine.md
           - Gymnasium environment: api/harness/gym_env.md
           - Scripted user: api/harness/user.md
           - Cloth: api/harness/cloth.md
