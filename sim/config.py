@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import dr_qp
 
 from .scenarios import SCENARIO_NAMES
+from .sensing import SensingConfig
 from .user import PHASE_NAMES
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -106,6 +107,9 @@ class FoldConfig:
             other re-grasps).
         gif: write fold.gif; frame_period: time between recorded frames, s.
         gui: open the Bullet window.
+        sensing: what is wrong with the camera beyond ``noise``: a
+            :class:`dr_qp_sim.sensing.SensingConfig` or a dict of its fields (undeclared noise,
+            outliers, dropout, camera occlusion, latency, stale frames; default none).
     """
 
     scenario: str = "fold"
@@ -136,8 +140,10 @@ class FoldConfig:
     gif: bool = True
     frame_period: float = 0.1
     gui: bool = False
+    sensing: Any = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "sensing", SensingConfig.from_any(self.sensing))
         if int(self.nodes) != self.nodes or self.nodes < 5 or self.nodes % 2 == 0:
             raise dr_qp.InvalidInputError("nodes", "an odd integer >= 5 (a node column on the plane)", repr(self.nodes))
         for name in ("side", "dt", "control_period", "gain", "phase_time", "user_speed", "frame_period"):

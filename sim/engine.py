@@ -24,14 +24,15 @@ import numpy as np
 import pybullet as p
 
 import dr_qp
-from dr_qp import Controller, add_sensing_noise
+from dr_qp import Controller
 
-from .cloth import required_substeps
+from .cloth import grid_faces, required_substeps
 from .config import BLOW_UP_SPEED, WORKSPACE, FoldConfig, SimulationBlowUp
 from .grippers import Gripper, move_towards
 from .scenarios import load_scenario
 from .scenarios.base import Scenario, Script
 from .scene import FoldScene, build_controller, frame
+from .sensing import Sensor
 from .state import RunState, Series, TickReport, _LastTick
 from .user import Event, Phase
 from .world import close_world, make_world
@@ -126,6 +127,7 @@ class Session:
         self.scene: FoldScene = None  # type: ignore[assignment]  # set by start()
         self.controller: Controller | None = None
         self.script: Script | None = None
+        self.sensor: Sensor | None = None
         self.phases: list[Phase] = []
         self.state = RunState(positions=np.zeros((0, 3)))
         self._sensed: np.ndarray | None = None
@@ -149,6 +151,15 @@ class Session:
             self.state.initial_grasp_sizes = [len(g.grasped_nodes) for g in (*scene.user.values(), *scene.robot)]
             if options["controller"]:
                 self.controller = build_controller(cfg, scene.cloth, scene.robot, seed=self._model_seed)
+            self.sensor = Sensor(
+                cfg.sensing,
+                cfg.noise,
+                self.rng,
+                cfg.seed,
+                faces=grid_faces(self.spec.n),
+                rest_points=scene.cloth.rest_points,
+                client=self.client,
+            )
             self.shapes = [dr_qp.GripperShape(tuple(scene.robot[0].half_extents))] * len(scene.robot)
             self.script = self.scenario.script(cfg, self.spec) if options["storyboard"] else None
             phases = self.script.phases() if self.script is not None else [Phase("interactive", math.inf)]
@@ -186,13 +197,15 @@ class Session:
         return sum(self.phase_ticks(ph) for ph in self.phases) * self.cfg.control_period
 
     def sensed(self) -> np.ndarray:
-        """(N, 3) what the sensor gives at the start of the next tick, m (drawn once per tick).
+        """(N, 3) what the camera gives at the start of the next tick, m (read once per tick).
 
-        The true positions plus the configured noise, from :attr:`rng`; the controller of the
-        tick uses the same reading.
+        :meth:`dr_qp_sim.sensing.Sensor.read` of the true positions: the configured noise (from
+        :attr:`rng`) and faults, NaN rows for unseen nodes.  The controller of the tick tracks
+        the same reading (``Controller.track``).
         """
         if self._sensed_tick != self.state.ticks or self._sensed is None:
-            self._sensed = add_sensing_noise(self.state.positions, self.cfg.noise, self.rng)
+            assert self.sensor is not None, "start() the session first"
+            self._sensed = self.sensor.read(self.state.positions)
             self._sensed_tick = self.state.ticks
         return self._sensed
 
@@ -292,13 +305,21 @@ class Session:
         controller = self.controller
         assert controller is not None
         series = st.series
-        sensed = self.sensed()
+        # the pipeline of the docs' Sensing page: the controller's estimate feeds the task
+        sensed = controller.track(self.sensed())
         velocity, weights = scene.task.command(sensed)
         poses = np.stack([g.pose for g in scene.robot])
         if st.last is not None and cfg.robot == "controller":  # the model's one-step prediction
             last = st.last
-            predicted = cfg.control_period * controller.predict(last.sensed, last.poses, last.twists)
-            series.prediction.append([st.t, dr_qp.prediction_error(predicted, sensed - last.sensed, last.weights)])
+            predicted = cfg.control_period * controller.predict(np.nan_to_num(last.sensed), last.poses, last.twists)
+            moved = sensed - last.sensed
+            unseen = np.isnan(moved[:, 0])  # a point unseen now or then tells nothing
+            error = dr_qp.prediction_error(
+                np.where(unseen[:, None], 0.0, predicted),
+                np.where(unseen[:, None], 0.0, moved),
+                np.where(unseen, 0.0, last.weights),
+            )
+            series.prediction.append([st.t, error])
         t0 = time.perf_counter()
         cmd = controller.step(sensed, poses, velocity, weights, scene.obstacle_set)
         elapsed = time.perf_counter() - t0
@@ -309,6 +330,10 @@ class Session:
         series.damped_ticks += int(cmd.damped)
         series.stretched_ticks += int(cmd.stretched_pairs > 0)
         series.relaxed_ticks += int(bool(cmd.relaxed_rows))
+        if cmd.sensing is not None:
+            series.noise_estimate.append([st.t, cmd.sensing.noise_estimate, cmd.sensing.noise])
+            series.rejected += cmd.sensing.rejected
+            series.unknown_ticks += int(cmd.sensing.unknown > 0)
         series.rotation.append(float(np.abs(twists[:, 3:]).max()))
         if self.hook is not None:
             twists = np.asarray(self.hook(st.t, sensed, scene.robot, twists, controller), dtype=np.float64)

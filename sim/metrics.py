@@ -80,6 +80,7 @@ def run_metrics(session: Session, wall: float, error: BaseException | None) -> d
         "stretch_ratio": [[round(t, 4), s] for t, s in rec.stretch[::5]],
         "stretching_avoidance": bool(controller_cfg.get("stretching_avoidance", True)),
         "collision_avoidance": bool(controller_cfg.get("collision_avoidance", True)),
+        "sensing": _sensing_summary(session),
         "stretched_ticks": rec.stretched_ticks,
         "relaxed_ticks": rec.relaxed_ticks,
         "stretch_pairs": None if controller is None else len(controller.pairs),
@@ -145,6 +146,30 @@ def _prediction_summary(rec: Series, st: RunState) -> dict[str, Any]:
         "per_phase": per_phase,
         "series": [[round(t, 4), e] for t, e in pred[::5]],
     }
+
+
+def _sensing_summary(session: Session) -> dict[str, Any]:
+    """The ``sensing`` block: the camera's faults, what they did, and what the controller made of them."""
+    rec = session.state.series
+    sensor = session.sensor
+    out: dict[str, Any] = sensor.summary() if sensor is not None else {}
+    est = np.array([e for _, e, _ in rec.noise_estimate], dtype=float)
+    used = np.array([u for _, _, u in rec.noise_estimate], dtype=float)
+    finite = est[np.isfinite(est)]
+    out["noise_estimate"] = (
+        {
+            "median": float(np.median(finite)),
+            "p5": float(np.percentile(finite, 5)),
+            "p95": float(np.percentile(finite, 95)),
+        }
+        if finite.size
+        else None
+    )
+    out["noise_used_max"] = float(used.max()) if used.size else None
+    out["rejected_points"] = rec.rejected
+    out["ticks_with_unknown_points"] = rec.unknown_ticks
+    out.pop("latency_s", None)
+    return out
 
 
 def value_at(series: list[list[float]], t: float | None) -> float | None:

@@ -158,7 +158,8 @@ def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper], *, seed:
     """The fold's controller for the autonomous grippers ``robot`` on ``cloth``.
 
     The library's defaults, told what a pipeline knows about its own setup: the sensing noise
-    (``sensing_noise = cfg.noise``), the control period, and that it runs in simulated time
+    (``sensing_noise = cfg.noise``, 0 with ``sensing.undeclared``), the camera's latency
+    (``sensing_latency``), the control period, and that it runs in simulated time
     (``solver_time_limit = None``: the simulation waits for the controller, and a wall-clock
     limit made a run depend on the machine's load: an osqp tick of the over-stretch scenario
     took 74 ms on a loaded machine and failed the run); then ``cfg.controller`` on top.
@@ -166,7 +167,8 @@ def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper], *, seed:
     without noise).  ``seed`` seeds the model's own draws (default ``cfg.seed``).
     """
     overrides: dict[str, Any] = {
-        "sensing_noise": cfg.noise,
+        "sensing_noise": 0.0 if cfg.sensing.undeclared else cfg.noise,
+        "sensing_latency": cfg.sensing.latency * cfg.control_period,
         "control_period": cfg.control_period,
         "solver_time_limit": None,
         "model_seed": cfg.seed if seed is None else seed,  # the bandit's draws follow the run's seed

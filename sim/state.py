@@ -23,6 +23,8 @@ class Series:
             simulator step, s.  rotation: largest |w| commanded per tick, rad/s.
         fallbacks, damped_ticks, stretched_ticks, relaxed_ticks: ticks on which the controller
             fell back, damped, saw an over-stretched pair, relaxed rows.
+        noise_estimate: the tracker's ``[t, estimated noise, noise used]``, m.  rejected: points
+            its outlier gate rejected.  unknown_ticks: ticks with a point it could not place.
     """
 
     error: list[list[float]] = field(default_factory=list)
@@ -37,6 +39,9 @@ class Series:
     damped_ticks: int = 0
     stretched_ticks: int = 0
     relaxed_ticks: int = 0
+    noise_estimate: list[list[float]] = field(default_factory=list)
+    rejected: int = 0
+    unknown_ticks: int = 0
 
 
 @dataclass
