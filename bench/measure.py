@@ -254,7 +254,7 @@ def _measure_gym(n: int, budget: float, max_steps: int) -> dict[str, Any]:
     return {
         "dt": cfg.dt,
         "control_period": cfg.control_period,
-        "substeps": int(env._substeps),
+        "substeps": int(env.substeps),
         "warmup_steps": warm,
         "steps": len(steps),
         "step_ms": _ms(steps),

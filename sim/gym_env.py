@@ -36,7 +36,9 @@ The agent only moves; the observation's ``time`` tells it the clock.
 
 Observation: a ``Dict`` of float64 boxes: ``points`` (N, 3), the sensed node positions, m (the
 true ones plus the configured noise, ``FoldConfig.noise``, drawn from the generator that
-``reset(seed=...)`` seeds); ``grippers`` (4, 7), the poses ``[x, y, z, qx, qy, qz, qw]`` of
+``reset(seed=...)`` seeds; with the camera's faults of ``FoldConfig.sensing``, what
+:meth:`dr_qp_sim.sensing.Sensor.read` gives, NaN rows for unseen nodes, which are outside the
+box); ``grippers`` (4, 7), the poses ``[x, y, z, qx, qy, qz, qw]`` of
 ``A``, ``B``, ``R0``, ``R1`` (m, unit quaternion); ``time`` (1,), the time since the episode's
 start, s.
 
@@ -67,6 +69,7 @@ from gymnasium import spaces
 
 import dr_qp
 
+from .cloth import required_substeps
 from .config import BLOW_UP_SPEED, WORKSPACE, FoldConfig, SimulationBlowUp
 from .engine import Session, controlled_phases
 from .scenarios import REGISTRY, gym_id, load_scenario
@@ -131,6 +134,7 @@ class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         agent: as given.
         time_limit: the episode's length, s (the controlled phases of the storyboard).
         max_ticks: the same in steps.
+        substeps: pybullet's internal steps per simulator step (:func:`dr_qp_sim.cloth.required_substeps`).
         speed_limits: ``(v, w)`` of the agent's grippers, m/s and rad/s.
         timings: wall time of the last step's parts, s: ``controller_s`` (the dr_qp tick; 0 with
             ``agent="robot"``) and ``simulation_s`` (the pybullet steps).  Not in ``info``, which
@@ -162,6 +166,7 @@ class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.render_mode = render_mode
         self.scenario = load_scenario(scenario)
         self._spec = cfg.cloth_spec()
+        self.substeps = self._substeps = required_substeps(self._spec, cfg.dt)
         phases = controlled_phases(self.scenario.script(cfg, self._spec).phases())
         self._phase_ticks = [int(round(ph.duration / cfg.control_period)) for ph in phases]
         self.max_ticks = sum(self._phase_ticks)
