@@ -80,6 +80,7 @@ class Session:
         scenario: the scenario object (default: the registry's ``cfg.scenario``).
         rng: the sensing-noise generator (default ``numpy.random.default_rng(cfg.seed)``).
         model_seed: seed of the controller model's draws (default ``cfg.seed``).
+        sensor_seed: seed of the camera's faults' own generator (default ``cfg.seed``).
         controller: build the dr_qp controller (False: the autonomous grippers' twists must be
             given to every controlled tick, as an agent does).
         storyboard: follow the scenario's phases (False: one endless controlled phase,
@@ -102,6 +103,7 @@ class Session:
         scenario: Scenario | None = None,
         rng: np.random.Generator | None = None,
         model_seed: int | None = None,
+        sensor_seed: int | None = None,
         controller: bool = True,
         storyboard: bool = True,
         until_last_controlled: bool = False,
@@ -123,6 +125,7 @@ class Session:
             "until_last_controlled": until_last_controlled,
         }
         self._model_seed, self._gui = model_seed, cfg.gui if gui is None else gui
+        self._sensor_seed = cfg.seed if sensor_seed is None else sensor_seed
         self.client: int | None = None
         self.scene: FoldScene = None  # type: ignore[assignment]  # set by start()
         self.controller: Controller | None = None
@@ -155,7 +158,7 @@ class Session:
                 cfg.sensing,
                 cfg.noise,
                 self.rng,
-                cfg.seed,
+                self._sensor_seed,
                 faces=grid_faces(self.spec.n),
                 rest_points=scene.cloth.rest_points,
                 client=self.client,

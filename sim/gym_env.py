@@ -37,8 +37,8 @@ The agent only moves; the observation's ``time`` tells it the clock.
 Observation: a ``Dict`` of float64 boxes: ``points`` (N, 3), the sensed node positions, m (the
 true ones plus the configured noise, ``FoldConfig.noise``, drawn from the generator that
 ``reset(seed=...)`` seeds; with the camera's faults of ``FoldConfig.sensing``, what
-:meth:`dr_qp_sim.sensing.Sensor.read` gives, NaN rows for unseen nodes, which are outside the
-box); ``grippers`` (4, 7), the poses ``[x, y, z, qx, qy, qz, qw]`` of
+:meth:`dr_qp_sim.sensing.Sensor.read` gives, an unseen node held at its last observed value);
+``grippers`` (4, 7), the poses ``[x, y, z, qx, qy, qz, qw]`` of
 ``A``, ``B``, ``R0``, ``R1`` (m, unit quaternion); ``time`` (1,), the time since the episode's
 start, s.
 
@@ -285,11 +285,15 @@ class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.close()
         # the controller's own draws (the bandit's) from the episode's generator too
         model_seed = int(self.np_random.integers(2**31))
+        # the camera's faults draw from a generator of their own (no draw without a fault, so an
+        # episode without one is the same as before)
+        fault_seed = int(self.np_random.integers(2**31)) if self.config.sensing.faulty else 0
         self._session = Session(
             self.config,
             scenario=self.scenario,
             rng=self.np_random,
             model_seed=model_seed,
+            sensor_seed=fault_seed,
             controller=self.agent == "user",
             until_last_controlled=True,
             record_frames=False,
@@ -297,7 +301,7 @@ class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         scene = self._session.scene
         self._rest_robot = scene.cloth.rest_points[scene.task.robot_nodes]
         self._ticks = 0
-        self._session.sensed()
+        self._points = self._sense(None)
         self._done = False
         self.timings = {"controller_s": 0.0, "simulation_s": 0.0}
         return self._observation(), self._info([])
@@ -331,7 +335,7 @@ class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         except SimulationBlowUp:
             blow_up, events, timings = True, [], (0.0, 0.0)
         self._ticks += 1
-        session.sensed()  # the reading the next tick's controller uses, drawn now for the observation
+        self._points = self._sense(self._points)  # the reading the next tick's controller tracks
         self.timings = {"controller_s": timings[0], "simulation_s": timings[1]}
         info = self._info([_describe(e) for e in events])
         info["simulation_blow_up"] = blow_up
@@ -375,13 +379,28 @@ class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if self._session is None or self._done:
             raise gym.error.ResetNeeded("call reset() before step() (and after an episode ended)")
 
+    def _sense(self, last: np.ndarray | None) -> np.ndarray:
+        """The observation's points: the camera's reading for the next tick (:meth:`dr_qp_sim.engine.Session.sensed`).
+
+        A point the camera did not see holds its last observed value (its true position on the
+        first tick), so that the observation stays in its space; the controller tracks the
+        reading itself, NaN rows and all.
+        """
+        assert self._session is not None
+        raw = self._session.sensed()
+        unseen = np.isnan(raw[:, 0])
+        if not unseen.any():
+            return raw
+        fill = self._session.state.positions if last is None else last
+        return np.where(unseen[:, None], fill, raw)
+
     def _observation(self) -> dict[str, np.ndarray]:
         assert self._session is not None
         scene = self._session.scene
         poses = np.stack([g.pose for g in (*scene.user.values(), *scene.robot)])
         bound = np.float64(WORKSPACE)
         return {
-            "points": np.clip(self._session.sensed(), -bound, bound).astype(np.float64),
+            "points": np.clip(self._points, -bound, bound).astype(np.float64),
             "grippers": np.clip(poses, -bound, bound).astype(np.float64),
             "time": np.array([self._ticks * self.config.control_period], dtype=np.float64),
         }
