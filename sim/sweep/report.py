@@ -39,8 +39,9 @@ _COLUMNS = (
 def _cell(c: Mapping[str, Any]) -> Cell:
     """The Cell of a summary's cell."""
     params = tuple((c.get("params") or {}).items())
+    sensing = tuple((c.get("sensing") or {}).items())
     model, scenario = c.get("model", "dr"), c.get("scenario", "fold")
-    return Cell(c["mode"], c["solver"], c["noise"], c["obstacle"], c["nodes"], model, params, scenario)
+    return Cell(c["mode"], c["solver"], c["noise"], c["obstacle"], c["nodes"], model, params, sensing, scenario)
 
 
 def _pct(value: float | None) -> str:
