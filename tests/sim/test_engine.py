@@ -37,9 +37,7 @@ def test_the_tick_is_written_once_every_front_end_calls_the_session():
 
 def test_no_module_of_sim_is_over_500_lines_and_experiment_at_most_300():
     sizes = {str(p.relative_to(SIM)): len(p.read_text(encoding="utf-8").splitlines()) for p in SIM.rglob("*.py")}
-    # camera.py (the self-occlusion camera, 584 lines) is new on main and not wired in yet: it is
-    # the one module left to split, and the only one allowed here
-    over = {k: v for k, v in sizes.items() if v > 500 and k != "camera.py"}
+    over = {k: v for k, v in sizes.items() if v > 500}
     assert not over, over
     assert sizes["experiment.py"] <= 300
 
