@@ -107,10 +107,23 @@ class DiminishingRigidity:
         """``J qdot`` (N, 3) in O(N G), without forming J."""
         v, w = twists[:, :3], twists[:, 3:]
         omega = self.w_rot @ w  # (N, 3): sum_g b_ig w_g
-        return self.w_trans @ v + np.cross(omega, points) - self.w_rot @ np.cross(w, origins)
+        out = self.w_trans @ v - self.w_rot @ _cross(w, origins)
+        out += _cross(omega, points)
+        return out
 
     def observe(self, points_before: FloatArray, points_after: FloatArray, twists: FloatArray, dt: float) -> None:
         """Nothing: the diminishing-rigidity model does not learn."""
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise ``a x b`` of (K, 3) arrays (numpy's ``cross`` costs several times more on small rows)."""
+    out = np.empty_like(b)
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
+    np.subtract(ay * bz, az * by, out=out[:, 0])
+    np.subtract(az * bx, ax * bz, out=out[:, 1])
+    np.subtract(ax * by, ay * bx, out=out[:, 2])
+    return out
 
 
 class _ExplicitJacobian:

@@ -51,6 +51,12 @@ __all__ = [
     "as_sensed",
 ]
 
+#: Points at most in the noise estimate's and the outlier gate's robust scales (spread over the object).
+SAMPLE = 256
+
+#: The noise estimate looks at two consecutive frames out of this many.
+NOISE_STRIDE = 4
+
 #: The normal distribution's ratio of standard deviation to median absolute value.
 MAD_TO_STD = 1.482602218505602
 
@@ -62,6 +68,8 @@ def as_sensed(name: str, value: object, n: int) -> FloatArray:
     either saw a point or did not.
     """
     arr = as_array(name, value, (n, 3), finite=False)
+    if np.isfinite(arr).all():  # every point seen: one pass
+        return arr
     if np.isinf(arr).any():
         bad = np.argwhere(np.isinf(arr))
         raise InvalidInputError(
@@ -119,6 +127,11 @@ class NoiseEstimate:
     second difference in time of the points gave up to 0.66 mm; with 1.25 and 5 mm of noise the
     estimate was within 13 % of the truth on every tick.
 
+    The estimate is taken on a fixed sample of at most :data:`SAMPLE` points spread over the
+    object (a robust scale of 768 numbers is within a few percent of one of all), on two
+    consecutive frames of every :data:`NOISE_STRIDE` (the average spans 50 ticks), so that it
+    costs the same at any object size and little per tick.
+
     Args:
         n_points: N.
         links: (P, 2) the object's neighbour links.
@@ -126,33 +139,46 @@ class NoiseEstimate:
     """
 
     def __init__(self, n_points: int, links: IntArray, keep: float) -> None:
-        from scipy import sparse
-
-        i, j = links[:, 0], links[:, 1]
-        ones = np.ones(len(links))
-        adjacency = sparse.coo_matrix((np.r_[ones, ones], (np.r_[i, j], np.r_[j, i])), shape=(n_points, n_points))
-        adjacency = adjacency.tocsr()
-        degree = np.asarray(adjacency.sum(axis=1)).ravel()
-        self.has = degree > 0
-        inv = np.where(self.has, 1.0 / np.maximum(degree, 1.0), 0.0)
-        self.mean = sparse.diags(inv) @ adjacency  # row i: the mean of i's neighbours
-        self.adjacency = adjacency
-        self.factor = 2.0 * (1.0 + inv)
-        self.keep = keep
+        ends = np.concatenate([links, links[:, ::-1]])  # both directions
+        ends = ends[np.argsort(ends[:, 0], kind="stable")]
+        degree = np.bincount(ends[:, 0], minlength=n_points)
+        width = max(1, int(degree.max()) if len(ends) else 1)
+        # each point's neighbours as a padded (N, width) index array; a pad is the point itself
+        start = np.concatenate([[0], np.cumsum(degree)[:-1]])
+        slot = np.arange(len(ends)) - start[ends[:, 0]]
+        table = np.tile(np.arange(n_points)[:, None], (1, width))
+        table[ends[:, 0], slot] = ends[:, 1]
+        real = np.zeros(table.shape, dtype=bool)
+        real[ends[:, 0], slot] = True
+        sample = np.unique(np.linspace(0, n_points - 1, min(n_points, SAMPLE)).round().astype(np.intp))
+        sample = sample[degree[sample] > 0]
+        self.sample = sample
+        self.neighbours = table[sample]  # (S, width)
+        self.real = real[sample]
+        self.inv = 1.0 / degree[sample]
+        self.factor = 2.0 * (1.0 + self.inv)
+        self.keep = keep**NOISE_STRIDE  # one update per stride
         self.reset()
 
     def reset(self) -> None:
         """Forget the last offsets and the average."""
+        self._frame = 0
         self._offset: FloatArray | None = None
         self._valid: BoolArray | None = None
         self.variance = math.nan
 
     def update(self, points: FloatArray, believed: BoolArray) -> float:
         """One more frame (N, 3), with the points to believe (N,); returns the estimate, m (NaN before two)."""
-        bad = ~believed
-        clean = np.where(believed[:, None], points, 0.0)
-        offset = clean - self.mean @ clean
-        valid = believed & self.has & ((self.adjacency @ bad.astype(np.float64)) == 0)
+        phase = self._frame % NOISE_STRIDE
+        self._frame += 1
+        if phase > 1:  # between two looks
+            return math.sqrt(self.variance) if math.isfinite(self.variance) else math.nan
+        if phase == 0:
+            self._offset = None
+        mates = points[self.neighbours]  # (S, width, 3)
+        mates = np.where(self.real[:, :, None], mates, 0.0)
+        offset = points[self.sample] - self.inv[:, None] * mates.sum(axis=1)
+        valid = believed[self.sample] & (believed[self.neighbours] | ~self.real).all(axis=1)
         if self._offset is not None and self._valid is not None:
             both = valid & self._valid
             if both.sum() >= 3:
@@ -344,34 +370,43 @@ class PointTracker:
             caller chose (they are the previous estimate, or NaN before any).
         """
         seen = ~np.isnan(raw[:, 0])
-        stale = self.last_raw is not None and np.array_equal(raw, self.last_raw, equal_nan=True)
+        everything = bool(seen.all())  # the common case: every point seen (no NaN to mind)
+        last = self.last_raw
+        stale = last is not None and np.array_equal(raw[:4], last[:4], equal_nan=True)
+        stale = stale and last is not None and np.array_equal(raw, last, equal_nan=True)
         motion = self._frame_motion()
         if self.frame is None:
-            predicted = np.where(seen[:, None], raw, np.nan)
+            predicted = raw if everything else np.where(seen[:, None], raw, np.nan)
         else:
             predicted = self.frame if motion is None else self.frame + self.gain.value * motion
         rejected = np.zeros(self.n, dtype=bool)
         gate = math.inf
         if stale:  # nothing new: the estimate is the frame as given, and nothing is learnt from it
-            new = np.where(seen[:, None], raw, predicted)
+            new = raw.copy() if everything else np.where(seen[:, None], raw, predicted)
             believed = seen
         else:
             residual = raw - predicted  # NaN where unseen or unknown
-            dist = np.sqrt(np.einsum("ij,ij->i", np.nan_to_num(residual), np.nan_to_num(residual)))
+            if not (everything and self.known.all()):
+                residual = np.nan_to_num(residual)
+            dist = np.sqrt(np.einsum("ij,ij->i", residual, residual))
             comparable = seen & self.known
             if self.outlier_gate is not None and comparable.any():
                 gate = self._gate(dist[comparable])
-                rejected = comparable & (dist > gate)
-                if self.last_raw is not None:  # a jump that the last frame saw too is real motion
-                    confirm = np.linalg.norm(np.nan_to_num(raw - self.last_raw, nan=np.inf), axis=1) <= gate
-                    rejected &= ~confirm
+                suspects = np.flatnonzero(comparable & (dist > gate))
+                if suspects.size and last is not None:  # a jump that the last frame saw too is real motion
+                    moved = np.nan_to_num(raw[suspects] - last[suspects], nan=np.inf)
+                    suspects = suspects[np.sqrt(np.einsum("ij,ij->i", moved, moved)) > gate]
+                rejected[suspects] = True
             believed = seen & ~rejected
-            new = np.where(believed[:, None], raw, predicted)
+            copy = raw.copy()
+            new = copy if everything and not rejected.any() else np.where(believed[:, None], raw, predicted)
             self._learn(raw, believed, comparable, motion)
-            self.last_raw = raw.copy()
+            self.last_raw = copy
         self.age = np.where(believed, 0, self.age + 1)
         self.believed = believed
-        self.known = (believed | (self.known & (self.age <= self.horizon))) & ~np.isnan(new[:, 0])
+        self.known = believed | (self.known & (self.age <= self.horizon))
+        if not everything:
+            self.known &= ~np.isnan(new[:, 0])
         self.frame = new
         now = new
         if self.lag:  # carry the frame over the latency with the twists sent since
@@ -396,11 +431,12 @@ class PointTracker:
     def _gate(self, dist: FloatArray) -> float:
         """The outlier gate, m: ``outlier_gate`` robust standard deviations of the residual norms.
 
-        The scale is the residual's per-coordinate standard deviation (its median norm over
-        ``sqrt(2 ln 2)``, the median of a 3-D Gaussian norm being about 1.54 sigma), averaged over
-        time; never below a quarter of the rest spacing, so that a clean, fast motion is not gated.
+        The scale is the residual's per-coordinate standard deviation (the median norm of a
+        spread sample of about :data:`SAMPLE` residuals over 1.54, the median of a 3-D Gaussian
+        norm in sigmas), averaged over time; never below a quarter of the rest spacing, so that a
+        clean, fast motion is not gated.
         """
-        tick_scale = float(np.median(dist)) / 1.5382
+        tick_scale = float(np.median(dist[:: max(1, len(dist) // SAMPLE)])) / 1.5382
         if math.isfinite(self._resid_scale):
             self._resid_scale = self.noise_keep * self._resid_scale + (1 - self.noise_keep) * tick_scale
         else:
