@@ -372,8 +372,12 @@ class PointTracker:
         seen = ~np.isnan(raw[:, 0])
         everything = bool(seen.all())  # the common case: every point seen (no NaN to mind)
         last = self.last_raw
-        stale = last is not None and np.array_equal(raw[:4], last[:4], equal_nan=True)
-        stale = stale and last is not None and np.array_equal(raw, last, equal_nan=True)
+        # a stale frame: the first rows decide at once in the common case of a new one
+        stale = (
+            last is not None
+            and np.array_equal(raw[:4], last[:4], equal_nan=True)
+            and np.array_equal(raw, last, equal_nan=True)
+        )
         motion = self._frame_motion()
         if self.frame is None:
             predicted = raw if everything else np.where(seen[:, None], raw, np.nan)

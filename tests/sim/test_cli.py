@@ -98,10 +98,8 @@ def _wait_for(predicate, timeout: float = 120.0) -> None:
         time.sleep(0.05)
 
 
-def test_ctrl_c_during_a_fold_keeps_the_previous_outputs(tmp_path):
-    out = tmp_path / "fold"
-    out.mkdir()
-    (out / "metrics.json").write_text('{"a": "good run"}')
+def _running_fold(out: Path) -> tuple[subprocess.Popen, bytearray, threading.Thread]:
+    """A real 9 x 9 ``dr-qp fold`` into ``out``, once its progress bar is up, with its stderr read into ``seen``."""
     proc = _start(["fold", "--nodes", "9", "--no-gif", "--out", str(out)], Path.cwd())
     seen = bytearray()
 
@@ -112,6 +110,14 @@ def test_ctrl_c_during_a_fold_keeps_the_previous_outputs(tmp_path):
     reader = threading.Thread(target=pump, daemon=True)
     reader.start()
     _wait_for(lambda: b"%" in seen)  # the progress bar is up: the fold is running
+    return proc, seen, reader
+
+
+def test_ctrl_c_during_a_fold_keeps_the_previous_outputs(tmp_path):
+    out = tmp_path / "fold"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"a": "good run"}')
+    proc, seen, reader = _running_fold(out)
     _ctrl_c(proc)
     code = proc.wait(timeout=60)
     reader.join(timeout=10)
@@ -229,16 +235,7 @@ def test_run_names_the_scenario_and_fold_is_its_name_for_the_fold(tmp_path, caps
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_sigint_and_sigterm_during_a_fold_both_exit_130_and_keep_the_outputs(signum, tmp_path):
     out = tmp_path / "fold"
-    proc = _start(["fold", "--nodes", "9", "--no-gif", "--out", str(out)], Path.cwd())
-    seen = bytearray()
-
-    def pump() -> None:
-        while byte := proc.stderr.read(1):
-            seen.extend(byte)
-
-    reader = threading.Thread(target=pump, daemon=True)
-    reader.start()
-    _wait_for(lambda: b"%" in seen)  # the progress bar is up: the fold is running
+    proc, seen, reader = _running_fold(out)
     proc.send_signal(signum)  # to the process, as `kill` sends it
     code = proc.wait(timeout=60)
     reader.join(timeout=10)
