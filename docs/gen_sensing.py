@@ -1,4 +1,4 @@
-"""The Sensing page's fault table: the fold with each camera fault, in each mode, on held-out seeds.
+"""The Sensing page's fault table: the fold with each camera fault, in each mode, on seeds 100 to 109.
 
     python docs/gen_sensing.py --run [--modes pinv,qp-paper,qp-constrained] [--seeds 100-109]
     python docs/gen_sensing.py            # rewrite the table from the committed runs
@@ -10,8 +10,9 @@ process pool and appends one JSON line per run to ``docs/generated/sensing_runs.
 seeds of the symmetry error at the end of each phase the robot holds (% of the side), the
 largest stretch over the seeds, and the successes.  The faults are those of
 :class:`dr_qp_sim.sensing.SensingConfig`, each on top of the paper's noise (1.25 mm), which the
-controller is told except in the "undeclared" rows.  The seeds are held out: the library's
-defaults were chosen on other seeds (15 x 15, seeds 100 and 101 for the occlusion horizon).
+controller is told except in the "undeclared" rows.  The seeds are not all held out:
+``unseen_horizon`` (0.05 s) was chosen on seeds 100 and 101 at 15 x 15, which this table
+reports too; the other sensing defaults were not tuned on the fold.
 """
 
 from __future__ import annotations
