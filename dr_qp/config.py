@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import InvalidInputError
 
-__all__ = ["ControllerConfig", "ROTATION_CHOICES", "STRETCHING_FORMS"]
+__all__ = ["ControllerConfig", "ROTATION_CHOICES", "STRETCHING_FORMS", "TASK_SCALINGS"]
 
 #: How rotation enters the answer: the full twist, the translation part of the full answer, or a
 #: translation-only least squares.
@@ -25,6 +25,10 @@ ROTATION_CHOICES = ("full", "discard", "none")
 #: How the stretching term enters equation (1): rates along the over-stretched pairs in rows of
 #: their own (default), or the paper's ``Pdot_s`` added to the task's desired point velocities.
 STRETCHING_FORMS = ("rates", "paper")
+
+#: How the task's desired point velocities enter equation (1): scaled by each point's rigidity
+#: under the model (default), or as given (the paper).
+TASK_SCALINGS = ("rigidity", "none")
 
 #: How a too-fast answer is brought to the speed limit: solved within it, or scaled (reference).
 SPEED_LIMITS = ("trust-region", "clamp")
@@ -76,6 +80,16 @@ class ControllerConfig:
             promise (``dr-qp probe``; 0.00 to 0.06 reported with a 3-node grasp and k = 14), and
             a translation with 2.0 to 2.5.  Default 0.5 m, about the size of the reference cloth,
             chosen on the fold (docs' theory page).  0 is the paper.
+        task_scaling: ``"rigidity"`` (default): each point's desired velocity is multiplied by
+            how far the model says it follows a common translation of the grippers,
+            ``r_i = sum_g exp(-k d_ig)`` (:func:`dr_qp.models.translation_response`),
+            so that a point the model barely moves asks for no more than the model can give it.
+            Then a motion of the whole object with its grippers (a taut cloth) comes back with a
+            loop gain per tick of exactly ``gain * control_period``, whatever the number of
+            points and their distances; as given (``"none"``, the paper), the far points'
+            errors ask for twists ``1 / r_i`` times too large, which the cloth turned into a
+            4-tick relay at the 0.2 m/s limit, at rest and at every phase end (docs' theory
+            page, "The loop gain per tick and the lag").
         stretching_avoidance: the stretching term and the constrained QP's stretching rows
             (False switches both off, for ablations).
         stretching_form: ``"rates"`` (default) or ``"paper"``.  ``"paper"`` adds the paper's
@@ -198,6 +212,7 @@ class ControllerConfig:
     k_rot: float = 14.0
     rotation: str = "full"
     rotation_length: float = 0.5
+    task_scaling: str = "rigidity"
     stretching_avoidance: bool = True
     stretching_form: str = "rates"
     stretching_threshold: float = 1.1
@@ -304,6 +319,10 @@ class ControllerConfig:
             raise InvalidInputError(
                 "stretching_form", "one of " + ", ".join(map(repr, STRETCHING_FORMS)), repr(self.stretching_form)
             )
+        if self.task_scaling not in TASK_SCALINGS:
+            raise InvalidInputError(
+                "task_scaling", "one of " + ", ".join(map(repr, TASK_SCALINGS)), repr(self.task_scaling)
+            )
         if self.speed_limit not in SPEED_LIMITS:
             raise InvalidInputError(
                 "speed_limit", "one of " + ", ".join(map(repr, SPEED_LIMITS)), repr(self.speed_limit)
@@ -322,11 +341,6 @@ class ControllerConfig:
         to 1e-6, ``d_min + ln(1e6) / beta`` (infinite for beta = 0), and the distance where the
         constrained QP's row allows the full speed, ``d_min + max_speed * collision_horizon``.
         """
-        if self.outlier_gate is not None:
-            value = self.outlier_gate
-            ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
-            if not ok or not np.isfinite(value) or not value > 0:
-                raise InvalidInputError("outlier_gate", "None or a positive number of standard deviations", repr(value))
         if self.collision_influence is not None:
             return float(self.collision_influence)
         fade = np.inf if self.beta == 0 else self.min_distance + np.log(1e6) / self.beta
@@ -337,7 +351,8 @@ class ControllerConfig:
     def paper(cls, **changes: Any) -> ControllerConfig:
         """The paper's equations (1) and (2) exactly, with the reference's numbers.
 
-        Full 6-DoF twists without a weight on rotation (``rotation_length=0``), the paper's
+        Full 6-DoF twists without a weight on rotation (``rotation_length=0``), the task's
+        desired velocities as given (``task_scaling="none"``), the paper's
         stretching term ``Pdot_s`` added to the desired point velocities in the task's rows
         (``stretching_form="paper"``, gain 1), no sensing-noise handling, and the reference's
         speed clamp (``speed_limit="clamp"``), and none of the sensing treatment (no noise
@@ -351,6 +366,7 @@ class ControllerConfig:
         """
         preset = cls(
             rotation_length=0.0,
+            task_scaling="none",
             stretching_form="paper",
             stretching_gain=1.0,
             sensing_noise=0.0,

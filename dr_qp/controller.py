@@ -26,7 +26,7 @@ from .formulations import ConstrainedQP, Formulation, PaperQP, Pinv, QPRunner
 from .geometry import neighbour_pairs, rest_distances
 from .least_squares import LeastSquares
 from .limits import CollisionLimit, Limit, SpeedLimit, StretchLimit
-from .models import DiminishingRigidity, Model
+from .models import DiminishingRigidity, Model, translation_response
 from .sensing import PointTracker, TrackerReport, as_sensed
 from .stretching import StretchPairs, _correction, filter_factor, pair_separation_rows
 from .tick import Tick, TickRecord
@@ -470,6 +470,8 @@ class Controller:
                 raise InvalidInputError("point_velocity", "finite rows for the points with an estimate", "NaN")
         obstacle_set = self._obstacles(obstacles)
         origins = poses[:, :3]
+        if cfg.task_scaling == "rigidity":  # far points ask for what the model can give them
+            vel = vel * translation_response(self.model, x, origins)[:, None]
 
         t0 = time.perf_counter()  # the three stages timed inline: this runs every tick
         sp = self._stretch

@@ -24,7 +24,7 @@ import numpy as np
 from ._validation import FloatArray, IntArray, as_scalar
 from .jacobian import fill_jacobian, normal_equations, rigidity_weights
 
-__all__ = ["Model", "DiminishingRigidity", "AdaptiveJacobian", "LeastSquaresWindow"]
+__all__ = ["Model", "DiminishingRigidity", "AdaptiveJacobian", "LeastSquaresWindow", "translation_response"]
 
 
 @runtime_checkable
@@ -113,6 +113,26 @@ class DiminishingRigidity:
 
     def observe(self, points_before: FloatArray, points_after: FloatArray, twists: FloatArray, dt: float) -> None:
         """Nothing: the diminishing-rigidity model does not learn."""
+
+
+def translation_response(model: Model, points: FloatArray, origins: FloatArray) -> FloatArray:
+    """(N,) how far each point follows a common translation of every gripper, by the model.
+
+    The mean over the three axes of the point's velocity along an axis when every gripper moves
+    along it at 1 m/s (:meth:`Model.predict`), at least 0: ``sum_g exp(-k d_ig)`` for diminishing
+    rigidity (constant, read from its weights), about 1 for a point that moves with the grippers,
+    near 0 far from them.  ``ControllerConfig.task_scaling="rigidity"`` scales
+    each point's desired velocity by it (docs' theory page, "The loop gain per tick").
+    """
+    if isinstance(model, DiminishingRigidity):
+        return model.w_trans.sum(axis=1)
+    g = len(origins)
+    total = np.zeros(len(points))
+    for axis in range(3):
+        twists = np.zeros((g, 6))
+        twists[:, axis] = 1.0
+        total += model.predict(points, origins, twists)[:, axis]
+    return np.maximum(total / 3.0, 0.0)
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:

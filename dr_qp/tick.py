@@ -25,7 +25,8 @@ class Tick:
         points: (N, 3) sensed point positions, m.
         poses: (G, 7) gripper poses ``[x, y, z, qx, qy, qz, qw]`` (unit quaternions).
         origins: (G, 3) gripper positions, m.
-        velocity: (N, 3) desired point velocities ``Pdot``, m/s.
+        velocity: (N, 3) desired point velocities ``Pdot``, m/s, as the least squares uses them
+            (scaled by the model's rigidity of each point with ``task_scaling="rigidity"``).
         weights: (N,) row weights.
         target: (N, 3) the least squares' right-hand side: ``Pdot``, plus the paper's stretching
             correction ``Pdot_s`` when ``stretching_form="paper"``.

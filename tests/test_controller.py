@@ -109,3 +109,42 @@ def test_the_command_carries_its_frozen_tick():
         tick.gamma = np.ones(2)  # type: ignore[misc]
     assert set(cmd.timings) >= {"stretching", "jacobian", "collision", "build", "solve", "total"}
     assert cmd.total_time >= cmd.solve_time >= 0.0
+
+
+@pytest.mark.parametrize("mode", [("pinv", None, "paper"), ("qp", "daqp", "constrained")], ids=["pinv", "qp"])
+def test_rigidity_scaling_returns_a_common_motion_with_loop_gain_one(mode):
+    """Every point off by the same vector e: the scaled task moves the grippers by e (a taut object
+    comes back with loop gain exactly ``gain * T``); as given, the far rows ask for more.
+    """
+    mode, solver, formulation = mode
+    rest = make_grid(6, 6)
+    nodes = [[0], [35]]
+    poses = poses_at(rest[[0, 35]])
+    error = np.array([0.004, -0.002, 0.003])  # m/s asked of every point
+    velocity = np.tile(error, (36, 1))
+    answers = {}
+    for scaling in ("rigidity", "none"):
+        ctrl = dr_qp.Controller(
+            rest, nodes, mode=mode, solver=solver, formulation=formulation, rotation="none", task_scaling=scaling
+        )
+        answers[scaling] = ctrl.step(rest, poses, velocity).twists[:, :3]
+    np.testing.assert_allclose(answers["rigidity"], np.tile(error, (2, 1)), rtol=1e-6)
+    assert np.all(np.linalg.norm(answers["none"], axis=1) > 1.5 * np.linalg.norm(error))
+
+
+def test_translation_response_is_the_rigidity_for_any_model():
+    """The generic path (the model's predict) gives diminishing rigidity's own sum_g e^{-k d}."""
+    rest = make_grid(6, 6)
+    ctrl = dr_qp.Controller(rest, [[0], [35]], model="adaptive")
+    origins = rest[[0, 35]]
+    ctrl.model.predict(rest, origins, np.zeros((2, 6)))  # nothing learned: J is diminishing rigidity's
+    ctrl.model._current(rest, origins)
+    expected = np.exp(-ctrl.config.k_trans * ctrl.distances).sum(axis=1)
+    np.testing.assert_allclose(dr_qp.models.translation_response(ctrl.model, rest, origins), expected, rtol=1e-12)
+    dr = dr_qp.Controller(rest, [[0], [35]]).model
+    np.testing.assert_allclose(dr_qp.models.translation_response(dr, rest, origins), expected, rtol=1e-12)
+
+
+def test_a_bad_task_scaling_names_the_choices():
+    with pytest.raises(dr_qp.InvalidInputError, match="task_scaling.*'rigidity', 'none'"):
+        dr_qp.ControllerConfig(task_scaling="error")

@@ -163,7 +163,9 @@ def test_the_qp_returns_pinvs_clamped_twist_for_any_size_of_answer(cloth, preset
     weights = np.ones(36)
     weights[[0, 1, 35]] = 0.0
     config = dr_qp.ControllerConfig.paper(k_trans=k, k_rot=k) if preset == "paper" else None
-    params = {} if preset == "paper" else {"k_trans": k, "k_rot": k}
+    # the defaults with the desired velocities as given: rigidity scaling would shrink the far
+    # points' velocities by exp(-k d) and with them the answer this test is about
+    params = {} if preset == "paper" else {"k_trans": k, "k_rot": k, "task_scaling": "none"}
     pinv = dr_qp.Controller(rest, nodes, mode="pinv", config=config, **params)
     expected = pinv.step(points, poses, velocity, weights)
     ctrl = dr_qp.Controller(rest, nodes, mode="qp", solver=solver, formulation=formulation, config=config, **params)

@@ -195,9 +195,10 @@ def test_unweighted_pinv_mode_is_the_papers_formula():
 
 @pytest.mark.parametrize("stretched", [False, True], ids=["relaxed", "stretched"])
 def test_default_pinv_mode_is_the_regularised_least_squares(stretched):
-    """The defaults: min |W^1/2 (J q - Pdot)|^2 + omega |R q - a|^2 + sum_g s_g l^2 |w_g|^2, with the
-    rate rows R = u^T (J_j - J_i) and rates a = -gain (r - 1.1 l) of the pairs over the trigger,
-    omega = 100 sum(w), and s_g the mean translation diagonal of gripper g's normal equations.
+    """The defaults: min |W^1/2 (J q - r Pdot)|^2 + omega |R q - a|^2 + sum_g s_g l^2 |w_g|^2, with
+    r_i = sum_g exp(-k d_ig) each point's rigidity, the rate rows R = u^T (J_j - J_i) and
+    rates a = -gain (r - 1.1 l) of the pairs over the trigger, omega = 100 sum(w), and s_g the mean
+    translation diagonal of gripper g's normal equations.
     """
     rng, rest, nodes, points, origins = _cloth(seed=3, noise=0.0003)
     if stretched:
@@ -212,7 +213,8 @@ def test_default_pinv_mode_is_the_regularised_least_squares(stretched):
     jac = dr_qp.diminishing_rigidity_jacobian(points, origins, ctrl.distances)
     big_w = np.repeat(weights, 3)
     hess = jac.T @ (big_w[:, None] * jac)
-    grad = jac.T @ (big_w * velocity.ravel())
+    rigidity = np.exp(-cfg.k_trans * ctrl.distances).sum(axis=1)
+    grad = jac.T @ (big_w * (rigidity[:, None] * velocity).ravel())
     ratio = dr_qp.stretch_ratios(points, ctrl.pairs, ctrl.rest_lengths)
     hit = np.flatnonzero(ratio > cfg.stretching_threshold)
     assert (hit.size > 0) == stretched and cmd.stretched_pairs == hit.size
