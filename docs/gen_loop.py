@@ -1,16 +1,22 @@
-"""The Sensing page's loop study: the symmetry loop at rest, its gain per tick and the lag it stands.
+"""The Sensing page's loop study: the symmetry loop at rest and at the phase ends, before and after.
 
-    python docs/gen_loop.py --run     # the folds (25 x 25, no noise), then the table
-    python docs/gen_loop.py           # rewrite the tables from docs/generated/loop_study.json
+    python docs/gen_loop.py --run     # the folds and rest episodes (hours at 45 x 45), then the tables
+    python docs/gen_loop.py           # rewrite the tables from docs/generated/loop_study.jsonl
 
 The linear model of one robot-held point: ``e_{k+1} = e_k - a e_{k-d}``, with ``a = K T g`` the
 loop gain per tick (task gain K in 1/s, control period T, the cloth's motion over the model's
 prediction g) and ``d`` the ticks of lag between a twist and the error it changes.  For each lag
-the table gives the largest stable ``a`` (where a root of ``z^(d+1) - z^d + a`` reaches the unit
-circle) and the period of the oscillation there.  The folds measure, for a few task gains (and
-with the library's online gain estimate), the mean and the swing (max - min) of the symmetry
-error over the last 0.2 s of each robot-held phase, and how often the robot's grippers were at
-their speed limit then.
+the lags table gives the largest stable ``a`` (where a root of ``z^(d+1) - z^d + a`` reaches the
+unit circle) and the period of the oscillation there.
+
+The study runs the noise-free fold (the fold's own k = 20 and K = 33 /s) at 9, 17, 25, 35 and 45
+nodes per side in every mode (pinv; qp with the paper and the constrained formulation, daqp),
+with the task's velocities as given (``task_scaling="none"``, the controller before) and scaled
+by each point's rigidity (``"rigidity"``, the default).  Per run: the mean and the swing
+(max - min) of the symmetry error over the last 0.2 s of each robot-held phase, the share of
+those ticks with both robot grippers at their speed limit, and the Gymnasium episode with zero
+user actions (3 s): the largest error after 1 s and its largest change from one tick to the next.
+Deterministic: one run per cell.  Each run is appended to the data file as it ends.
 """
 
 from __future__ import annotations
@@ -24,18 +30,20 @@ from typing import Any
 import numpy as np
 
 DOCS = Path(__file__).resolve().parent
-DATA = DOCS / "generated" / "loop_study.json"
+DATA = DOCS / "generated" / "loop_study.jsonl"
 TABLE = DOCS / "generated" / "loop_table.md"
 LAGS_TABLE = DOCS / "generated" / "loop_lags_table.md"
-#: label -> FoldConfig overrides (the fold's own k = 20 kept)
-VARIANTS: dict[str, dict[str, Any]] = {
-    "K = 33 /s (the fold's)": {},
-    "K = 20 /s": {"gain": 20.0},
-    "K = 15 /s": {"gain": 15.0},
-    "K = 10 /s": {"gain": 10.0},
-    "K = 33 /s, gain estimate on": {"controller": {"k_trans": 20.0, "k_rot": 20.0, "gain_estimation": True}},
+SIZES = (9, 17, 25, 35, 45)
+#: label -> FoldConfig overrides of the mode
+MODES: dict[str, dict[str, Any]] = {
+    "pinv": {"mode": "pinv"},
+    "qp-paper": {"mode": "qp", "formulation": "paper", "solver": "daqp"},
+    "qp-constrained": {"mode": "qp", "formulation": "constrained", "solver": "daqp"},
 }
+SCALINGS = ("none", "rigidity")
 PHASES = ("fold", "regrasp_1", "to_plane")
+#: the Gymnasium episode at rest: its length and the time after which it is judged, s
+REST_TIME, REST_FROM = 3.0, 1.0
 
 
 def _poly(lag: int, a: float) -> list[float]:
@@ -55,75 +63,121 @@ def critical_gain(lag: int) -> tuple[float, float]:
     return lo, (2 * np.pi / angle if angle > 1e-9 else float("inf"))
 
 
-def run_one(label: str) -> dict[str, Any]:
-    """One noise-free fold of a variant; the phase ends, swings and speed-limited share."""
+def _config(nodes: int, mode: str, scaling: str) -> dict[str, Any]:
+    """FoldConfig keyword arguments of one cell (the fold's k = 20 kept)."""
+    return {"nodes": nodes, **MODES[mode], "controller": {"k_trans": 20.0, "k_rot": 20.0, "task_scaling": scaling}}
+
+
+def rest_episode(nodes: int, mode: str, scaling: str) -> dict[str, float]:
+    """The Gymnasium episode with zero user actions: the largest error after REST_FROM and its largest change, fractions of the side."""
+    import dr_qp_sim.gym_env  # noqa: F401  (registers the ids)
+    import gymnasium as gym
+
+    env = gym.make("dr_qp/CollabFold-v0", **_config(nodes, mode, scaling))
+    env.reset(seed=0)
+    errors = []
+    for _ in range(int(round(REST_TIME / 0.01))):
+        _, _, terminated, truncated, info = env.step(np.zeros(12))
+        errors.append(info["symmetry_error_fraction"])
+        if terminated or truncated:
+            break
+    env.close()
+    late = np.array(errors[int(round(REST_FROM / 0.01)) :])
+    return {"max": float(late.max()), "max_change": float(np.abs(np.diff(late)).max())}
+
+
+def run_one(cell: tuple[int, str, str]) -> dict[str, Any]:
+    """One cell: the noise-free fold's phase ends, swings and speed-limited share, and the rest episode."""
     from dr_qp_sim.experiment import FoldConfig, run_fold
 
-    import dr_qp
-
+    nodes, mode, scaling = cell
     clamped: list[bool] = []
-    original = dr_qp.Controller.step
 
-    def step(self: Any, *args: Any, **kwargs: Any) -> Any:
-        cmd = original(self, *args, **kwargs)
-        clamped.append(bool(np.all(cmd.clamped)))
-        return cmd
+    def hook(t: float, sensed: Any, robot: Any, twists: Any, ctrl: Any) -> Any:
+        speed = np.linalg.norm(np.c_[twists[:, :3], ctrl.config.rotation_speed_weight * twists[:, 3:]], axis=1)
+        clamped.append(bool(np.all(speed >= 0.999 * ctrl.config.max_speed)))
+        return twists
 
-    dr_qp.Controller.step = step  # type: ignore[method-assign]
-    try:
-        m = run_fold(FoldConfig(nodes=25, gif=False, **VARIANTS[label]), None, progress=False).metrics
-    finally:
-        dr_qp.Controller.step = original  # type: ignore[method-assign]
+    m = run_fold(FoldConfig(gif=False, **_config(nodes, mode, scaling)), None, progress=False, hook=hook).metrics
     series = np.array(m["symmetry_error"])
-    out: dict[str, Any] = {"variant": label, "success": m["success"]}
-    tick = 0
+    out: dict[str, Any] = {"nodes": nodes, "mode": mode, "scaling": scaling, "success": m["success"]}
+    out["max_stretch"] = m["max_stretch_ratio"]
+    times = np.arange(len(clamped)) * 0.01
     for ph in m["phases"]:
-        ticks = int(round((ph["end"] - ph["start"]) / 0.01))
         if ph["name"] in PHASES:
-            w = series[(series[:, 0] > ph["end"] - 0.2) & (series[:, 0] <= ph["end"])][:, 1] / m["cloth_side"]
-            last = clamped[tick + ticks - 20 : tick + ticks]
+            window = (series[:, 0] > ph["end"] - 0.2) & (series[:, 0] <= ph["end"])
+            w = series[window][:, 1] / m["cloth_side"]
+            last = np.array(clamped)[(times > ph["end"] - 0.2) & (times <= ph["end"])]
             out[ph["name"]] = {
                 "mean": float(w.mean()),
                 "swing": float(w.max() - w.min()),
-                "speed_limited": float(np.mean(last)) if last else None,
+                "speed_limited": float(np.mean(last)) if last.size else None,
             }
-            tick += ticks
+    out["rest"] = rest_episode(nodes, mode, scaling)
     return out
 
 
-def tables(data: dict[str, Any]) -> tuple[str, str]:
-    """The two markdown tables: the folds, and the lags' stability limits."""
+def _pct(x: float, digits: int = 2) -> str:
+    return f"{100 * x:.{digits}f} %"
+
+
+def tables(runs: list[dict[str, Any]]) -> tuple[str, str]:
+    """The two markdown tables: the study, and the lags' stability limits."""
     rows = [
-        "| task gain | " + " | ".join(f"{p}: mean / swing / at speed limit" for p in PHASES) + " |",
-        "|---|" + "---|" * len(PHASES),
+        "| nodes | mode | task scaling | "
+        + " | ".join(f"{p}: mean / swing / at limit" for p in PHASES)
+        + " | at rest: max / max change | largest stretch |",
+        "|---|---|---|" + "---|" * (len(PHASES) + 2),
     ]
-    for r in data["runs"]:
+    order = {(n, m, s): i for i, (n, m, s) in enumerate((n, m, s) for n in SIZES for m in MODES for s in SCALINGS)}
+    for r in sorted(runs, key=lambda r: order.get((r["nodes"], r["mode"], r["scaling"]), 1 << 30)):
         cells = []
         for p in PHASES:
             c = r[p]
-            cells.append(f"{100 * c['mean']:.2f} % / {100 * c['swing']:.2f} % / {100 * c['speed_limited']:.0f} %")
-        rows.append(f"| {r['variant']} | " + " | ".join(cells) + " |")
+            limited = "-" if c["speed_limited"] is None else f"{100 * c['speed_limited']:.0f} %"
+            cells.append(f"{_pct(c['mean'])} / {_pct(c['swing'])} / {limited}")
+        rest = r["rest"]
+        cells.append(f"{_pct(rest['max'])} / {_pct(rest['max_change'], 3)}")
+        cells.append(f"{r['max_stretch']:.3f}")
+        rows.append(f"| {r['nodes']} | {r['mode']} | {r['scaling']} | " + " | ".join(cells) + " |")
     lags = [
         "| lag d (ticks) | largest stable a = K T g | period there (ticks) | a relay's period, 2 (d + 1) (ticks) |",
         "|---|---|---|---|",
     ]
-    for d, (a, period) in enumerate(data["lags"]):
+    for d in range(5):
+        a, period = critical_gain(d)
         lags.append(f"| {d} | {a:.3f} | {period:.1f} | {2 * (d + 1)} |")
     return "\n".join(rows) + "\n", "\n".join(lags) + "\n"
 
 
+def load() -> list[dict[str, Any]]:
+    """The runs in the data file (the last of each cell)."""
+    if not DATA.exists():
+        return []
+    runs: dict[tuple[int, str, str], dict[str, Any]] = {}
+    for line in DATA.read_text(encoding="utf-8").splitlines():
+        if line.strip():
+            r = json.loads(line)
+            runs[(r["nodes"], r["mode"], r["scaling"])] = r
+    return list(runs.values())
+
+
 def main() -> None:
-    """Run the folds (``--run``) and write the tables."""
+    """Run the missing cells (``--run``; ``--nodes`` to pick sizes) and write the tables."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", action="store_true")
+    parser.add_argument("--nodes", type=int, nargs="*", default=list(SIZES))
+    parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     if args.run:
-        with ProcessPoolExecutor(2) as pool:
-            runs = list(pool.map(run_one, VARIANTS))
-        data = {"runs": runs, "lags": [critical_gain(d) for d in range(5)]}
-        DATA.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
-    data = json.loads(DATA.read_text(encoding="utf-8"))
-    folds, lags = tables(data)
+        done = {(r["nodes"], r["mode"], r["scaling"]) for r in load()}
+        cells = [(n, m, s) for n in args.nodes for m in MODES for s in SCALINGS if (n, m, s) not in done]
+        with ProcessPoolExecutor(args.workers) as pool, DATA.open("a", encoding="utf-8") as out:
+            for result in pool.map(run_one, cells):
+                out.write(json.dumps(result) + "\n")
+                out.flush()
+                print(result["nodes"], result["mode"], result["scaling"], flush=True)
+    folds, lags = tables(load())
     TABLE.write_text(folds, encoding="utf-8")
     LAGS_TABLE.write_text(lags, encoding="utf-8")
     print(f"wrote {TABLE} and {LAGS_TABLE}")
