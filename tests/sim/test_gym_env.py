@@ -220,3 +220,24 @@ def test_an_autonomous_gripper_driven_into_the_obstacle_is_a_collision():
     collisions, distance, overstretched = seen[-1]
     assert collisions == 1 and distance <= 0.0 and not overstretched
     assert all(c == 0 and d > 0.0 for c, d, _ in seen[:-1]) and len(seen) > 20
+
+
+@pytest.mark.parametrize(
+    "mode", [{"mode": "pinv"}, {"mode": "qp", "formulation": "constrained", "solver": "daqp"}], ids=["pinv", "qp"]
+)
+def test_the_loop_is_still_when_nobody_moves(mode):
+    """Zero user actions: after 1 s the symmetry error stays <= 0.3 % of the side and changes
+    <= 0.05 % of it per tick.  Before the task scaling (``task_scaling="none"``) the 9 x 9 episode
+    grew from round-off into a relay between 0 and 0.5 % of the side within these 3 s, 0.3 % per
+    tick (measured here; how soon round-off grows depends on the machine, the bound does not).
+    """
+    env = CollabFoldEnv(nodes=9, **mode)
+    env.reset(seed=0)
+    errors = []
+    for _ in range(300):
+        _, _, terminated, truncated, info = env.step(np.zeros(12))
+        errors.append(info["symmetry_error_fraction"])
+        assert not (terminated or truncated)
+    late = np.array(errors[100:])
+    assert late.max() <= 0.003
+    assert np.abs(np.diff(late)).max() <= 0.0005
