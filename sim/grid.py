@@ -30,6 +30,17 @@ def grid_points(n: int, side: float = 0.5, top: float = 1.0) -> FloatArray:
     return np.column_stack([-0.5 * side + cols * s, np.zeros(n * n), top - rows * s]).astype(np.float64)
 
 
+def quarter_mates(n: int) -> IntArray:
+    """(n*n, 4) each node's four mates of a double fold: ``(r, c)``, ``(r, n-1-c)``, ``(n-1-r, c)``, ``(n-1-r, n-1-c)``.
+
+    In rest coordinates ``(u, v)``: ``(u, v)``, ``(1-u, v)``, ``(u, 1-v)``, ``(1-u, 1-v)``; a cloth
+    folded twice, in half and in half again, puts every node on its three mates.
+    """
+    rows, cols = np.divmod(np.arange(n * n), n)
+    flip_r, flip_c = n - 1 - rows, n - 1 - cols
+    return np.column_stack([rows * n + cols, rows * n + flip_c, flip_r * n + cols, flip_r * n + flip_c])
+
+
 def grid_faces(n: int, diagonals: str = "mirrored") -> IntArray:
     """Triangulation of the grid, mirror-symmetric by default.
 

@@ -11,6 +11,7 @@ import numpy as np
 import dr_qp
 
 from .engine import RunState, Series, Session
+from .grid import quarter_mates
 from .scenarios.base import Outcome
 
 __all__ = ["run_metrics", "phase_symmetry", "value_at"]
@@ -91,6 +92,9 @@ def run_metrics(session: Session, wall: float, error: BaseException | None) -> d
         "prediction_error": _prediction_summary(rec, st),
         "corner_spread": spread,
         "corner_spread_fraction": None if spread is None else spread / L,
+        "fold_quality": None
+        if st.positions is None or not any(ph.name == "display" for ph in session.phases)
+        else {"time": st.t, **fold_quality(st.positions, cfg.nodes, L, session.spec.collision_margin)},
         "corner_positions": corners,
         "initial_grasp_sizes": st.initial_grasp_sizes,
         "final_grasp_sizes": {k: len(v) for k, v in st.final_grasp.items()},
@@ -106,6 +110,42 @@ def run_metrics(session: Session, wall: float, error: BaseException | None) -> d
         "substeps": session.substeps,
         "config": {**asdict(cfg), "controller_config": controller_cfg or None},
         "versions": {"dr_qp": dr_qp.__version__, "pybullet": _pybullet_version(), "numpy": np.__version__},
+    }
+
+
+#: ``layers``' tolerance: 1.5 cloth thicknesses (twice the soft body's collision margin), at least this, m
+LAYER_TOLERANCE = 0.01
+
+
+def fold_quality(positions: np.ndarray, n: int, side: float, collision_margin: float) -> dict[str, float]:
+    """How well the cloth is folded twice: the double fold's quality at the end of a run.
+
+    Args:
+        positions: (n*n, 3) node positions, m.
+        n: nodes per side.
+        side: the cloth's side, m.
+        collision_margin: the soft body's collision margin, m.
+
+    Returns:
+        ``quarter_error``: the mean over nodes of the distance from each node to the centroid of
+        its four mates (:func:`dr_qp_sim.grid.quarter_mates`), as a fraction of the side (0 for
+        a perfect double fold); ``corner_spread``: the largest distance between two corners, as
+        a fraction of the side; ``layers``: the fraction of nodes within ``max(1.5 thickness,
+        1 cm)`` of their mates' centroid (the folded stack's mid-surface there), with the
+        thickness twice the collision margin.
+    """
+    x = np.asarray(positions, dtype=np.float64)
+    mates = quarter_mates(n)
+    centre = x[mates].mean(axis=1)
+    dist = np.linalg.norm(x - centre, axis=1)
+    corners = x[[0, n - 1, n * (n - 1), n * n - 1]]
+    spread = float(np.linalg.norm(corners[:, None] - corners[None], axis=2).max())
+    tolerance = max(1.5 * 2.0 * collision_margin, LAYER_TOLERANCE)
+    return {
+        "quarter_error": float(dist.mean() / side),
+        "corner_spread": spread / side,
+        "layers": float(np.mean(dist <= tolerance)),
+        "layer_tolerance": tolerance,
     }
 
 

@@ -45,6 +45,7 @@ def test_small_fold_holds_symmetry_and_writes_metrics(small_run: tuple[experimen
         "max_gamma",
         "phases",
         "phase_symmetry",
+        "fold_quality",
         "symmetry_limits",
         "prediction_error",
         "controller_tick_ms",
