@@ -23,7 +23,7 @@ from .collision import GripperShape, Obstacle, ObstacleSet, Proximity, _fcl_tran
 from .config import ControllerConfig
 from .errors import InvalidInputError
 from .formulations import ConstrainedQP, Formulation, PaperQP, Pinv, QPRunner
-from .geometry import neighbour_pairs, rest_distances
+from .geometry import neighbour_pairs, rest_distances, row_norms
 from .least_squares import LeastSquares
 from .limits import CollisionLimit, Limit, SpeedLimit, StretchLimit
 from .models import DiminishingRigidity, Model, translation_response
@@ -482,7 +482,7 @@ class Controller:
         watched = None if fresh.all() else fresh.take(sp.i) & fresh.take(sp.j)
         if sp.filter is not None:  # noisy sensing: low-pass the pair vectors (P, 3), not the points
             diff = sp.filter.update(diff, watched)
-        length = np.sqrt(np.einsum("ij,ij->i", diff, diff))  # 3x faster than norm(axis=1) on (P, 3)
+        length = row_norms(diff)
         ratio = length / sp.rest_lengths
         if watched is not None:  # a predicted end would make a stretch of the model's own making
             ratio = np.where(watched, ratio, np.nan)

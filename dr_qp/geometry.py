@@ -26,7 +26,19 @@ __all__ = [
     "all_pairs",
     "neighbour_pairs",
     "baseline_pairs",
+    "row_norms",
 ]
+
+_ONES3 = np.ones(3)
+
+
+def row_norms(vectors: FloatArray) -> FloatArray:
+    """(K,) Euclidean norms of the rows of (K, 3) vectors, unchecked (the tick's hot path).
+
+    ``sqrt((v * v) @ 1)``: three times faster than ``einsum("ij,ij->i")`` and ``norm(axis=1)``
+    on a few thousand rows; NaN rows give NaN.
+    """
+    return np.sqrt((vectors * vectors) @ _ONES3)
 
 
 def rest_distances(rest_points: Any, gripper_nodes: Sequence[Any], edges: Any = None) -> FloatArray:

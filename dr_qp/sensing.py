@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 from ._validation import FloatArray, IntArray, as_array
 from .errors import InvalidInputError
+from .geometry import row_norms
 
 BoolArray = NDArray[np.bool_]
 
@@ -89,6 +90,15 @@ def as_sensed(name: str, value: object, n: int) -> FloatArray:
     return arr
 
 
+def _median(values: FloatArray) -> float:
+    """The median of a non-empty 1-D array (``np.partition``: half ``np.median``'s cost on a few hundred)."""
+    k = len(values) // 2
+    if len(values) % 2:
+        return float(np.partition(values, k)[k])
+    part = np.partition(values, (k - 1, k))
+    return 0.5 * float(part[k - 1] + part[k])
+
+
 def noise_from_differences(differences: FloatArray, variance_factor: FloatArray | float = 1.0) -> float:
     """Robust standard deviation of white sensing noise per coordinate from differences of it, m.
 
@@ -112,7 +122,7 @@ def noise_from_differences(differences: FloatArray, variance_factor: FloatArray 
     d = d[np.isfinite(d)]
     if d.size == 0:
         return 0.0
-    return float(MAD_TO_STD * np.median(d))
+    return MAD_TO_STD * _median(d)
 
 
 class NoiseEstimate:
@@ -156,6 +166,8 @@ class NoiseEstimate:
         self.neighbours = table[sample]  # (S, width)
         self.real = real[sample]
         self.inv = 1.0 / degree[sample]
+        self.own = 1.0 + self.inv * (~self.real).sum(axis=1)  # 1 + pads / degree
+        self._all = np.ones(len(sample), dtype=bool)
         self.factor = 2.0 * (1.0 + self.inv)
         self.keep = keep**NOISE_STRIDE  # one update per stride
         self.reset()
@@ -175,10 +187,15 @@ class NoiseEstimate:
             return math.sqrt(self.variance) if math.isfinite(self.variance) else math.nan
         if phase == 0:
             self._offset = None
-        mates = points[self.neighbours]  # (S, width, 3)
-        mates = np.where(self.real[:, :, None], mates, 0.0)
-        offset = points[self.sample] - self.inv[:, None] * mates.sum(axis=1)
-        valid = believed[self.sample] & (believed[self.neighbours] | ~self.real).all(axis=1)
+        # x_i - mean_j x_j; a pad is the point itself, so the pads' sum is taken back out
+        total = points[self.neighbours[:, 0]]
+        for k in range(1, self.neighbours.shape[1]):
+            total = total + points[self.neighbours[:, k]]
+        offset = self.own[:, None] * points[self.sample] - self.inv[:, None] * total
+        if believed.all():  # the common case
+            valid = self._all
+        else:
+            valid = believed[self.sample] & (believed[self.neighbours] | ~self.real).all(axis=1)
         if self._offset is not None and self._valid is not None:
             both = valid & self._valid
             if both.sum() >= 3:
@@ -381,8 +398,11 @@ class PointTracker:
         motion = self._frame_motion()
         if self.frame is None:
             predicted = raw if everything else np.where(seen[:, None], raw, np.nan)
+        elif motion is None:
+            predicted = self.frame
         else:
-            predicted = self.frame if motion is None else self.frame + self.gain.value * motion
+            gain = self.gain.value
+            predicted = self.frame + (motion if gain == 1.0 else gain * motion)
         rejected = np.zeros(self.n, dtype=bool)
         gate = math.inf
         if stale:  # nothing new: the estimate is the frame as given, and nothing is learnt from it
@@ -390,25 +410,32 @@ class PointTracker:
             believed = seen
         else:
             residual = raw - predicted  # NaN where unseen or unknown
-            if not (everything and self.known.all()):
+            common = everything and bool(self.known.all())  # every point seen and known
+            if not common:
                 residual = np.nan_to_num(residual)
-            dist = np.sqrt(np.einsum("ij,ij->i", residual, residual))
-            comparable = seen & self.known
-            if self.outlier_gate is not None and comparable.any():
-                gate = self._gate(dist[comparable])
-                suspects = np.flatnonzero(comparable & (dist > gate))
+            dist = row_norms(residual)
+            comparable = seen if common else seen & self.known
+            if self.outlier_gate is not None and (common or comparable.any()):
+                gate = self._gate(dist if common else dist[comparable])
+                suspects = np.flatnonzero(dist > gate) if common else np.flatnonzero(comparable & (dist > gate))
                 if suspects.size and last is not None:  # a jump that the last frame saw too is real motion
                     moved = np.nan_to_num(raw[suspects] - last[suspects], nan=np.inf)
-                    suspects = suspects[np.sqrt(np.einsum("ij,ij->i", moved, moved)) > gate]
+                    suspects = suspects[row_norms(moved) > gate]
                 rejected[suspects] = True
-            believed = seen & ~rejected
+            any_rejected = bool(rejected.any())
+            believed = seen & ~rejected if any_rejected else seen
             copy = raw.copy()
-            new = copy if everything and not rejected.any() else np.where(believed[:, None], raw, predicted)
+            new = copy if everything and not any_rejected else np.where(believed[:, None], raw, predicted)
             self._learn(raw, believed, comparable, motion)
             self.last_raw = copy
-        self.age = np.where(believed, 0, self.age + 1)
+        every = bool(believed.all())
+        if every:  # the common case: every point seen and believed
+            self.age.fill(0)
+            self.known = believed.copy()
+        else:
+            self.age = np.where(believed, 0, self.age + 1)
+            self.known = believed | (self.known & (self.age <= self.horizon))
         self.believed = believed
-        self.known = believed | (self.known & (self.age <= self.horizon))
         if not everything:
             self.known &= ~np.isnan(new[:, 0])
         self.frame = new
@@ -422,10 +449,10 @@ class PointTracker:
         self.report = TrackerReport(
             noise=self.noise,
             noise_estimate=sigma,
-            seen=int(seen.sum()),
+            seen=self.n if everything else int(seen.sum()),
             rejected=int(rejected.sum()),
-            predicted=int((self.known & ~believed).sum()),
-            unknown=int((~self.known).sum()),
+            predicted=0 if every else int((self.known & ~believed).sum()),
+            unknown=0 if every else int((~self.known).sum()),
             stale=bool(stale),
             model_gain=self.gain.value,
             gate=gate,
@@ -440,7 +467,7 @@ class PointTracker:
         norm in sigmas), averaged over time; never below a quarter of the rest spacing, so that a
         clean, fast motion is not gated.
         """
-        tick_scale = float(np.median(dist[:: max(1, len(dist) // SAMPLE)])) / 1.5382
+        tick_scale = _median(dist[:: max(1, len(dist) // SAMPLE)]) / 1.5382
         if math.isfinite(self._resid_scale):
             self._resid_scale = self.noise_keep * self._resid_scale + (1 - self.noise_keep) * tick_scale
         else:
