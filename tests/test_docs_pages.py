@@ -139,6 +139,18 @@ def test_sweep_table_figure_text_come_from_the_committed_summary() -> None:
     assert grid["nodes"] == [25] and grid["seed_start"] == 100 and grid["seeds"] == 20
 
 
+def test_the_loop_tables_are_what_gen_loop_makes_of_its_data() -> None:
+    gen = _gen("gen_loop")
+    folds, lags = gen.tables(gen.load())
+    assert folds == _page("docs/generated/loop_table.md")
+    assert lags == _page("docs/generated/loop_lags_table.md")
+    cells = {(r["nodes"], r["mode"], r["scaling"]) for r in gen.load()}
+    assert cells == {(n, m, s) for n in gen.SIZES for m in gen.MODES for s in gen.SCALINGS}
+    page = " ".join(_page("docs/sensing.md").split())
+    assert "at every size from 9 to 45 nodes per side in every mode" in page
+    assert gen.SIZES[0] == 9 and gen.SIZES[-1] == 45
+
+
 _VERSION = re.compile(r"^\*Version: .*?\*$", re.MULTILINE)
 
 
