@@ -149,8 +149,16 @@ def fold_quality(positions: np.ndarray, n: int, side: float, collision_margin: f
     }
 
 
+#: the window at a phase's end over which ``end_mean`` and ``end_swing`` are taken, s
+END_WINDOW = 0.2
+
+
 def phase_symmetry(error: list[list[float]], phases: list[dict[str, Any]], side: float) -> dict[str, dict[str, float]]:
     """Symmetry error at the end of each phase, and its maximum and mean over it, fractions of the side.
+
+    ``end`` is the value at the phase's last tick; ``end_mean`` and ``end_swing`` are the mean and
+    the max - min over its last :data:`END_WINDOW` s (a loop that oscillates shows in the swing,
+    and one sample of it does not decide the end).
 
     Args:
         error: ``[t, error in m]`` rows, t at each tick's start (s).
@@ -165,10 +173,13 @@ def phase_symmetry(error: list[list[float]], phases: list[dict[str, Any]], side:
         end = value_at(error, ph["end"])
         if end is None or not inside.any():
             continue
+        window = values[inside & (times > ph["end"] - END_WINDOW - 1e-9)]
         out[ph["name"]] = {
             "end": end / side,
             "max": float(values[inside].max()) / side,
             "mean": float(values[inside].mean()) / side,
+            "end_mean": float(window.mean()) / side,
+            "end_swing": float(window.max() - window.min()) / side,
         }
     return out
 

@@ -33,3 +33,15 @@ def test_a_flat_cloth_is_far_from_folded_and_a_double_fold_is_perfect() -> None:
     quality = fold_quality(folded, n, side, collision_margin=0.002)
     assert quality["quarter_error"] < 0.01 and quality["layers"] == 1.0
     assert quality["corner_spread"] < 0.02
+
+
+def test_phase_symmetry_reports_the_last_window_mean_and_swing() -> None:
+    from dr_qp_sim.metrics import END_WINDOW, phase_symmetry
+
+    t = np.arange(0.0, 1.0, 0.01)
+    error = np.where(np.arange(len(t)) % 4 < 2, 0.002, 0.006)  # a 4-tick swing of 4 mm
+    rows = [[float(a), float(b)] for a, b in zip(t, error, strict=True)]
+    out = phase_symmetry(rows, [{"name": "hold", "start": 0.0, "end": 1.0}], side=0.5)["hold"]
+    assert np.isclose(out["end_swing"], 0.004 / 0.5)
+    assert np.isclose(out["end_mean"], 0.004 / 0.5)  # half the window high, half low
+    assert END_WINDOW == 0.2 and out["end"] in (0.002 / 0.5, 0.006 / 0.5)
