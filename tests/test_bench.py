@@ -8,6 +8,7 @@ implementation gives the same twists as pinv mode.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -92,3 +93,15 @@ def test_naive_matches_pinv_mode(n):
     assert set(naive.timings) == {"stretching", "jacobian", "solve", "collision", "total"}
     ratio = np.linalg.norm(scene.points[ctrl.pairs[:, 1]] - scene.points[ctrl.pairs[:, 0]], axis=1) / ctrl.rest_lengths
     assert np.isclose(ratio.max(), STRETCH)
+
+
+@pytest.mark.skipif(not (Path(__file__).resolve().parent.parent / ".git").exists(), reason="needs the git history")
+def test_against_runs_both_controllers_on_the_same_ticks(tmp_path):
+    from dr_qp_bench import against
+
+    then = against.load_commit("HEAD", tmp_path)
+    assert then.Controller is not dr_qp.Controller
+    cells = against.measure(then, n=5, ticks=5)
+    assert len(cells) == 6 and all(c["now_ms"] > 0 and c["then_ms"] > 0 for c in cells)
+    with pytest.raises(dr_qp.InvalidInputError, match="rev"):
+        against.load_commit("no-such-commit", tmp_path / "x")
