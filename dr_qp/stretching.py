@@ -240,29 +240,35 @@ class PairFilter:
 
     def __init__(self, alpha: float) -> None:
         self.alpha = as_scalar("alpha", alpha, minimum=0.0, strict=True)
+        #: ticks a row may be away and still continue from its filtered value: one time constant
+        self.memory = max(1, int(round(1.0 / self.alpha)))
         self._state: FloatArray | None = None
 
     def reset(self) -> None:
         """Forget the filtered vectors (e.g. after a re-grasp or a jump in sensing)."""
         self._state = None
-        self._valid: np.ndarray | None = None
+        self._away: np.ndarray | None = None
 
     def update(self, sample: FloatArray, valid: np.ndarray | None = None) -> FloatArray:
         """Filtered vectors after one more sample, same shape (e.g. (P, 3)), m.
 
         ``valid`` (P,) bool marks the rows sensed this tick (both ends of a pair seen); the
-        others keep their filtered value, and a row that comes back starts again from its sample.
+        others keep their filtered value.  A row that comes back after at most :attr:`memory`
+        ticks continues from it (restarting from one raw sample would hand the stretching term
+        unfiltered noise: with 10 % of the points unseen at random, a fifth of the pairs each
+        tick); after longer it starts again from its sample.
         """
         if self._state is None or self._state.shape != sample.shape:
             self._state = np.array(sample, dtype=np.float64)
-        elif valid is None and self._valid is None:
+            self._away = None if valid is None else np.where(valid, 0, self.memory + 1)
+        elif valid is None and self._away is None:
             self._state += self.alpha * (sample - self._state)
         else:
             now = np.ones(len(sample), dtype=bool) if valid is None else valid
-            before = np.ones(len(sample), dtype=bool) if self._valid is None else self._valid
-            step = np.where(now & before, self.alpha, np.where(now, 1.0, 0.0))
+            away = np.zeros(len(sample), dtype=np.intp) if self._away is None else self._away
+            step = np.where(now, np.where(away <= self.memory, self.alpha, 1.0), 0.0)
             self._state += step[:, None] * (sample - self._state)
-        self._valid = None if valid is None else valid.copy()
+            self._away = None if valid is None else np.where(now, 0, away + 1)
         return self._state
 
 

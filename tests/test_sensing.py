@@ -217,13 +217,19 @@ def test_a_stale_frame_brings_nothing_new() -> None:
     np.testing.assert_array_equal(first, again)
 
 
-def test_the_pair_filter_restarts_a_pair_that_comes_back() -> None:
-    f = PairFilter(0.5)
+def test_the_pair_filter_continues_a_pair_back_soon_and_restarts_one_away_long() -> None:
+    f = PairFilter(0.5)  # memory: 2 ticks
+    assert f.memory == 2
     f.update(np.ones((3, 3)))
     out = f.update(np.full((3, 3), 3.0), np.array([True, False, True]))
     np.testing.assert_allclose(out[:, 0], [2.0, 1.0, 2.0])  # the unseen pair keeps its state
     out = f.update(np.full((3, 3), 5.0), np.array([True, True, True]))
-    np.testing.assert_allclose(out[:, 0], [3.5, 5.0, 3.5])  # and restarts from its sample
+    np.testing.assert_allclose(out[:, 0], [3.5, 3.0, 3.5])  # and continues from it: 1 + 0.5 (5 - 1)
+    away = np.array([True, False, True])
+    for _ in range(3):  # away for 3 ticks, longer than the memory
+        f.update(np.full((3, 3), 5.0), away)
+    out = f.update(np.full((3, 3), 9.0), np.array([True, True, True]))
+    assert out[1, 0] == 9.0  # starts again from its sample
 
 
 @pytest.mark.parametrize(
