@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from .errors import InvalidInputError
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.intp]
 
 

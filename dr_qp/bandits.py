@@ -23,7 +23,9 @@ from typing import Any
 import numpy as np
 
 from ._validation import FloatArray, IntArray, as_scalar, describe
+from .config import ControllerConfig
 from .errors import InvalidInputError
+from .least_squares import damped_solve, rotation_weighted
 from .models import AdaptiveJacobian, DiminishingRigidity, Model, _ExplicitJacobian
 
 __all__ = ["UCB1Normal", "KFMANB", "KFMANDB", "ModelSelector", "reference_arms", "arm_answers"]
@@ -203,16 +205,17 @@ class ModelSelector:
     every tick's motion, so an adaptive arm learns also while another one acts.
 
     A bandit with ``needs_commands`` (:class:`KFMANDB`) gets every arm's command each tick
-    (:func:`arm_answers`, with ``rotation_length``), and the commands of the tick whose reward
-    it is given.
+    (:func:`arm_answers`, with the controller's rotation and damping rules), and the commands of
+    the tick whose reward it is given.
 
     Args:
         models: the arms.
         bandit: a bandit over ``len(models)`` arms (default ``KFMANB`` with seed 0).
-        rotation_length: the controller's ``rotation_length`` (m) for those commands.
+        config: the controller's configuration, whose rules those commands follow (default
+            ``ControllerConfig()``; the Controller passes its own).
     """
 
-    def __init__(self, models: Sequence[Model], bandit: Any = None, rotation_length: float = 0.5) -> None:
+    def __init__(self, models: Sequence[Model], bandit: Any = None, config: ControllerConfig | None = None) -> None:
         self.models = list(models)
         if not self.models or not all(isinstance(m, Model) for m in self.models):
             raise InvalidInputError("models", "a non-empty sequence of dr_qp models", repr(models))
@@ -225,7 +228,9 @@ class ModelSelector:
         self._explicit = [m for m in self.models if isinstance(m, _ExplicitJacobian)]
         self._stack: FloatArray | None = None
         self._views: list[FloatArray] = []
-        self.rotation_length = as_scalar("rotation_length", rotation_length, minimum=0.0)
+        if config is not None and not isinstance(config, ControllerConfig):
+            raise InvalidInputError("config", "a dr_qp.ControllerConfig or None", type(config).__name__)
+        self.config = ControllerConfig() if config is None else config
         self._commands: FloatArray | None = None  # every arm's command on the last tick
 
     def __repr__(self) -> str:
@@ -252,7 +257,7 @@ class ModelSelector:
             self.bandit.update(self.active, self._last_error - error)
         self._last_error = error
         if wants:
-            self._commands = arm_answers(self.models, points, origins, weights, target, self.rotation_length)
+            self._commands = arm_answers(self.models, points, origins, weights, target, self.config)
         self.active = self.bandit.select()
         self.history.append(self.active)
         return self.models[self.active].normal_equations(points, origins, weights, target)
@@ -318,13 +323,14 @@ def arm_answers(
     origins: FloatArray,
     weights: FloatArray,
     target: FloatArray,
-    rotation_length: float = 0.5,
+    config: ControllerConfig | None = None,
 ) -> FloatArray:
     """Every arm's answer to equation (1) on one tick: (A, 6G) twists, batched over the arms.
 
     The weighted least squares of the task ``min |W^1/2 (J q - b)|^2 + sum_g s_g l^2 |w_g|^2``
-    (the controller's rotation weight, ``l = rotation_length``), without the stretching rows and
-    the speed limit; what KF-MANDB compares and what a log of the arms records.  The
+    with the controller's rules for rotation (``rotation``, ``l = rotation_length``) and damping
+    (``damping_threshold``, ``damping``): :mod:`dr_qp.least_squares`; without the stretching rows
+    and the speed limit; what KF-MANDB compares and what a log of the arms records.  The
     diminishing-rigidity arms share their distances and exponentials: one product over the
     points gives the normal equations of all of them (O(N G^2 K), K distinct gains), and the
     small systems are solved in one batched call.  Other models give their normal equations one
@@ -336,13 +342,14 @@ def arm_answers(
         origins: (G, 3) gripper positions, m.
         weights: (N,) row weights.
         target: (N, 3) desired point velocities, m/s.
-        rotation_length: the controller's ``rotation_length``, m.
+        config: the controller's configuration (default ``ControllerConfig()``).
 
     Returns:
         (A, 6G) the arms' twists ``[v, w]`` per gripper, m/s and rad/s.
     """
     from .jacobian import _assembly_maps
 
+    cfg = ControllerConfig() if config is None else config
     n, g = len(points), len(origins)
     hess = np.empty((len(models), 6 * g, 6 * g))
     grad = np.empty((len(models), 6 * g))
@@ -382,40 +389,13 @@ def arm_answers(
     for i, model in enumerate(models):  # the others one by one (a batched product was no faster)
         if i not in dr_set:
             hess[i], grad[i] = model.normal_equations(points, origins, weights, target)
-    # the rotation weight s_g l^2 |w_g|^2, s_g the mean of gripper g's translation diagonal
-    diag = np.diagonal(hess, axis1=1, axis2=2).reshape(len(models), g, 6)
-    s = diag[:, :, :3].mean(axis=2)  # (A, G)
-    rot = np.zeros((len(models), g, 6))
-    rot[:, :, 3:] = (rotation_length**2 * s)[:, :, None]
-    hess = hess + np.einsum("aj,jk->ajk", rot.reshape(len(models), 6 * g), np.eye(6 * g))
-    return _damped_solve(hess, grad)
-
-
-def _damped_solve(hess: FloatArray, grad: FloatArray) -> FloatArray:
-    """``H^-1 g`` per arm, damped as the controller damps an ill-conditioned tick.
-
-    The controller's rule (``damping_threshold`` 1e-4 on ``sqrt(lam_min / lam_max)``, then
-    ``damping`` 1e-3 of the largest singular value: ControllerConfig's defaults) needs the
-    eigenvalues, and a batched ``eigh`` is the slowest part of :func:`arm_answers`.  So the
-    arms are screened first: ``|H|_F |H^-1|_F`` is at least the condition number and at most 6G
-    times it, so an arm whose estimate is below ``1e-4^-2`` is well conditioned and its answer
-    is the plain solve; only the others (and all, if a solve fails) go through ``eigh``.
-    """
-    solved = np.empty_like(grad)
-    screened = np.ones(len(hess), dtype=bool)
-    try:
-        inverse = np.linalg.inv(hess)
-    except np.linalg.LinAlgError:  # a singular arm: every arm takes the exact path
-        inverse = None
-    if inverse is not None:
-        estimate = np.linalg.norm(hess, axis=(1, 2)) * np.linalg.norm(inverse, axis=(1, 2))
-        screened = ~(estimate < 1e8)  # NaN screened too
-        solved[~screened] = np.einsum("ajk,ak->aj", inverse[~screened], grad[~screened])
-    if screened.any():
-        lam, vec = np.linalg.eigh(hess[screened])
-        lam_max = np.maximum(lam[:, -1], 1e-300)
-        ill = np.sqrt(np.maximum(lam[:, 0], 0.0) / lam_max) < 1e-4
-        denominator = np.where(ill[:, None], np.maximum(lam, 0.0) + (1e-3**2) * lam_max[:, None], lam)
-        coef = np.einsum("ajk,aj->ak", vec, grad[screened]) / denominator
-        solved[screened] = np.einsum("ajk,ak->aj", vec, coef)
-    return solved
+    # the controller's rules (dr_qp.least_squares): rotation weight, rotation mode, damping
+    if cfg.rotation == "none":  # translation-only least squares
+        keep = np.add.outer(6 * np.arange(g), np.arange(3)).ravel()
+        out = np.zeros_like(grad)
+        out[:, keep] = damped_solve(hess[:, keep][:, :, keep], grad[:, keep], cfg)
+        return out
+    out = damped_solve(rotation_weighted(hess, g, cfg.rotation_length), grad, cfg)
+    if cfg.rotation == "discard":  # the full answer, translation applied
+        out.reshape(len(models), g, 6)[:, :, 3:] = 0.0
+    return out

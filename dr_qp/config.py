@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ._validation import check_choice
 from .errors import InvalidInputError
 
 __all__ = ["ControllerConfig", "ROTATION_CHOICES", "STRETCHING_FORMS", "TASK_SCALINGS"]
@@ -313,20 +314,10 @@ class ControllerConfig:
         for name in self._FLAGS:
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InvalidInputError(name, "True or False", repr(getattr(self, name)))
-        if self.rotation not in ROTATION_CHOICES:
-            raise InvalidInputError("rotation", "one of " + ", ".join(map(repr, ROTATION_CHOICES)), repr(self.rotation))
-        if self.stretching_form not in STRETCHING_FORMS:
-            raise InvalidInputError(
-                "stretching_form", "one of " + ", ".join(map(repr, STRETCHING_FORMS)), repr(self.stretching_form)
-            )
-        if self.task_scaling not in TASK_SCALINGS:
-            raise InvalidInputError(
-                "task_scaling", "one of " + ", ".join(map(repr, TASK_SCALINGS)), repr(self.task_scaling)
-            )
-        if self.speed_limit not in SPEED_LIMITS:
-            raise InvalidInputError(
-                "speed_limit", "one of " + ", ".join(map(repr, SPEED_LIMITS)), repr(self.speed_limit)
-            )
+        check_choice("rotation", self.rotation, ROTATION_CHOICES)
+        check_choice("stretching_form", self.stretching_form, STRETCHING_FORMS)
+        check_choice("task_scaling", self.task_scaling, TASK_SCALINGS)
+        check_choice("speed_limit", self.speed_limit, SPEED_LIMITS)
         if self.fallback not in (None, "pinv"):
             raise InvalidInputError("fallback", "None or 'pinv'", repr(self.fallback))
         if not isinstance(self.solver_options, dict):

@@ -141,8 +141,8 @@ def _make_model(model: Any, config: ControllerConfig) -> Any:
         arms = reference_arms(config.adaptive_min_motion)
         if name == "bandit-kfmandb":
             bandit: Any = KFMANDB(len(arms), rng=config.model_seed)
-            return ModelSelector(arms, bandit, rotation_length=config.rotation_length)
-        return ModelSelector(arms, KFMANB(len(arms), rng=config.model_seed), rotation_length=config.rotation_length)
+            return ModelSelector(arms, bandit, config=config)
+        return ModelSelector(arms, KFMANB(len(arms), rng=config.model_seed), config=config)
     return model
 
 

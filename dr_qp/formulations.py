@@ -268,11 +268,7 @@ class ConstrainedQP:
         self.speed = speed
         # constant for a controller: the speed box, its labels and the clamp's metric
         self._bounds = speed.bounds(least_squares.n_grippers, least_squares.columns)
-        cfg = least_squares.config
-        self._per = len(least_squares.columns) // least_squares.n_grippers
-        self._metric = np.tile([1.0] * 3 + [cfg.rotation_speed_weight**2] * 3, least_squares.n_grippers)[
-            least_squares.columns
-        ]
+        self._speeds = least_squares.solved_clamp_norm  # |[v, rotation_speed_weight w]| per gripper
 
     def solve(self, tick: Tick, record: TickRecord) -> FloatArray:
         """The constrained QP (relaxed if it must be), its answer within the speed ball."""
@@ -362,10 +358,6 @@ class ConstrainedQP:
             record.least_violation_only = True
             return x1, relaxed
 
-    def _speeds(self, q: FloatArray) -> FloatArray:
-        """Each gripper's ``|[v, rotation_speed_weight w]|`` of the solved columns ``q``."""
-        return np.sqrt((self._metric * q * q).reshape(self.ls.n_grippers, self._per).sum(axis=1))
-
     def _into_speed_ball(
         self, x: FloatArray, rows: FloatArray, rhs: FloatArray, lb: FloatArray, ub: FloatArray, record: TickRecord
     ) -> FloatArray:
@@ -381,7 +373,7 @@ class ConstrainedQP:
         other), the clamp acts and ``Command.relaxed_rows`` reports the rows it undoes.
         """
         n_grippers, vmax = self.ls.n_grippers, self.ls.config.max_speed
-        per, metric = self._per, self._metric
+        per, metric = self._speeds.per, self._speeds.metric
         if np.all(self._speeds(x) <= vmax * (1.0 + 1e-12)):
             return x
         x0 = np.zeros_like(x)

@@ -9,17 +9,112 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validation import FloatArray
+from ._validation import BoolArray, FloatArray, IntArray
 from .config import ControllerConfig
 from .tick import TickRecord
 
-__all__ = ["LeastSquares", "Conditioning", "SPEED_ITERATIONS"]
+__all__ = [
+    "LeastSquares",
+    "Conditioning",
+    "SPEED_ITERATIONS",
+    "rotation_weighted",
+    "tikhonov",
+    "damped_solve",
+    "SpeedNorm",
+]
 
 #: Largest number of Newton steps of the speed-limited least squares (a tick needs 3 to 6).
 SPEED_ITERATIONS = 30
 
 #: ``(eigenvalues, eigenvectors, largest eigenvalue, Tikhonov term or None)`` of a Hessian.
 Conditioning = tuple[FloatArray, FloatArray, float, "float | None"]
+
+
+class SpeedNorm:
+    """Each gripper's speed ``|[v_g, c w_g]|`` over some of the twist's columns: the one definition.
+
+    Args:
+        weight: ``c``, m/rad (the clamp's ``rotation_speed_weight``; the trust region's larger
+            ``max(rotation_speed_weight, rotation_length)``).
+        n_grippers: G.
+        columns: the columns of the stacked (6G,) twist that the vectors hold (default all).
+
+    Attributes:
+        metric: (n,) the squared weight of each column; owner: (n,) its gripper; per: columns
+            per gripper.
+    """
+
+    def __init__(self, weight: float, n_grippers: int, columns: IntArray | None = None) -> None:
+        full = np.tile([1.0, 1.0, 1.0] + [weight * weight] * 3, n_grippers)
+        self.columns = np.arange(6 * n_grippers) if columns is None else np.asarray(columns)
+        self.metric = full[self.columns]
+        self.n_grippers = n_grippers
+        self.per = len(self.columns) // n_grippers
+        self.owner = np.repeat(np.arange(n_grippers), self.per)
+
+    def __call__(self, q: FloatArray) -> FloatArray:
+        """(G,) the speeds of ``q`` (n,) over the columns, or of twists (G, 6) when the columns are all 6G."""
+        q = q.reshape(-1)
+        return np.sqrt((self.metric * q * q).reshape(self.n_grippers, self.per).sum(axis=1))
+
+
+def rotation_weighted(hess: FloatArray, n_grippers: int, rotation_length: float) -> FloatArray:
+    """``hess`` (..., 6G, 6G) plus the rotation weight ``s_g l^2 |w_g|^2`` of every gripper.
+
+    ``s_g`` is the mean of gripper g's translation diagonal, ``l = rotation_length`` (m); the
+    controller's rule (:attr:`dr_qp.ControllerConfig.rotation_length`), batched over any leading
+    axes (the bandit's arms).  A copy; ``hess`` itself when ``l`` is 0.
+    """
+    if rotation_length <= 0:
+        return hess
+    g = n_grippers
+    diag = np.diagonal(hess, axis1=-2, axis2=-1).reshape(*hess.shape[:-2], g, 6)
+    add = np.zeros(diag.shape)
+    add[..., 3:] = (rotation_length**2 * diag[..., :3].mean(axis=-1))[..., None]
+    out = hess.copy()
+    idx = np.arange(6 * g)
+    out[..., idx, idx] += add.reshape(*hess.shape[:-2], 6 * g)
+    return out
+
+
+def tikhonov(lam_min: FloatArray | float, lam_max: FloatArray | float, config: ControllerConfig) -> FloatArray:
+    """The Tikhonov term ``(damping sigma_max)^2`` where ``sqrt(lam_min / lam_max) < damping_threshold``, else 0.
+
+    ``lam_min``, ``lam_max``: the extreme eigenvalues of ``J^T W J`` (scalars or (A,)); the
+    controller's damping rule (``damping_threshold``, ``damping``), in one place.
+    """
+    lo = np.maximum(np.asarray(lam_min, dtype=np.float64), 0.0)
+    hi = np.asarray(lam_max, dtype=np.float64)
+    ill = (hi > 1e-300) & (np.sqrt(lo / np.maximum(hi, 1e-300)) < config.damping_threshold)
+    return np.where(ill, (config.damping**2) * hi, 0.0)
+
+
+def damped_solve(hess: FloatArray, grad: FloatArray, config: ControllerConfig) -> FloatArray:
+    """``H^-1 g`` for a batch (A, n, n) and (A, n), damped by the controller's rule (:func:`tikhonov`).
+
+    The rule needs the eigenvalues, and a batched ``eigh`` is slow, so the batch is screened
+    first: ``|H|_F |H^-1|_F`` is at least the condition number of ``H`` and at most ``n`` times
+    it, so a system whose estimate is below ``damping_threshold^-2`` is well conditioned and its
+    answer is the plain solve; only the others (and all, if a solve fails) go through ``eigh``.
+    """
+    solved = np.empty_like(grad)
+    screened = np.ones(len(hess), dtype=bool)
+    try:
+        inverse = np.linalg.inv(hess)
+    except np.linalg.LinAlgError:  # a singular system: every one takes the exact path
+        inverse = None
+    if inverse is not None:
+        estimate = np.linalg.norm(hess, axis=(1, 2)) * np.linalg.norm(inverse, axis=(1, 2))
+        screened = ~(estimate < config.damping_threshold**-2)  # NaN screened too
+        solved[~screened] = np.einsum("ajk,ak->aj", inverse[~screened], grad[~screened])
+    if screened.any():
+        lam, vec = np.linalg.eigh(hess[screened])
+        lam_max = np.maximum(lam[:, -1], 1e-300)
+        delta = tikhonov(lam[:, 0], lam_max, config)
+        denominator = np.where(delta[:, None] > 0, np.maximum(lam, 0.0) + delta[:, None], lam)
+        coef = np.einsum("ajk,aj->ak", vec, grad[screened]) / denominator
+        solved[screened] = np.einsum("ajk,ak->aj", vec, coef)
+    return solved
 
 
 class LeastSquares:
@@ -42,10 +137,10 @@ class LeastSquares:
         # rotation_length (at least the clamp's 1/20 m/rad): with 1/20 a rotation looked ten times
         # cheaper than the model trusts it, and under sensing noise the limited answer spun the
         # grippers (measured: 3.7 rad/s)
-        c = max(config.rotation_speed_weight, config.rotation_length)
-        per = len(self.columns) // g
-        metric = np.tile([1.0, 1.0, 1.0] + [c * c] * 3, g)[self.columns]
-        self.speed_metric = (per, metric, np.repeat(np.arange(g), per))
+        self.speed_norm = SpeedNorm(max(config.rotation_speed_weight, config.rotation_length), g, self.columns)
+        #: the clamp's norm over all 6G columns, and over the solved ones
+        self.clamp_norm = SpeedNorm(config.rotation_speed_weight, g)
+        self.solved_clamp_norm = SpeedNorm(config.rotation_speed_weight, g, self.columns)
 
     def reset(self) -> None:
         """Forget the speed limit's multipliers (a warm start)."""
@@ -57,12 +152,8 @@ class LeastSquares:
         Over all 6G columns, or over the 3G translation columns when ``rotation="none"``.
         """
         cfg = self.config
-        if cfg.rotation_length > 0 and cfg.rotation != "none":
-            # + s_g l^2 |w_g|^2 per gripper, s_g the mean of its translation diagonal
-            hess = hess.copy()
-            diag = np.diagonal(hess)
-            s_g = diag[self.translation].reshape(self.n_grippers, 3).mean(axis=1)
-            hess[self.rotation, self.rotation] += cfg.rotation_length**2 * np.repeat(s_g, 3)
+        if cfg.rotation != "none":  # + s_g l^2 |w_g|^2 per gripper
+            hess = rotation_weighted(hess, self.n_grippers, cfg.rotation_length)
         if cfg.rotation == "none":
             hess = hess[np.ix_(self.translation, self.translation)]
             grad = grad[self.translation]
@@ -77,10 +168,8 @@ class LeastSquares:
         cfg = self.config
         lam, vec = np.linalg.eigh(hess)
         lam_max = float(lam[-1]) if lam.size else 0.0
-        delta = None
-        if lam_max > 1e-300 and np.sqrt(max(float(lam[0]), 0.0) / lam_max) < cfg.damping_threshold:
-            delta = (cfg.damping**2) * lam_max
-        return lam, vec, lam_max, delta
+        term = float(tikhonov(lam[0], lam_max, cfg)) if lam.size else 0.0
+        return lam, vec, lam_max, term if term > 0 else None
 
     def exact(
         self, hess: FloatArray, grad: FloatArray, record: TickRecord, cond: Conditioning | None = None
@@ -116,12 +205,9 @@ class LeastSquares:
         cfg = self.config
         if cfg.speed_limit != "trust-region" or cfg.rotation == "discard":
             return exact, None
-        per, d, owner = self.speed_metric
+        norms = self.speed_norm
+        d, owner = norms.metric, norms.owner
         vmax = cfg.max_speed
-
-        def norms(q: FloatArray) -> FloatArray:
-            return np.sqrt((d * q * q).reshape(self.n_grippers, per).sum(axis=1))
-
         n = norms(exact)
         if np.all(n <= vmax * (1.0 + 1e-12)):
             return exact, None
@@ -164,17 +250,15 @@ class LeastSquares:
         return x[self.translation] if self.config.rotation == "discard" else x
 
     def clamped(self, x: FloatArray) -> FloatArray:
-        """The speed clamp of :meth:`_clamp` applied to an answer over the solved columns."""
+        """The speed clamp of :meth:`clamp` applied to an answer over the solved columns."""
         twists = np.zeros((self.n_grippers, 6))
         twists.reshape(-1)[self.columns] = x
         self.clamp(twists)
         return twists.reshape(-1)[self.columns]
 
-    def clamp(self, twists: FloatArray) -> FloatArray:
-        """Scale each twist so that ``|[v, rotation_speed_weight w]| <= max_speed`` (in place)."""
-        cfg = self.config
-        c2 = cfg.rotation_speed_weight**2
-        norm = np.sqrt((twists * twists) @ np.array([1.0, 1.0, 1.0, c2, c2, c2]))  # one product, no reductions
-        factor = np.minimum(1.0, cfg.max_speed / np.maximum(norm, 1e-300))
+    def clamp(self, twists: FloatArray) -> BoolArray:
+        """Scale each twist (G, 6) so that ``|[v, rotation_speed_weight w]| <= max_speed`` (in place); (G,) which were."""
+        norm = self.clamp_norm(twists)
+        factor = np.minimum(1.0, self.config.max_speed / np.maximum(norm, 1e-300))
         twists *= factor[:, None]
         return factor < 1.0

@@ -34,13 +34,10 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-from ._validation import FloatArray, IntArray, as_array
+from ._validation import BoolArray, FloatArray, IntArray, as_array
 from .errors import InvalidInputError
 from .geometry import row_norms
-
-BoolArray = NDArray[np.bool_]
 
 __all__ = [
     "PointTracker",

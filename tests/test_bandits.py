@@ -145,7 +145,13 @@ def test_a_learning_model_learns_from_consecutive_steps_or_what_was_applied():
         dr_qp.Controller(rest, [[0], [15]], model="rigid")
 
 
-def test_the_arms_answers_batched_equal_each_arms_own_solve():
+@pytest.mark.parametrize(
+    "changes",
+    [{}, {"rotation": "none"}, {"rotation": "discard"}, {"damping_threshold": 0.5, "damping": 0.1}],
+    ids=["defaults", "rotation-none", "rotation-discard", "damped"],
+)
+def test_the_arms_answers_batched_equal_each_arms_own_solve(changes):
+    """With the controller's rules for rotation and damping, whatever the configuration says."""
     from dr_qp.bandits import arm_answers
     from dr_qp.least_squares import LeastSquares
     from dr_qp.tick import TickRecord
@@ -160,12 +166,27 @@ def test_the_arms_answers_batched_equal_each_arms_own_solve():
     d = dr_qp.rest_distances(rest, [np.array([0]), np.array([48])])
     for arm in arms:
         arm.bind(d)
-    answers = arm_answers(arms, points, origins, weights, target)
-    ls = LeastSquares(dr_qp.ControllerConfig(), 2)
+    config = dr_qp.ControllerConfig(**changes)
+    answers = arm_answers(arms, points, origins, weights, target, config)
+    ls = LeastSquares(config, 2)
+    damped = 0
     for i, arm in enumerate(arms):
         h, g = ls.matrices(*arm.normal_equations(points, origins, weights, target))
-        expected = ls.exact(h, g, TickRecord())
+        record = TickRecord()
+        solved = ls.exact(h, g, record)  # 12 columns, or the 6 of translation with rotation "none"
+        expected = np.zeros(12)
+        expected[np.arange(12) if len(solved) == 12 else ls.translation] = solved
+        damped += record.damped
+        if config.rotation == "discard":
+            expected.reshape(2, 6)[:, 3:] = 0.0
         np.testing.assert_allclose(answers[i], expected, rtol=1e-7, atol=1e-9 * np.abs(expected).max())
+    default = LeastSquares(dr_qp.ControllerConfig(), 2)
+    usual = 0
+    for arm in arms:
+        record = TickRecord()
+        default.exact(*default.matrices(*arm.normal_equations(points, origins, weights, target)), record)
+        usual += record.damped
+    assert (damped > usual) == ("damping" in changes)  # the changed rule is the one applied
 
 
 def test_the_named_bandit_draws_from_model_seed() -> None:
@@ -188,7 +209,9 @@ def test_the_named_bandit_draws_from_model_seed() -> None:
 
 
 def test_the_screened_solve_damps_exactly_the_ill_conditioned_arms():
-    from dr_qp.bandits import _damped_solve
+    from dr_qp.least_squares import damped_solve
+
+    config = dr_qp.ControllerConfig()
 
     rng = np.random.default_rng(7)
     basis = np.linalg.qr(rng.normal(size=(12, 12)))[0]
@@ -200,10 +223,10 @@ def test_the_screened_solve_damps_exactly_the_ill_conditioned_arms():
     assert ill.tolist() == [False, False, True, True]
     denominator = np.where(ill[:, None], lam + 1e-6 * lam[:, -1:], lam)
     expected = np.einsum("ajk,ak->aj", vec, np.einsum("ajk,aj->ak", vec, grad) / denominator)
-    np.testing.assert_allclose(_damped_solve(hess, grad), expected, rtol=1e-6)
+    np.testing.assert_allclose(damped_solve(hess, grad, config), expected, rtol=1e-6)
     singular = hess.copy()
     singular[1] = np.outer(basis[0], basis[0])  # a singular arm: all take the exact path
-    answer = _damped_solve(singular, grad)
+    answer = damped_solve(singular, grad, config)
     assert np.isfinite(answer).all()
     np.testing.assert_allclose(answer[[0, 2, 3]], expected[[0, 2, 3]], rtol=1e-6)
 

@@ -35,8 +35,9 @@ def test_the_speed_limited_answer_puts_the_too_fast_gripper_on_its_ball_only():
     cond = ls.conditioning(h)
     record = TickRecord()
     q, mu = ls.speed_limited(h, g, ls.exact(h, g, record, cond), cond, record)
-    per, metric, _ = ls.speed_metric
-    speeds = np.sqrt((metric * q * q).reshape(2, per).sum(axis=1))
+    c2 = 0.5**2  # the trust region's weight: max(rotation_speed_weight, rotation_length), m/rad
+    speeds = np.sqrt((q.reshape(2, 6) ** 2) @ np.array([1.0, 1.0, 1.0, c2, c2, c2]))
+    np.testing.assert_allclose(ls.speed_norm(q), speeds, rtol=1e-14)
     assert abs(speeds[0] - 0.2) <= 1e-9 and speeds[1] < 0.2
     assert list(record.limited) == [True, False] and mu is not None
     np.testing.assert_allclose((h + np.diag(mu)) @ q, g, atol=1e-10)  # the optimality condition
