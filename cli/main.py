@@ -68,15 +68,15 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
 
 def _add_run_options(fold: argparse.ArgumentParser) -> None:
     """The options of a scenario's run (``dr-qp run`` and ``dr-qp fold``)."""
-    from dr_qp_sim.config import FoldConfig
+    from dr_qp_sim.config import ROBOTS, FoldConfig
 
     import dr_qp
 
     d = FoldConfig()
-    fold.add_argument("--mode", choices=("pinv", "qp"), default=d.mode, help="controller mode (default %(default)s)")
+    fold.add_argument("--mode", choices=dr_qp.MODES, default=d.mode, help="controller mode (default %(default)s)")
     fold.add_argument(
         "--formulation",
-        choices=("paper", "constrained"),
+        choices=dr_qp.FORMULATIONS,
         default=d.formulation,
         help="QP formulation (default %(default)s)",
     )
@@ -113,7 +113,7 @@ def _add_run_options(fold: argparse.ArgumentParser) -> None:
     )
     fold.add_argument(
         "--robot",
-        choices=("controller", "mirror", "follow", "still"),
+        choices=ROBOTS,
         default=d.robot,
         help="controller: dr_qp drives the autonomous grippers; baselines that know the user's grippers: mirror "
         "their mirror image, follow their motion, or stand still (default %(default)s)",
@@ -165,6 +165,8 @@ def ticks(text: str) -> int:
 
 def add_sensing_arguments(parser: argparse.ArgumentParser) -> None:
     """The camera's faults (:class:`dr_qp_sim.sensing.SensingConfig`) as options of ``parser``."""
+    from dr_qp_sim.sensing import OCCLUSIONS
+
     group = parser.add_argument_group("sensing (what is wrong with the camera; docs' Sensing page)")
     group.add_argument(
         "--undeclared-noise", action="store_true", help="do not tell the controller the noise (it estimates it)"
@@ -176,7 +178,10 @@ def add_sensing_arguments(parser: argparse.ArgumentParser) -> None:
         "--dropout", type=probability, default=0.0, metavar="P", help="probability per point and tick of being unseen"
     )
     group.add_argument(
-        "--occlusion", choices=("camera",), default=None, help="hide the points a camera in front cannot see"
+        "--occlusion",
+        choices=tuple(o for o in OCCLUSIONS if o),
+        default=None,
+        help="hide the points a camera in front cannot see",
     )
     group.add_argument("--latency", type=ticks, default=0, metavar="TICKS", help="age of a frame, control ticks")
     group.add_argument(

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -28,7 +28,37 @@ from .errors import InvalidInputError
 from .least_squares import damped_solve, rotation_weighted
 from .models import AdaptiveJacobian, DiminishingRigidity, Model, _ExplicitJacobian
 
-__all__ = ["UCB1Normal", "KFMANB", "KFMANDB", "ModelSelector", "reference_arms", "arm_answers"]
+__all__ = [
+    "Bandit",
+    "CommandBandit",
+    "UCB1Normal",
+    "KFMANB",
+    "KFMANDB",
+    "ModelSelector",
+    "reference_arms",
+    "arm_answers",
+]
+
+
+@runtime_checkable
+class Bandit(Protocol):
+    """What :class:`ModelSelector` asks of a bandit over its arms."""
+
+    def select(self) -> int:
+        """The arm to act with this tick."""
+
+    def update(self, arm: int, reward: float) -> None:
+        """The reward the last tick's arm earned."""
+
+
+@runtime_checkable
+class CommandBandit(Bandit, Protocol):
+    """A bandit that also compares the arms' commands (:class:`KFMANDB`)."""
+
+    needs_commands: bool
+
+    def set_commands(self, commands: FloatArray) -> None:
+        """(A, 6G) every arm's command on the tick whose reward comes next."""
 
 
 def _n_arms(n_arms: Any) -> int:
@@ -215,11 +245,15 @@ class ModelSelector:
             ``ControllerConfig()``; the Controller passes its own).
     """
 
-    def __init__(self, models: Sequence[Model], bandit: Any = None, config: ControllerConfig | None = None) -> None:
+    def __init__(
+        self, models: Sequence[Model], bandit: Bandit | None = None, config: ControllerConfig | None = None
+    ) -> None:
         self.models = list(models)
         if not self.models or not all(isinstance(m, Model) for m in self.models):
             raise InvalidInputError("models", "a non-empty sequence of dr_qp models", repr(models))
-        self.bandit: Any = KFMANB(len(self.models)) if bandit is None else bandit
+        if bandit is not None and not isinstance(bandit, Bandit):
+            raise InvalidInputError("bandit", "a bandit with select() and update(arm, reward)", describe(bandit))
+        self.bandit: Bandit = KFMANB(len(self.models)) if bandit is None else bandit
         self.active = 0
         self._last_error: float | None = None
         self.history: list[int] = []
@@ -250,10 +284,12 @@ class ModelSelector:
         """Reward the last arm, pick this tick's, and give its normal equations."""
         self._start(points, origins)
         error = float(np.sqrt(np.sum(weights * np.einsum("ij,ij->i", target, target))))
-        wants = getattr(self.bandit, "needs_commands", False)
+        bandit = self.bandit
+        wants = isinstance(bandit, CommandBandit) and bool(bandit.needs_commands)
         if self._last_error is not None:
             if wants and self._commands is not None:
-                self.bandit.set_commands(self._commands)
+                assert isinstance(bandit, CommandBandit)
+                bandit.set_commands(self._commands)
             self.bandit.update(self.active, self._last_error - error)
         self._last_error = error
         if wants:

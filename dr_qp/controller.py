@@ -128,7 +128,7 @@ def _make_model(model: Any, config: ControllerConfig) -> Any:
     """The model object for ``Controller(model=...)``: an object, None (``"dr"``) or a name."""
     if model is None or isinstance(model, str):
         name = "dr" if model is None else check_choice("model", model, MODEL_NAMES)
-        from .bandits import KFMANB, KFMANDB, ModelSelector, reference_arms
+        from .bandits import KFMANB, KFMANDB, Bandit, ModelSelector, reference_arms
         from .models import AdaptiveJacobian, LeastSquaresWindow
 
         k = (config.k_trans, config.k_rot)
@@ -140,7 +140,7 @@ def _make_model(model: Any, config: ControllerConfig) -> Any:
             return LeastSquaresWindow(None, *k)
         arms = reference_arms(config.adaptive_min_motion)
         if name == "bandit-kfmandb":
-            bandit: Any = KFMANDB(len(arms), rng=config.model_seed)
+            bandit: Bandit = KFMANDB(len(arms), rng=config.model_seed)
             return ModelSelector(arms, bandit, config=config)
         return ModelSelector(arms, KFMANB(len(arms), rng=config.model_seed), config=config)
     return model
@@ -201,7 +201,7 @@ class Controller:
         edges: Any = None,
         geodesic: bool = False,
         gripper_shapes: GripperShape | Sequence[GripperShape] | None = None,
-        model: Model | None = None,
+        model: Model | str | None = None,
         limits: Sequence[Limit] | None = None,
         **params: Any,
     ) -> None:

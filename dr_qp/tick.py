@@ -19,7 +19,7 @@ __all__ = ["Tick", "TickRecord"]
 
 @dataclass(frozen=True)
 class Tick:
-    """Everything a formulation reads, computed once per tick by :meth:`dr_qp.Controller.tick`.
+    """Everything a formulation reads, computed once per tick by :meth:`dr_qp.Controller.step`.
 
     Attributes:
         points: (N, 3) sensed point positions, m.
