@@ -131,6 +131,14 @@ def as_quaternion(name: str, value: Any) -> FloatArray:
     return q / norm
 
 
+def as_lengths(name: str, value: Any, p: int) -> FloatArray:
+    """``value`` as (p,) positive lengths, m."""
+    arr = as_array(name, value, (p,))
+    if np.any(arr <= 0):
+        raise InvalidInputError(name, "positive rest lengths (m)", f"minimum {arr.min()}")
+    return arr
+
+
 def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
     """``value`` must be one of ``choices``."""
     if value not in choices:

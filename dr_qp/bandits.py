@@ -26,7 +26,7 @@ from ._validation import FloatArray, IntArray, as_scalar, describe
 from .config import ControllerConfig
 from .errors import InvalidInputError
 from .least_squares import damped_solve, rotation_weighted
-from .models import AdaptiveJacobian, DiminishingRigidity, Model, _ExplicitJacobian
+from .models import AdaptiveJacobian, DiminishingRigidity, ExplicitJacobian, Model
 
 __all__ = [
     "Bandit",
@@ -259,7 +259,7 @@ class ModelSelector:
         self.history: list[int] = []
         # the Broyden arms, updated in one batched step: their Jacobians are views of one array
         self._broyden = [m for m in self.models if type(m) is AdaptiveJacobian]
-        self._explicit = [m for m in self.models if isinstance(m, _ExplicitJacobian)]
+        self._explicit = [m for m in self.models if isinstance(m, ExplicitJacobian)]
         self._stack: FloatArray | None = None
         self._views: list[FloatArray] = []
         if config is not None and not isinstance(config, ControllerConfig):
@@ -316,7 +316,7 @@ class ModelSelector:
         Otherwise an arm would start (and learn) only once it is first picked.
         """
         for model in self._explicit:
-            model._current(points, origins)  # the model's own start (a no-op once it has one)
+            model.current(points, origins)  # the model's own start (a no-op once it has one)
 
     def _broyden_stack(self) -> FloatArray | None:
         """The Broyden arms' Jacobians as one (A, 3N, 6G) array whose slices the arms hold."""
@@ -383,7 +383,7 @@ def arm_answers(
     Returns:
         (A, 6G) the arms' twists ``[v, w]`` per gripper, m/s and rad/s.
     """
-    from .jacobian import _assembly_maps
+    from .jacobian import assembly_maps
 
     cfg = ControllerConfig() if config is None else config
     n, g = len(points), len(origins)
@@ -412,7 +412,7 @@ def arm_answers(
         rows[-3:] = target.T
         nt, width = len(k_t) * g, len(rows)
         product = (rows[:-3] * weights) @ rows.T  # one product for every gain
-        h_idx, h_sign, g_idx, g_sign = _assembly_maps(g)
+        h_idx, h_sign, g_idx, g_sign = assembly_maps(g)
         # each arm's (4G, 4G + 3) block of the product, gathered for all arms at once
         a = np.array([k_t.index(m.k_trans) * g for _, m in pairs])
         b = np.array([nt + k_r.index(m.k_rot) * 3 * g for _, m in pairs])

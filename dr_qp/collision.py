@@ -6,7 +6,7 @@ picture of the world and the simulator's cannot disagree.
 
 Conventions: metres; poses are a position ``(3,)`` and a quaternion ``(x, y, z, w)`` as pybullet
 and scipy write them.  python-fcl wants ``(w, x, y, z)`` and full box side lengths; both
-conversions happen in :func:`_fcl_transform` and :meth:`Box.fcl_geometry`, nowhere else.
+conversions happen in :func:`fcl_transform` and :meth:`Box.fcl_geometry`, nowhere else.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from scipy.spatial import ConvexHull
 
 from ._validation import FloatArray, as_array, as_points, as_quaternion, as_scalar
 from .errors import InvalidInputError
-from .jacobian import _rigid_point_jacobian
+from .jacobian import rigid_point_jacobian
 
 __all__ = [
     "Obstacle",
@@ -37,12 +37,14 @@ __all__ = [
     "collision_gamma",
     "gamma_of",
     "avoid_obstacle",
+    "fcl_transform",
+    "avoid_rigid",
 ]
 
 _IDENTITY_Q = (0.0, 0.0, 0.0, 1.0)
 
 
-def _fcl_transform(position: FloatArray, quaternion_xyzw: FloatArray) -> fcl.Transform:
+def fcl_transform(position: FloatArray, quaternion_xyzw: FloatArray) -> fcl.Transform:
     """python-fcl transform from a position and an ``(x, y, z, w)`` quaternion."""
     x, y, z, w = quaternion_xyzw
     return fcl.Transform(np.array([w, x, y, z], dtype=np.float64), np.asarray(position, dtype=np.float64))
@@ -65,7 +67,7 @@ class Obstacle:
         object.__setattr__(self, "position", as_array("position", self.position, (3,)))
         object.__setattr__(self, "quaternion", as_quaternion("quaternion", self.quaternion))
         self._check()
-        obj = fcl.CollisionObject(self.fcl_geometry(), _fcl_transform(self.position, self.quaternion))
+        obj = fcl.CollisionObject(self.fcl_geometry(), fcl_transform(self.position, self.quaternion))
         object.__setattr__(self, "_object", obj)
 
     def _check(self) -> None:  # pragma: no cover - overridden
@@ -240,7 +242,7 @@ class GripperShape:
         obj = fcl.CollisionObject(fcl.Box(*(2.0 * np.asarray(self.half_extents))), fcl.Transform())
         if pose is not None:
             arr = as_array("pose", pose, (7,))
-            obj.setTransform(_fcl_transform(arr[:3], as_quaternion("pose", arr[3:])))
+            obj.setTransform(fcl_transform(arr[:3], as_quaternion("pose", arr[3:])))
         return obj
 
     def bounding_radius(self) -> float:
@@ -440,14 +442,14 @@ def avoid_obstacle(qdot: Any, point_jac: Any, push_velocity: Any, gamma: float) 
     lever = _rigid_lever(jp)
     # a rigid J_p (what point_jacobian gives, and what the controller uses): the closed form the
     # controller calls; any other J_p of full row rank: the pseudo-inverse formula
-    projected = _avoid_rigid(q, lever, xp) if lever is not None else _project(q, jp, xp)
+    projected = avoid_rigid(q, lever, xp) if lever is not None else _project(q, jp, xp)
     return gamma * projected + (1.0 - gamma) * q
 
 
 def _rigid_lever(jp: FloatArray) -> FloatArray | None:
     """``r`` if ``jp`` is ``[I3 | -[r]x]`` (to round-off), else None."""
     r = np.array([jp[1, 5], -jp[0, 5], jp[0, 4]])
-    if np.allclose(jp, _rigid_point_jacobian(r), rtol=0.0, atol=1e-15):
+    if np.allclose(jp, rigid_point_jacobian(r), rtol=0.0, atol=1e-15):
         return r
     return None
 
@@ -458,7 +460,7 @@ def _project(q: FloatArray, jp: FloatArray, xp: FloatArray) -> FloatArray:
     return jp_pinv @ xp + q - jp_pinv @ (jp @ q)
 
 
-def _avoid_rigid(q: FloatArray, r: FloatArray, xp: FloatArray) -> FloatArray:
+def avoid_rigid(q: FloatArray, r: FloatArray, xp: FloatArray) -> FloatArray:
     """Unchecked projection of equation (2) for ``J_p = [I3 | -[r]x]``, in closed form (no blend).
 
     ``J_p^+ xp + (I - J_p^+ J_p) q = q + J_p^T (J_p J_p^T)^-1 (xp - J_p q)`` with

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import qp as qpmod
 from ._validation import FloatArray, IntArray, as_array, as_index_sets, as_pairs, as_points, check_choice
-from .collision import GripperShape, Obstacle, ObstacleSet, Proximity, _fcl_transform, gamma_of
+from .collision import GripperShape, Obstacle, ObstacleSet, Proximity, fcl_transform, gamma_of
 from .config import ControllerConfig
 from .errors import InvalidInputError
 from .formulations import ConstrainedQP, Formulation, PaperQP, Pinv, QPRunner
@@ -28,7 +28,7 @@ from .least_squares import LeastSquares
 from .limits import CollisionLimit, Limit, SpeedLimit, StretchLimit
 from .models import DiminishingRigidity, Model, translation_response
 from .sensing import PointTracker, TrackerReport, as_sensed
-from .stretching import StretchPairs, _correction, filter_factor, pair_separation_rows
+from .stretching import StretchPairs, add_pair_correction, filter_factor, pair_separation_rows
 from .tick import Tick, TickRecord
 
 __all__ = ["Controller", "Command", "MODES", "FORMULATIONS", "MODEL_NAMES"]
@@ -494,7 +494,7 @@ class Controller:
         if term and cfg.stretching_form == "paper":
             target = vel.copy()
             excess = cfg.stretching_gain * (length[hit] - sp.rest_lengths[hit])
-            _correction(self.n_points, diff[hit], excess, sp.i[hit], sp.j[hit], out=target)
+            add_pair_correction(self.n_points, diff[hit], excess, sp.i[hit], sp.j[hit], out=target)
 
         t1 = time.perf_counter()
         # the normal equations first: a model that picks among arms picks this tick's arm here
@@ -567,7 +567,7 @@ class Controller:
             return [[] for _ in range(self.n_grippers)]
         out = []
         for gi, obj in enumerate(self._fcl):  # one FCL object per gripper
-            obj.setTransform(_fcl_transform(poses[gi, :3], poses[gi, 3:]))
+            obj.setTransform(fcl_transform(poses[gi, :3], poses[gi, 3:]))
             out.append(obstacle_set.query(obj, poses[gi, :3], float(self._radius[gi]), self._influence))
         return out
 

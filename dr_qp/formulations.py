@@ -25,10 +25,10 @@ from scipy.sparse.csgraph import connected_components
 
 from . import qp as qpmod
 from ._validation import FloatArray, IntArray
-from .collision import _avoid_rigid
+from .collision import avoid_rigid
 from .config import ControllerConfig
 from .errors import NoSolutionFound
-from .jacobian import _rigid_point_jacobian
+from .jacobian import rigid_point_jacobian
 from .least_squares import Conditioning, LeastSquares
 from .limits import Limit, SpeedLimit, assemble
 from .tick import Tick, TickRecord
@@ -166,10 +166,10 @@ def equation_two(
         push = push_speed * prox.normal
         # equation (2)'s projection J_p^+ xdot_p + (I - J_p^+ J_p) qdot, in closed form
         # (translation-only rotation modes: J_p = I3)
-        exact = _avoid_rigid(qg, lever, push)
+        exact = avoid_rigid(qg, lever, push)
         if runner is not None:
             with record.timed("build"):
-                jp = _rigid_point_jacobian(lever)[:, :per]
+                jp = rigid_point_jacobian(lever)[:, :per]
                 size = _answer_size(np.concatenate([qg, push]))  # as in the least squares: order 1
                 problem = qpmod.build_projection_problem(qg / size, jp, push / size, runner.solver)
             projected = size * runner.solve(problem, f"projection[{gi}]", record, partial(np.divide, exact, size))

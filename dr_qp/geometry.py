@@ -14,7 +14,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from ._validation import FloatArray, IntArray, as_array, as_index_sets, as_pairs, as_points, as_scalar
+from ._validation import FloatArray, IntArray, as_index_sets, as_pairs, as_points, as_scalar
 from .errors import InvalidInputError
 
 __all__ = [
@@ -182,13 +182,6 @@ def neighbour_pairs(rest_points: Any, factor: float = 1.2) -> IntArray:
     local = factor * np.maximum(nn[candidates[:, 0]], nn[candidates[:, 1]])
     pairs = np.sort(candidates[length <= local * (1.0 + 1e-12)], axis=1)
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))].astype(np.intp)
-
-
-def _as_lengths(name: str, value: Any, p: int) -> FloatArray:
-    arr = as_array(name, value, (p,))
-    if np.any(arr <= 0):
-        raise InvalidInputError(name, "positive rest lengths (m)", f"minimum {arr.min()}")
-    return arr
 
 
 def baseline_pairs(rest_points: Any, baseline: float, pairs: Any = None) -> IntArray:

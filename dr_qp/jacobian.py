@@ -21,7 +21,14 @@ import numpy as np
 from ._validation import FloatArray, IntArray, as_array, as_points, as_scalar
 from .errors import InvalidInputError
 
-__all__ = ["diminishing_rigidity_jacobian", "point_jacobian", "rigidity_weights", "skew"]
+__all__ = [
+    "diminishing_rigidity_jacobian",
+    "point_jacobian",
+    "rigidity_weights",
+    "skew",
+    "assembly_maps",
+    "rigid_point_jacobian",
+]
 
 
 def skew(r: Any) -> FloatArray:
@@ -115,10 +122,10 @@ def point_jacobian(point: Any, gripper_position: Any) -> FloatArray:
     """
     p = as_array("point", point, (3,))
     o = as_array("gripper_position", gripper_position, (3,))
-    return _rigid_point_jacobian(p - o)
+    return rigid_point_jacobian(p - o)
 
 
-def _rigid_point_jacobian(r: FloatArray) -> FloatArray:
+def rigid_point_jacobian(r: FloatArray) -> FloatArray:
     """Unchecked ``[I3 | -[r]x]`` (3, 6) for the lever arm ``r = p - o`` (3,).
 
     The kernel of :func:`point_jacobian` and of the controller's equation (2).
@@ -148,7 +155,7 @@ def normal_equations(
     where ``a = exp(-k_trans d)``, ``b = exp(-k_rot d)`` and ``r_ig = x_i - o_g``.  All of them
     are entries of one matrix product ``(A W) [A | b]^T`` with the 4G rows ``a_g`` and
     ``b_g r_g`` of A (N columns, one per point), picked and signed by a precomputed index map
-    (:func:`_assembly_maps`): O(N G^2) work and O(N G) memory, one pass over the points.
+    (:func:`assembly_maps`): O(N G^2) work and O(N G) memory, one pass over the points.
     """
     n, g = w_trans.shape
     m4 = 4 * g
@@ -161,14 +168,14 @@ def normal_equations(
     flat = np.empty(m4 * (m4 + 3) + 1)  # the product, then a 0 that unused map slots point at
     flat[-1] = 0.0
     np.matmul(rows[:m4] * weights, rows.T, out=flat[:-1].reshape(m4, m4 + 3))
-    h_idx, h_sign, g_idx, g_sign = _assembly_maps(g)
+    h_idx, h_sign, g_idx, g_sign = assembly_maps(g)
     hess = flat[h_idx[0]] * h_sign[0] + flat[h_idx[1]] * h_sign[1]
     grad = flat[g_idx[0]] * g_sign[0] + flat[g_idx[1]] * g_sign[1]
     return hess.reshape(6 * g, 6 * g), grad
 
 
 @lru_cache(maxsize=16)
-def _assembly_maps(g: int) -> tuple[IntArray, FloatArray, IntArray, FloatArray]:
+def assembly_maps(g: int) -> tuple[IntArray, FloatArray, IntArray, FloatArray]:
     """Where each entry of ``J^T W J`` and ``J^T W b`` sits in :func:`normal_equations`' product.
 
     The product P (4G, 4G + 3) has rows and columns ``A(g) = g`` (``a_g``), ``R(g, k) = G + 3g + k``

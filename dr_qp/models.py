@@ -24,7 +24,14 @@ import numpy as np
 from ._validation import FloatArray, IntArray, as_scalar
 from .jacobian import fill_jacobian, normal_equations, rigidity_weights
 
-__all__ = ["Model", "DiminishingRigidity", "AdaptiveJacobian", "LeastSquaresWindow", "translation_response"]
+__all__ = [
+    "Model",
+    "DiminishingRigidity",
+    "AdaptiveJacobian",
+    "LeastSquaresWindow",
+    "translation_response",
+    "ExplicitJacobian",
+]
 
 
 @runtime_checkable
@@ -146,7 +153,7 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     return out
 
 
-class _ExplicitJacobian:
+class ExplicitJacobian:
     """A model that keeps its Jacobian J (3N, 6G) as an array, started from diminishing rigidity.
 
     Memory O(N G); the normal equations cost O(N G^2) per tick.
@@ -161,7 +168,8 @@ class _ExplicitJacobian:
         self.initial.bind(distances)
         self.J = None
 
-    def _current(self, points: FloatArray, origins: FloatArray) -> FloatArray:
+    def current(self, points: FloatArray, origins: FloatArray) -> FloatArray:
+        """The Jacobian now (3N, 6G): the learned one, or diminishing rigidity's at the first tick."""
         if self.J is None:  # the first tick: the diminishing-rigidity Jacobian there
             self.J = self.initial.jacobian(points, origins)
         return self.J
@@ -170,25 +178,25 @@ class _ExplicitJacobian:
         self, points: FloatArray, origins: FloatArray, weights: FloatArray, target: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """``J^T W J`` and ``J^T W b`` from the stored J."""
-        jac = self._current(points, origins)
+        jac = self.current(points, origins)
         weighted = jac * np.repeat(weights, 3)[:, None]
         return weighted.T @ jac, weighted.T @ target.ravel()
 
     def point_rows(self, points: FloatArray, origins: FloatArray, index: IntArray) -> FloatArray:
         """The stored rows of the points ``index``: (K, 3, 6G)."""
-        jac = self._current(points, origins)
+        jac = self.current(points, origins)
         return jac.reshape(len(points), 3, -1)[index]
 
     def jacobian(self, points: FloatArray, origins: FloatArray) -> FloatArray:
         """A copy of the stored J."""
-        return self._current(points, origins).copy()
+        return self.current(points, origins).copy()
 
     def predict(self, points: FloatArray, origins: FloatArray, twists: FloatArray) -> FloatArray:
         """``J qdot`` (N, 3)."""
-        return (self._current(points, origins) @ twists.ravel()).reshape(-1, 3)
+        return (self.current(points, origins) @ twists.ravel()).reshape(-1, 3)
 
 
-class AdaptiveJacobian(_ExplicitJacobian):
+class AdaptiveJacobian(ExplicitJacobian):
     """Broyden's update of a Jacobian that starts as the diminishing-rigidity one.
 
     After every tick, with ``dq`` (6G,) the applied gripper motion (twists times the period, m
@@ -238,7 +246,7 @@ class AdaptiveJacobian(_ExplicitJacobian):
         self.J += np.outer((self.eta / norm2) * (dp - self.J @ dq), dq)
 
 
-class LeastSquaresWindow(_ExplicitJacobian):
+class LeastSquaresWindow(ExplicitJacobian):
     """The Jacobian that best explains the last motions: ``J = dP_buf pinv(dQ_buf)``.
 
     The buffer holds the last ``window`` ticks (default ``6G + 10``) whose applied motion has

@@ -26,9 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import FloatArray, IntArray, as_array, as_pairs, as_points, as_scalar
+from ._validation import FloatArray, IntArray, as_array, as_lengths, as_pairs, as_points, as_scalar
 from .errors import InvalidInputError
-from .geometry import _as_lengths
 from .jacobian import fill_jacobian, rigidity_weights
 
 __all__ = [
@@ -40,6 +39,7 @@ __all__ = [
     "filter_factor",
     "PairFilter",
     "StretchPairs",
+    "add_pair_correction",
 ]
 
 
@@ -48,7 +48,7 @@ def stretch_ratios(points: FloatArray, pairs: IntArray, rest_lengths: FloatArray
     return np.linalg.norm(points[pairs[:, 1]] - points[pairs[:, 0]], axis=1) / rest_lengths
 
 
-def _correction(
+def add_pair_correction(
     n: int, diff: FloatArray, excess: FloatArray, i: IntArray, j: IntArray, out: FloatArray | None = None
 ) -> FloatArray:
     """``0.5 excess (x_j - x_i)`` added at i and subtracted at j (N, 3); unchecked.
@@ -83,12 +83,12 @@ def stretching_correction(points: Any, pairs: Any, rest_lengths: Any, threshold:
     """
     x = as_points("points", points)
     p = as_pairs("pairs", pairs, len(x))
-    lengths = _as_lengths("rest_lengths", rest_lengths, len(p))
+    lengths = as_lengths("rest_lengths", rest_lengths, len(p))
     threshold = as_scalar("threshold", threshold, minimum=1.0)
     diff = x[p[:, 1]] - x[p[:, 0]]
     length = np.linalg.norm(diff, axis=1)
     hit = np.flatnonzero(length > threshold * lengths)
-    return _correction(len(x), diff[hit], length[hit] - lengths[hit], p[hit, 0], p[hit, 1])
+    return add_pair_correction(len(x), diff[hit], length[hit] - lengths[hit], p[hit, 0], p[hit, 1])
 
 
 def _separation_rows(
@@ -182,7 +182,7 @@ def stretching_rates(lengths: Any, rest_lengths: Any, threshold: float, gain: fl
         (P,) rates (<= 0), m/s.
     """
     r = as_array("lengths", lengths, (None,))
-    rest = _as_lengths("rest_lengths", rest_lengths, len(r))
+    rest = as_lengths("rest_lengths", rest_lengths, len(r))
     threshold = as_scalar("threshold", threshold, minimum=1.0)
     gain = as_scalar("gain", gain, minimum=0.0)
     return -gain * np.maximum(r - threshold * rest, 0.0)

@@ -137,8 +137,7 @@ def test_translation_response_is_the_rigidity_for_any_model():
     rest = make_grid(6, 6)
     ctrl = dr_qp.Controller(rest, [[0], [35]], model="adaptive")
     origins = rest[[0, 35]]
-    ctrl.model.predict(rest, origins, np.zeros((2, 6)))  # nothing learned: J is diminishing rigidity's
-    ctrl.model._current(rest, origins)
+    ctrl.model.current(rest, origins)  # nothing learned: J is diminishing rigidity's
     expected = np.exp(-ctrl.config.k_trans * ctrl.distances).sum(axis=1)
     np.testing.assert_allclose(dr_qp.models.translation_response(ctrl.model, rest, origins), expected, rtol=1e-12)
     dr = dr_qp.Controller(rest, [[0], [35]]).model
