@@ -58,6 +58,7 @@ nav:
       - Formulations: api/formulations.md
       - Least squares: api/least_squares.md
       - Limits: api/limits.md
+      - Terms: api/terms.md
       - Configuration: api/config.md
       - Jacobian: api/jacobian.md
       - Stretching: api/stretching.md

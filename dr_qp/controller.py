@@ -10,6 +10,7 @@ and returns a :class:`Command`.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ from .limits import CollisionLimit, Limit, SpeedLimit, StretchLimit
 from .models import DiminishingRigidity, Model, translation_response
 from .sensing import PointTracker, TrackerReport, as_sensed
 from .stretching import StretchPairs, add_pair_correction, filter_factor, pair_separation_rows
+from .terms import Term, term_objective
 from .tick import Tick, TickRecord
 
 __all__ = ["Controller", "Command", "MODES", "FORMULATIONS", "MODEL_NAMES"]
@@ -185,6 +187,8 @@ class Controller:
         limits: the constrained formulation's limits (:mod:`dr_qp.limits`); default
             ``[CollisionLimit(config), StretchLimit(config)]``.  The speed
             bounds are always there.
+        terms: objective terms of your own (:mod:`dr_qp.terms`): each adds its
+            ``1/2 q^T H q - c^T q`` to every tick's least squares, in every mode.
         **params: overrides of single config parameters, e.g. ``k_trans=10.0``.
     """
 
@@ -203,6 +207,7 @@ class Controller:
         gripper_shapes: GripperShape | Sequence[GripperShape] | None = None,
         model: Model | str | None = None,
         limits: Sequence[Limit] | None = None,
+        terms: Sequence[Term] = (),
         **params: Any,
     ) -> None:
         self.mode = check_choice("mode", mode, MODES)
@@ -272,6 +277,10 @@ class Controller:
         for limit in self.limits:
             if not isinstance(limit, Limit):
                 raise InvalidInputError("limits", "dr_qp.limits.Limit objects (with rows(tick))", type(limit).__name__)
+        self.terms: list[Term] = list(terms)
+        for term in self.terms:
+            if not isinstance(term, Term):
+                raise InvalidInputError("terms", "dr_qp.terms.Term objects (with objective(tick))", type(term).__name__)
         self._formulation = self._make_formulation()
         self._previous: tuple[FloatArray, FloatArray] | None = None  # last tick's points and twists
         self._obstacle_key: tuple[int, ...] = ()
@@ -529,7 +538,7 @@ class Controller:
         t3 = time.perf_counter()
         record.timings.update(stretching=t1 - t0, jacobian=t2 - t1, collision=t3 - t2)
 
-        return Tick(
+        tick = Tick(
             points=x,
             poses=poses,
             origins=origins,
@@ -550,6 +559,12 @@ class Controller:
             hessian=hessian,
             gradient=gradient,
         )
+        if not self.terms:
+            return tick
+        for term in self.terms:  # the terms of your own see the tick; their objectives add up
+            h, c = term_objective(term, tick)
+            hessian, gradient = hessian + h, gradient + c
+        return dataclasses.replace(tick, hessian=hessian, gradient=gradient)
 
     def _sense(self, points: Any) -> tuple[FloatArray, Any]:
         """This tick's estimate (N, 3), finite (rest positions where unknown), and what is known (N,)."""

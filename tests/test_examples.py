@@ -42,6 +42,15 @@ def test_a_model_and_a_limit_of_your_own():
     assert "('floor[0]', 'floor[1]')" in out
 
 
+def test_a_term_of_your_own_levels_the_grippers_in_every_mode():
+    out = _run("examples/own_term.py")
+    rows = [line.split("with it")[1] for line in out.splitlines() if "with it" in line]
+    assert len(rows) == 2
+    for row in rows:  # the two grippers' v_z: apart without the term, within 10 % with it
+        a, b = (float(v) for v in row.strip(" []").split())
+        assert abs(a - b) < 0.1 * max(abs(a), abs(b))
+
+
 @pytest.mark.parametrize("name", ["sweep.toml"])
 def test_the_sweep_grid_file_is_valid(name, tmp_path):
     pytest.importorskip("pybullet")

@@ -1,0 +1,76 @@
+"""dr_qp.terms: objective terms of your own, in every mode, checked at the boundary."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dr_qp
+from dr_qp.terms import Term, TwistTarget
+
+from .conftest import make_grid, poses_at
+
+
+def _scene():
+    rest = make_grid(6, 6)
+    nodes = [[0], [35]]
+    poses = poses_at(rest[[0, 35]])
+    rng = np.random.default_rng(5)
+    velocity = rng.normal(0.0, 0.01, rest.shape)
+    return rest, nodes, poses, velocity
+
+
+MODES = [("pinv", None, "paper"), ("qp", "daqp", "paper"), ("qp", "daqp", "constrained")]
+
+
+@pytest.mark.parametrize("mode, solver, formulation", MODES)
+def test_a_twist_target_term_is_the_least_squares_with_its_objective_added(mode, solver, formulation):
+    rest, nodes, poses, velocity = _scene()
+    ref = np.full((2, 6), 0.01)
+    term = TwistTarget(ref, weight=2.0, relative=False)
+    kw = {"mode": mode, "solver": solver, "formulation": formulation, "rotation_length": 0.0}
+    plain = dr_qp.Controller(rest, nodes, **kw).step(rest, poses, velocity)
+    with_term = dr_qp.Controller(rest, nodes, terms=[term], **kw).step(rest, poses, velocity)
+    tick = plain.tick
+    expected = np.linalg.solve(tick.hessian + 2.0 * np.eye(12), tick.gradient + 2.0 * ref.ravel())
+    assert not with_term.clamped.any()
+    np.testing.assert_allclose(with_term.twists.ravel(), expected, rtol=1e-6, atol=1e-9)
+    assert np.abs(with_term.twists - plain.twists).max() > 1e-4  # the term moved the answer
+
+
+def test_a_heavy_twist_target_pulls_every_gripper_onto_its_reference():
+    rest, nodes, poses, velocity = _scene()
+    ref = np.array([[0.01, 0.0, -0.02, 0.0, 0.0, 0.0], [0.0, 0.03, 0.0, 0.0, 0.0, 0.0]])
+    cmd = dr_qp.Controller(rest, nodes, terms=[TwistTarget(ref, weight=1e6)]).step(rest, poses, velocity)
+    np.testing.assert_allclose(cmd.twists, ref, atol=1e-5)
+
+
+class _Bad:
+    def __init__(self, out):
+        self.out = out
+
+    def objective(self, tick):
+        return self.out
+
+
+@pytest.mark.parametrize(
+    "out, match",
+    [
+        ((np.eye(6), np.zeros(12)), r"terms\[_Bad\]\.H.*\(12, 12\)"),
+        ((np.triu(np.ones((12, 12))), np.zeros(12)), r"terms\[_Bad\]\.H.*symmetric"),
+        ((np.eye(12), np.full(12, np.nan)), r"terms\[_Bad\]\.c"),
+        (None, r"terms\[_Bad\].*objective\(tick\) -> \(H, c\)"),
+    ],
+)
+def test_a_bad_term_names_itself_and_what_it_should_give(out, match):
+    rest, nodes, poses, velocity = _scene()
+    ctrl = dr_qp.Controller(rest, nodes, terms=[_Bad(out)])
+    with pytest.raises(dr_qp.InvalidInputError, match=match):
+        ctrl.step(rest, poses, velocity)
+
+
+def test_terms_must_be_terms():
+    rest, nodes, _, _ = _scene()
+    assert isinstance(TwistTarget(np.zeros((2, 6))), Term)
+    with pytest.raises(dr_qp.InvalidInputError, match="terms"):
+        dr_qp.Controller(rest, nodes, terms=[object()])
