@@ -561,8 +561,8 @@ class Controller:
         )
         if not self.terms:
             return tick
-        for term in self.terms:  # the terms of your own see the tick; their objectives add up
-            h, c = term_objective(term, tick)
+        for own in self.terms:  # the terms of your own see the tick; their objectives add up
+            h, c = term_objective(own, tick)
             hessian, gradient = hessian + h, gradient + c
         return dataclasses.replace(tick, hessian=hessian, gradient=gradient)
 
