@@ -53,8 +53,9 @@ class SpeedNorm:
         self.owner = np.repeat(np.arange(n_grippers), self.per)
 
     def __call__(self, q: FloatArray) -> FloatArray:
-        """(G,) the speeds of ``q`` (n,) over the columns, or of twists (G, 6) when the columns are all 6G."""
-        q = q.reshape(-1)
+        """(G,) the speeds of ``q``: (n,) over the columns, or twists (G, 6) when the columns are all 6G."""
+        if q.ndim == 2:  # (G, 6) twists: one product, no reductions
+            return np.sqrt((q * q) @ self.metric[:6])
         return np.sqrt((self.metric * q * q).reshape(self.n_grippers, self.per).sum(axis=1))
 
 
