@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -186,7 +187,9 @@ class Controller:
             formulation; a learning one learns from consecutive steps (see ``applied_twists``).
         limits: the constrained formulation's limits (:mod:`dr_qp.limits`); default
             ``[CollisionLimit(config), StretchLimit(config)]``.  The speed
-            bounds are always there.
+            bounds are always there.  Only with ``mode="qp", formulation="constrained"``, the
+            formulation with rows (elsewhere an :class:`~dr_qp.InvalidInputError`); a limit
+            appended to :attr:`limits` later applies from the next tick.
         terms: objective terms of your own (:mod:`dr_qp.terms`): each adds its
             ``1/2 q^T H q - c^T q`` to every tick's least squares, in every mode.
         **params: overrides of single config parameters, e.g. ``k_trans=10.0``.
@@ -271,6 +274,20 @@ class Controller:
         self.model.bind(self.distances)
         self._least_squares = LeastSquares(self.config, g)
         self._runner = QPRunner(self.solver, self.config) if self.mode == "qp" and self.solver else None
+        if limits is not None and (self.mode != "qp" or self.formulation != "constrained"):
+            raise InvalidInputError(
+                "limits",
+                "limits only with mode='qp', formulation='constrained' (the only formulation with rows)",
+                f"mode={self.mode!r}, formulation={self.formulation!r}",
+            )
+        if not isinstance(model, (str, type(None))):
+            ignored = sorted(set(params) & {"k_trans", "k_rot", "model_seed", "adaptive_min_motion"})
+            if ignored:
+                warnings.warn(
+                    f"{', '.join(ignored)} ignored: they configure the models built by name, and model= is an object",
+                    UserWarning,
+                    stacklevel=2,
+                )
         self.limits: list[Limit] = (
             [CollisionLimit(self.config), StretchLimit(self.config)] if limits is None else list(limits)
         )

@@ -264,7 +264,7 @@ class ConstrainedQP:
     def __init__(self, least_squares: LeastSquares, runner: QPRunner, limits: list[Limit], speed: SpeedLimit) -> None:
         self.ls = least_squares
         self.runner = runner
-        self.limits = list(limits)
+        self.limits = limits  # the controller's own list: a limit added to ctrl.limits later applies
         self.speed = speed
         # constant for a controller: the speed box, its labels and the clamp's metric
         self._bounds = speed.bounds(least_squares.n_grippers, least_squares.columns)

@@ -147,3 +147,33 @@ def test_translation_response_is_the_rigidity_for_any_model():
 def test_a_bad_task_scaling_names_the_choices():
     with pytest.raises(dr_qp.InvalidInputError, match="task_scaling.*'rigidity', 'none'"):
         dr_qp.ControllerConfig(task_scaling="error")
+
+
+def test_limits_are_refused_where_no_formulation_honours_them():
+    rest, nodes, points, poses, velocity = _scene()
+    for kw in ({"mode": "pinv"}, {"mode": "qp", "solver": "quadprog", "formulation": "paper"}):
+        with pytest.raises(dr_qp.InvalidInputError, match="limits.*formulation='constrained'"):
+            dr_qp.Controller(rest, nodes, limits=[], **kw)
+
+
+def test_a_limit_appended_later_applies_from_the_next_tick():
+    rest, nodes, points, poses, velocity = _scene()
+    velocity = np.tile([0.0, 0.0, 0.01], (36, 1))  # every point up
+
+    class NoClimb:
+        def rows(self, tick):
+            g = tick.n_grippers
+            m = np.zeros((g, 6 * g))
+            m[np.arange(g), 6 * np.arange(g) + 2] = 1.0
+            return Rows(m, np.zeros(g), [f"noclimb[{k}]" for k in range(g)])
+
+    ctrl = dr_qp.Controller(rest, nodes, mode="qp", solver="quadprog", formulation="constrained")
+    assert ctrl.step(points, poses, velocity).twists[:, 2].min() > 1e-3
+    ctrl.limits.append(NoClimb())
+    assert ctrl.step(points, poses, velocity).twists[:, 2].max() <= 1e-6
+
+
+def test_model_parameters_with_a_model_object_are_warned_about():
+    rest, nodes, *_ = _scene()
+    with pytest.warns(UserWarning, match="k_trans ignored"):
+        dr_qp.Controller(rest, nodes, model=dr_qp.DiminishingRigidity(10.0, 10.0), k_trans=20.0)
