@@ -65,6 +65,7 @@ nav:
       - Diagnostics: api/diagnostics.md
       - Collision: api/collision.md
       - Symmetry task: api/symmetry.md
+      - Coverage: api/coverage.md
       - Sensing noise: api/noise.md
       - Sensing: api/sensing.md
       - Geometry: api/geometry.md

@@ -33,6 +33,7 @@ from .collision import (
 )
 from .config import ControllerConfig
 from .controller import FORMULATIONS, MODEL_NAMES, MODES, Command, Controller
+from .coverage import CoverageTask
 from .diagnostics import prediction_error
 from .errors import DrQPError, InvalidInputError, NoSolutionFound, SolverNotAvailableError
 from .formulations import ConstrainedQP, PaperQP, Pinv
@@ -75,6 +76,7 @@ __version__ = "0.5.0"
 __all__ = [
     "MODEL_NAMES",
     "Tick",
+    "CoverageTask",
     "Model",
     "DiminishingRigidity",
     "AdaptiveJacobian",

@@ -59,8 +59,8 @@ NOISE_STRIDE = 4
 MAD_TO_STD = 1.482602218505602
 
 
-def as_sensed(name: str, value: object, n: int) -> FloatArray:
-    """(n, 3) sensed points: finite rows, or NaN rows for points not seen this tick.
+def as_sensed(name: str, value: object, n: int | None = None) -> FloatArray:
+    """(n, 3) sensed points (any number with ``n=None``): finite rows, or NaN rows for points not seen this tick.
 
     A row with some but not all coordinates NaN, or an infinite entry, is refused: a camera
     either saw a point or did not.
