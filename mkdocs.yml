@@ -52,6 +52,7 @@ nav:
   - API reference:
       - api/index.md
       - Controller: api/controller.md
+      - Named models: api/named_models.md
       - Tick: api/tick.md
       - Models: api/models.md
       - Bandits: api/bandits.md

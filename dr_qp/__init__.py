@@ -31,8 +31,9 @@ from .collision import (
     gamma_of,
     proximity,
 )
+from .command import Command
 from .config import ControllerConfig
-from .controller import FORMULATIONS, MODEL_NAMES, MODES, Command, Controller
+from .controller import FORMULATIONS, MODES, Controller
 from .coverage import CoverageTask
 from .diagnostics import prediction_error
 from .errors import DrQPError, InvalidInputError, NoSolutionFound, SolverNotAvailableError
@@ -50,6 +51,7 @@ from .geometry import (
 from .jacobian import diminishing_rigidity_jacobian, point_jacobian, skew
 from .limits import CollisionLimit, Limit, Rows, SpeedLimit, StretchLimit
 from .models import AdaptiveJacobian, DiminishingRigidity, LeastSquaresWindow, Model
+from .named_models import MODEL_NAMES
 from .noise import PAPER_NOISE_FRACTION, add_sensing_noise, box_muller
 from .qp import (
     SOLVER_LICENSES,

@@ -14,7 +14,6 @@ import dataclasses
 import time
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -22,131 +21,24 @@ import numpy as np
 from . import qp as qpmod
 from ._validation import FloatArray, IntArray, as_array, as_index_sets, as_pairs, as_points, check_choice
 from .collision import GripperShape, Obstacle, ObstacleSet, Proximity, fcl_transform, gamma_of
+from .command import Command
 from .config import ControllerConfig
 from .errors import InvalidInputError
 from .formulations import ConstrainedQP, Formulation, PaperQP, Pinv, QPRunner
 from .geometry import neighbour_pairs, rest_distances, row_norms
 from .least_squares import LeastSquares
 from .limits import CollisionLimit, Limit, SpeedLimit, StretchLimit
-from .models import DiminishingRigidity, Model, translation_response
-from .sensing import PointTracker, TrackerReport, as_sensed
+from .models import Model, translation_response
+from .named_models import make_model
+from .sensing import PointTracker, as_sensed
 from .stretching import StretchPairs, add_pair_correction, filter_factor, pair_separation_rows
 from .terms import Term, term_objective
 from .tick import Tick, TickRecord
 
-__all__ = ["Controller", "Command", "MODES", "FORMULATIONS", "MODEL_NAMES"]
+__all__ = ["Controller", "MODES", "FORMULATIONS"]
 
 MODES = ("pinv", "qp")
 FORMULATIONS = ("paper", "constrained")
-
-
-@dataclass(frozen=True)
-class Command:
-    """What one control tick produced.
-
-    Attributes:
-        twists: (G, 6) gripper twists ``[vx, vy, vz, wx, wy, wz]``, world frame, m/s and rad/s.
-        gamma: (G,) equation (2)'s blend factor per gripper (0 without obstacles; in the
-            constrained formulation it is reported but the collision rows do the work).
-        obstacle_distance: (G,) signed distance of each gripper to its nearest obstacle within
-            the influence distance, m (``inf`` when none).
-        mode, formulation, solver: what was run (``solver`` is None in pinv mode).
-        active_rows: labels of the constraint rows that bind at the solution, e.g.
-            ``"speed[1].vx"``, ``"collision[0,2]"`` (gripper 0, obstacle 2), ``"stretch[17,18]"``.
-        n_rows: number of inequality rows the constrained QP had (0 otherwise).
-        damped: whether Tikhonov damping was switched on (ill-conditioned Jacobian).
-        clamped: (G,) bool, whether the speed limit acted on that gripper's twist (the
-            speed-limited least squares put it at the limit, or the clamp scaled it).
-        fallback_used: the QP failed and the pinv answer was used (``config.fallback="pinv"``).
-        fallback_reason: the solver's failure when ``fallback_used``.
-        max_stretch_ratio: largest current / rest length over the pair set, as the controller
-            saw it (sensed points; low-pass filtered when ``sensing_noise > 0``).
-        stretched_pairs: number of pairs over the stretching trigger this tick (they enter the
-            stretching term and the constrained QP's stretching rows).
-        relaxed_rows: labels and violations (in the rows' units after normalisation, m/s, above
-            1e-7) of the constrained QP's rows that the command does not hold: the rows could
-            not all hold together (within the speed limit), and each gave way by its least
-            violation.
-        least_violation_only: with relaxed rows, the solver could not resolve the QP within the
-            relaxed rows (a sliver, often one point, that defeats iterative solvers), and the
-            twist is the least-violation answer, the one nearest to the task's answer within
-            ``1e-6`` of the objective's weight (:data:`dr_qp.qp.VIOLATION_REGULARIZATION`).
-        timings: seconds spent in ``jacobian``, ``stretching``, ``collision``, ``build``,
-            ``solve`` and ``total``.
-        problems: the ``qpsolvers.Problem`` of each QP solved this tick, by label.
-        tick: the :class:`dr_qp.Tick` the command was computed from (points, pair geometry,
-            proximities, the least-squares terms).
-        model: the model that acted, e.g. ``"DiminishingRigidity(k_trans=14, k_rot=14)"`` (for
-            a :class:`dr_qp.bandits.ModelSelector`, the arm the bandit picked).
-        sensing: what the point tracker made of the sensed points: the noise used and its
-            online estimate, the points seen, rejected as outliers, predicted and unknown, the
-            model's measured gain (:class:`dr_qp.sensing.TrackerReport`).
-    """
-
-    twists: FloatArray
-    gamma: FloatArray
-    obstacle_distance: FloatArray
-    mode: str
-    formulation: str | None
-    solver: str | None
-    active_rows: tuple[str, ...] = ()
-    n_rows: int = 0
-    damped: bool = False
-    clamped: Any = None
-    fallback_used: bool = False
-    fallback_reason: str | None = None
-    max_stretch_ratio: float = float("nan")
-    stretched_pairs: int = 0
-    relaxed_rows: dict[str, float] = field(default_factory=dict)
-    least_violation_only: bool = False
-    timings: dict[str, float] = field(default_factory=dict)
-    problems: dict[str, Any] = field(default_factory=dict)
-    tick: Tick | None = None
-    model: str = ""
-    sensing: TrackerReport | None = None
-
-    @property
-    def build_time(self) -> float:
-        """Seconds spent assembling QPs."""
-        return self.timings.get("build", 0.0)
-
-    @property
-    def solve_time(self) -> float:
-        """Seconds spent in the solver (or the pseudo-inverse in pinv mode)."""
-        return self.timings.get("solve", 0.0)
-
-    @property
-    def total_time(self) -> float:
-        """Seconds for the whole tick."""
-        return self.timings.get("total", 0.0)
-
-
-#: The models ``Controller(model=...)`` takes by name.
-MODEL_NAMES = ("dr", "adaptive", "least-squares", "bandit", "bandit-kfmandb")
-#: The named models that make random draws (seeded by ``ControllerConfig.model_seed``).
-SEEDED_MODELS = ("bandit", "bandit-kfmandb")
-
-
-def _make_model(model: Any, config: ControllerConfig) -> Any:
-    """The model object for ``Controller(model=...)``: an object, None (``"dr"``) or a name."""
-    if model is None or isinstance(model, str):
-        name = "dr" if model is None else check_choice("model", model, MODEL_NAMES)
-        from .bandits import KFMANB, KFMANDB, Bandit, ModelSelector, reference_arms
-        from .models import AdaptiveJacobian, LeastSquaresWindow
-
-        k = (config.k_trans, config.k_rot)
-        if name == "dr":
-            return DiminishingRigidity(*k)
-        if name == "adaptive":
-            return AdaptiveJacobian(1e-6, *k, min_motion=config.adaptive_min_motion)
-        if name == "least-squares":
-            return LeastSquaresWindow(None, *k)
-        arms = reference_arms(config.adaptive_min_motion)
-        if name == "bandit-kfmandb":
-            bandit: Bandit = KFMANDB(len(arms), rng=config.model_seed)
-            return ModelSelector(arms, bandit, config=config)
-        return ModelSelector(arms, KFMANB(len(arms), rng=config.model_seed), config=config)
-    return model
 
 
 def _nanmax(values: FloatArray) -> float:
@@ -268,7 +160,7 @@ class Controller:
         self._fcl = [s.fcl_object() for s in self.gripper_shapes]
         self._radius = np.array([s.bounding_radius() for s in self.gripper_shapes])
 
-        self.model: Model = _make_model(model, self.config)
+        self.model: Model = make_model(model, self.config)
         if not isinstance(self.model, Model):
             raise InvalidInputError("model", "a dr_qp.models.Model (e.g. DiminishingRigidity)", type(model).__name__)
         self.model.bind(self.distances)

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from dr_qp import MODEL_NAMES
-from dr_qp.controller import SEEDED_MODELS
+from dr_qp.named_models import SEEDED_MODELS
 
 from ..config import MODE_CHOICES, FoldConfig
 from ..scenarios import SCENARIO_NAMES
