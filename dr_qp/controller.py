@@ -14,7 +14,7 @@ import dataclasses
 import time
 import warnings
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -39,6 +39,19 @@ __all__ = ["Controller", "MODES", "FORMULATIONS"]
 
 MODES = ("pinv", "qp")
 FORMULATIONS = ("paper", "constrained")
+
+
+class _Pairs(NamedTuple):
+    """One tick's stretch pairs: vectors, lengths, ratios, the stretched ones, whether the term acts.
+
+    ``diff`` (P, 3) m, ``length`` and ``ratio`` (P,), ``hit`` (H,) indices, ``term`` bool.
+    """
+
+    diff: FloatArray
+    length: FloatArray
+    ratio: FloatArray
+    hit: IntArray
+    term: bool
 
 
 def _nanmax(values: FloatArray) -> float:
@@ -123,7 +136,20 @@ class Controller:
             raise InvalidInputError("edges", "mesh edges (E, 2) when geodesic=True", "None")
         self.edges = None if edges is None else as_pairs("edges", edges, n)
         self.distances = rest_distances(self.rest_points, self.gripper_nodes, self.edges if geodesic else None)
-        alpha, noise_factor = filter_factor(self.config.control_period, self.config.stretch_filter_time)
+        links = self._links(pairs)
+        self._build_sensing(links, fixed=pairs is not None)
+        self._build_grippers(gripper_shapes)
+        self._build_model(model, params)
+        self._build_limits_and_terms(limits, terms)
+        self._formulation = self._make_formulation()
+        self._previous: tuple[FloatArray, FloatArray] | None = None  # last tick's points and twists
+        self._obstacle_key: tuple[int, ...] = ()
+        self._influence = self.config.influence_distance()
+        self._obstacle_set = ObstacleSet(())
+
+    def _links(self, pairs: Any) -> IntArray:
+        """The object's neighbour links: ``pairs``, the mesh edges, or the nearest neighbours at rest."""
+        n = len(self.rest_points)
         links = (
             as_pairs("pairs", pairs, n)
             if pairs is not None
@@ -132,26 +158,33 @@ class Controller:
         lengths = np.linalg.norm(self.rest_points[links[:, 1]] - self.rest_points[links[:, 0]], axis=1)
         if np.any(lengths <= 0):
             raise InvalidInputError("pairs", "pairs of points distinct at rest", "a pair of coincident rest points")
-        cfg0 = self.config
+        return links
+
+    def _build_sensing(self, links: IntArray, fixed: bool) -> None:
+        """The stretch pairs (they follow the sensing noise) and the point tracker."""
+        cfg = self.config
+        alpha, noise_factor = filter_factor(cfg.control_period, cfg.stretch_filter_time)
         self._stretch = StretchPairs(
-            self.rest_points, links, cfg0.stretching_threshold, alpha, noise_factor, fixed=pairs is not None
+            self.rest_points, links, cfg.stretching_threshold, alpha, noise_factor, fixed=fixed
         )
-        self._stretch.use(cfg0.sensing_noise, exact=True)  # a declared noise: its pairs from the start
+        self._stretch.use(cfg.sensing_noise, exact=True)  # a declared noise: its pairs from the start
         self.tracker = PointTracker(
-            n,
+            len(self.rest_points),
             links,
             self._stretch.spacing,
-            cfg0.control_period,
-            cfg0.stretching_threshold,
-            declared_noise=cfg0.sensing_noise,
-            estimate_noise=cfg0.noise_estimation,
-            outlier_gate=cfg0.outlier_gate,
-            latency=cfg0.sensing_latency,
-            unseen_horizon=cfg0.unseen_horizon,
-            estimate_gain=cfg0.gain_estimation,
+            cfg.control_period,
+            cfg.stretching_threshold,
+            declared_noise=cfg.sensing_noise,
+            estimate_noise=cfg.noise_estimation,
+            outlier_gate=cfg.outlier_gate,
+            latency=cfg.sensing_latency,
+            unseen_horizon=cfg.unseen_horizon,
+            estimate_gain=cfg.gain_estimation,
         )
         self._tracked: tuple[Any, FloatArray, Any] | None = None  # (input, estimate, known) of track()
 
+    def _build_grippers(self, gripper_shapes: Any) -> None:
+        """The grippers' FCL shapes and bounding radii."""
         g = len(self.gripper_nodes)
         shapes = GripperShape() if gripper_shapes is None else gripper_shapes
         self.gripper_shapes = [shapes] * g if isinstance(shapes, GripperShape) else list(shapes)
@@ -160,26 +193,31 @@ class Controller:
         self._fcl = [s.fcl_object() for s in self.gripper_shapes]
         self._radius = np.array([s.bounding_radius() for s in self.gripper_shapes])
 
+    def _build_model(self, model: Any, params: dict[str, Any]) -> None:
+        """The model (an object, or one built by name), bound to the object; the least squares."""
         self.model: Model = make_model(model, self.config)
         if not isinstance(self.model, Model):
             raise InvalidInputError("model", "a dr_qp.models.Model (e.g. DiminishingRigidity)", type(model).__name__)
-        self.model.bind(self.distances)
-        self._least_squares = LeastSquares(self.config, g)
-        self._runner = QPRunner(self.solver, self.config) if self.mode == "qp" and self.solver else None
-        if limits is not None and (self.mode != "qp" or self.formulation != "constrained"):
-            raise InvalidInputError(
-                "limits",
-                "limits only with mode='qp', formulation='constrained' (the only formulation with rows)",
-                f"mode={self.mode!r}, formulation={self.formulation!r}",
-            )
         if not isinstance(model, (str, type(None))):
             ignored = sorted(set(params) & {"k_trans", "k_rot", "model_seed", "adaptive_min_motion"})
             if ignored:
                 warnings.warn(
                     f"{', '.join(ignored)} ignored: they configure the models built by name, and model= is an object",
                     UserWarning,
-                    stacklevel=2,
+                    stacklevel=3,
                 )
+        self.model.bind(self.distances)
+        self._least_squares = LeastSquares(self.config, len(self.gripper_nodes))
+        self._runner = QPRunner(self.solver, self.config) if self.mode == "qp" and self.solver else None
+
+    def _build_limits_and_terms(self, limits: Sequence[Limit] | None, terms: Sequence[Term]) -> None:
+        """The constrained formulation's limits (refused elsewhere) and the objective terms of your own."""
+        if limits is not None and (self.mode != "qp" or self.formulation != "constrained"):
+            raise InvalidInputError(
+                "limits",
+                "limits only with mode='qp', formulation='constrained' (the only formulation with rows)",
+                f"mode={self.mode!r}, formulation={self.formulation!r}",
+            )
         self.limits: list[Limit] = (
             [CollisionLimit(self.config), StretchLimit(self.config)] if limits is None else list(limits)
         )
@@ -190,11 +228,6 @@ class Controller:
         for term in self.terms:
             if not isinstance(term, Term):
                 raise InvalidInputError("terms", "dr_qp.terms.Term objects (with objective(tick))", type(term).__name__)
-        self._formulation = self._make_formulation()
-        self._previous: tuple[FloatArray, FloatArray] | None = None  # last tick's points and twists
-        self._obstacle_key: tuple[int, ...] = ()
-        self._influence = self.config.influence_distance()
-        self._obstacle_set = ObstacleSet(())
 
     def _make_formulation(self) -> Formulation:
         ls = self._least_squares
@@ -368,7 +401,58 @@ class Controller:
         record: TickRecord,
         applied_twists: Any = None,
     ) -> Tick:
-        """Validate a tick's input and compute what the formulation reads."""
+        """Validate a tick's input and compute what the formulation reads (the stages below)."""
+        x, poses, w, vel = self._inputs(points, gripper_poses, point_velocity, weights, applied_twists)
+        obstacle_set = self._obstacles(obstacles)
+        origins = poses[:, :3]
+        if self.config.task_scaling == "rigidity":  # far points ask for what the model can give them
+            vel = vel * translation_response(self.model, x, origins)[:, None]
+        t0 = time.perf_counter()  # the three stages timed inline: this runs every tick
+        pairs = self._pair_state(x)
+        target = self._target(vel, pairs)
+        t1 = time.perf_counter()
+        hessian, gradient, separation = self._normal_equations(x, origins, w, target, pairs)
+        t2 = time.perf_counter()
+        prox, nearest, dist, gamma = self._collision_state(poses, obstacle_set)
+        t3 = time.perf_counter()
+        record.timings.update(stretching=t1 - t0, jacobian=t2 - t1, collision=t3 - t2)
+        sp = self._stretch
+        tick = Tick(
+            points=x,
+            poses=poses,
+            origins=origins,
+            velocity=vel,
+            weights=w,
+            target=target,
+            pair_vector=pairs.diff,
+            pair_length=pairs.length,
+            pairs=sp.pairs,
+            rest_lengths=sp.rest_lengths,
+            pair_ratio=pairs.ratio,
+            stretched=pairs.hit,
+            separation=separation,
+            proximities=prox,
+            nearest=nearest,
+            distance=dist,
+            gamma=gamma,
+            hessian=hessian,
+            gradient=gradient,
+        )
+        if not self.terms:
+            return tick
+        for own in self.terms:  # the terms of your own see the tick; their objectives add up
+            h, c = term_objective(own, tick)
+            hessian, gradient = hessian + h, gradient + c
+        return dataclasses.replace(tick, hessian=hessian, gradient=gradient)
+
+    def _inputs(
+        self, points: Any, gripper_poses: Any, point_velocity: Any, weights: Any, applied_twists: Any
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The checked input: the estimate (N, 3), poses (G, 7), weights (N,) and velocities (N, 3).
+
+        A learning model learns what the last tick's twists did; a point without an estimate
+        gets weight 0 and velocity 0.
+        """
         cfg = self.config
         x, known = self._sense(points)
         poses = self._poses(gripper_poses)
@@ -386,12 +470,11 @@ class Controller:
             vel = np.where(known[:, None], vel, 0.0)
             if not np.isfinite(vel).all():
                 raise InvalidInputError("point_velocity", "finite rows for the points with an estimate", "NaN")
-        obstacle_set = self._obstacles(obstacles)
-        origins = poses[:, :3]
-        if cfg.task_scaling == "rigidity":  # far points ask for what the model can give them
-            vel = vel * translation_response(self.model, x, origins)[:, None]
+        return x, poses, w, vel
 
-        t0 = time.perf_counter()  # the three stages timed inline: this runs every tick
+    def _pair_state(self, x: FloatArray) -> _Pairs:
+        """The stretch pairs' vectors (filtered under noise), lengths, ratios and the stretched ones."""
+        cfg = self.config
         sp = self._stretch
         if not sp.fixed or cfg.sensing_noise == 0:
             sp.use(self.tracker.noise)  # an estimated noise: the pairs and the filter follow it
@@ -408,13 +491,25 @@ class Controller:
         hit = np.flatnonzero(ratio > cfg.stretching_threshold) if on else np.zeros(0, np.intp)
         term = on and cfg.stretching_gain > 0 and hit.size > 0
         term = term and (self.mode == "pinv" or self.formulation == "paper" or cfg.constrained_stretching_term)
-        target = vel
-        if term and cfg.stretching_form == "paper":
-            target = vel.copy()
-            excess = cfg.stretching_gain * (length[hit] - sp.rest_lengths[hit])
-            add_pair_correction(self.n_points, diff[hit], excess, sp.i[hit], sp.j[hit], out=target)
+        return _Pairs(diff, length, ratio, hit, term)
 
-        t1 = time.perf_counter()
+    def _target(self, vel: FloatArray, pairs: _Pairs) -> FloatArray:
+        """The least squares' right-hand side: ``Pdot``, plus the paper's ``Pdot_s`` in its form."""
+        cfg, sp = self.config, self._stretch
+        if not (pairs.term and cfg.stretching_form == "paper"):
+            return vel
+        hit = pairs.hit
+        target = vel.copy()
+        excess = cfg.stretching_gain * (pairs.length[hit] - sp.rest_lengths[hit])
+        add_pair_correction(self.n_points, pairs.diff[hit], excess, sp.i[hit], sp.j[hit], out=target)
+        return target
+
+    def _normal_equations(
+        self, x: FloatArray, origins: FloatArray, w: FloatArray, target: FloatArray, pairs: _Pairs
+    ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+        """``J^T W J`` and ``J^T W b`` with the stretching rates' rows, and the stretched pairs' rows."""
+        cfg, sp = self.config, self._stretch
+        hit, term = pairs.hit, pairs.term
         # the normal equations first: a model that picks among arms picks this tick's arm here
         hessian, gradient = self.model.normal_equations(x, origins, w, target)
         gain = self.tracker.gain.value if cfg.gain_estimation else 1.0
@@ -422,58 +517,34 @@ class Controller:
             hessian, gradient = (gain * gain) * hessian, gain * gradient
         separation = None
         if hit.size and ((term and cfg.stretching_form == "rates") or self.formulation == "constrained"):
-            unit = diff[hit] / length[hit, None]
+            unit = pairs.diff[hit] / pairs.length[hit, None]
             ends = np.concatenate([sp.i[hit], sp.j[hit]])
             separation = pair_separation_rows(self.model.point_rows(x, origins, ends), unit)  # (H, 6G)
             if gain != 1.0:
                 separation = gain * separation
         if term and cfg.stretching_form == "rates" and separation is not None:
             # each over-stretched pair's own row: u^T (J_j - J_i) q = -gain (r - threshold l)
-            rates = -cfg.stretching_gain * (length[hit] - cfg.stretching_threshold * sp.rest_lengths[hit])
+            rates = -cfg.stretching_gain * (pairs.length[hit] - cfg.stretching_threshold * sp.rest_lengths[hit])
             total = float(w.sum())
             weight = cfg.stretching_weight * (total if total > 0 else 1.0)
             hessian = hessian + weight * (separation.T @ separation)
             gradient = gradient + weight * (separation.T @ rates)
+        return hessian, gradient, separation
 
-        t2 = time.perf_counter()
+    def _collision_state(
+        self, poses: FloatArray, obstacle_set: ObstacleSet
+    ) -> tuple[list[list[Proximity]], list[Proximity | None], FloatArray, FloatArray]:
+        """Per gripper: the obstacles in range, the nearest, its distance and gamma."""
+        cfg = self.config
         prox = self._proximities(poses, obstacle_set)
-        nearest = [p[0] if p else None for p in prox]
+        nearest: list[Proximity | None] = [p[0] if p else None for p in prox]
         dist = np.array([np.inf if p is None else p.distance for p in nearest])
         gamma = gamma_of(dist, cfg.beta, cfg.min_distance)
         if not cfg.collision_avoidance:  # ablation: distances are still measured and reported
             gamma = np.zeros_like(gamma)
             nearest = [None] * len(nearest)
             prox = [[] for _ in prox]
-        t3 = time.perf_counter()
-        record.timings.update(stretching=t1 - t0, jacobian=t2 - t1, collision=t3 - t2)
-
-        tick = Tick(
-            points=x,
-            poses=poses,
-            origins=origins,
-            velocity=vel,
-            weights=w,
-            target=target,
-            pair_vector=diff,
-            pair_length=length,
-            pairs=sp.pairs,
-            rest_lengths=sp.rest_lengths,
-            pair_ratio=ratio,
-            stretched=hit,
-            separation=separation,
-            proximities=prox,
-            nearest=nearest,
-            distance=dist,
-            gamma=gamma,
-            hessian=hessian,
-            gradient=gradient,
-        )
-        if not self.terms:
-            return tick
-        for own in self.terms:  # the terms of your own see the tick; their objectives add up
-            h, c = term_objective(own, tick)
-            hessian, gradient = hessian + h, gradient + c
-        return dataclasses.replace(tick, hessian=hessian, gradient=gradient)
+        return prox, nearest, dist, gamma
 
     def _sense(self, points: Any) -> tuple[FloatArray, Any]:
         """This tick's estimate (N, 3), finite (rest positions where unknown), and what is known (N,)."""
