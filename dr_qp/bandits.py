@@ -383,10 +383,8 @@ def arm_answers(
     Returns:
         (A, 6G) the arms' twists ``[v, w]`` per gripper, m/s and rad/s.
     """
-    from .jacobian import assembly_maps
-
     cfg = ControllerConfig() if config is None else config
-    n, g = len(points), len(origins)
+    g = len(origins)
     hess = np.empty((len(models), 6 * g, 6 * g))
     grad = np.empty((len(models), 6 * g))
     # exactly the library's model (a subclass may change its Jacobian): the batched path
@@ -396,32 +394,7 @@ def arm_answers(
     dr = [i for i, _ in pairs]
     dr_set = set(dr)
     if pairs:
-        k_t = sorted({m.k_trans for _, m in pairs})
-        k_r = sorted({m.k_rot for _, m in pairs})
-        by_t = {k: next(m for _, m in pairs if m.k_trans == k) for k in k_t}
-        by_r = {k: next(m for _, m in pairs if m.k_rot == k) for k in k_r}
-        r = np.ascontiguousarray(points.T)[None, :, :] - origins[:, :, None]  # (G, 3, N)
-        rows = np.empty((len(k_t) * g + len(k_r) * 3 * g + 3, n))  # a_g per k_trans, b_g r_g per k_rot, b
-        for j, k in enumerate(k_t):
-            rows[j * g : (j + 1) * g] = by_t[k].w_trans.T
-        base = len(k_t) * g
-        for j, k in enumerate(k_r):
-            np.multiply(
-                r, by_r[k].w_rot.T[:, None, :], out=rows[base + 3 * g * j : base + 3 * g * (j + 1)].reshape(g, 3, n)
-            )
-        rows[-3:] = target.T
-        nt, width = len(k_t) * g, len(rows)
-        product = (rows[:-3] * weights) @ rows.T  # one product for every gain
-        h_idx, h_sign, g_idx, g_sign = assembly_maps(g)
-        # each arm's (4G, 4G + 3) block of the product, gathered for all arms at once
-        a = np.array([k_t.index(m.k_trans) * g for _, m in pairs])
-        b = np.array([nt + k_r.index(m.k_rot) * 3 * g for _, m in pairs])
-        sel = np.concatenate([a[:, None] + np.arange(g), b[:, None] + np.arange(3 * g)], axis=1)  # (D, 4G)
-        cols = np.concatenate([sel, np.broadcast_to(np.arange(width - 3, width), (len(dr), 3))], axis=1)
-        flat = product[sel[:, :, None], cols[:, None, :]].reshape(len(dr), -1)
-        flat = np.concatenate([flat, np.zeros((len(dr), 1))], axis=1)
-        hess[dr] = (flat[:, h_idx[0]] * h_sign[0] + flat[:, h_idx[1]] * h_sign[1]).reshape(len(dr), 6 * g, 6 * g)
-        grad[dr] = flat[:, g_idx[0]] * g_sign[0] + flat[:, g_idx[1]] * g_sign[1]
+        hess[dr], grad[dr] = _dr_normal_equations([m for _, m in pairs], points, origins, weights, target)
     for i, model in enumerate(models):  # the others one by one (a batched product was no faster)
         if i not in dr_set:
             hess[i], grad[i] = model.normal_equations(points, origins, weights, target)
@@ -435,3 +408,48 @@ def arm_answers(
     if cfg.rotation == "discard":  # the full answer, translation applied
         out.reshape(len(models), g, 6)[:, :, 3:] = 0.0
     return out
+
+
+def _dr_normal_equations(
+    arms: Sequence[DiminishingRigidity],
+    points: FloatArray,
+    origins: FloatArray,
+    weights: FloatArray,
+    target: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """The normal equations (D, 6G, 6G) and (D, 6G) of diminishing-rigidity arms from one product.
+
+    The arms share their distances: the rows ``a_g`` per distinct ``k_trans``, ``b_g r_g`` per
+    distinct ``k_rot`` and the target are stacked once, one weighted product over the points
+    gives every gain pair's blocks, and each arm's are gathered (:func:`dr_qp.jacobian.assembly_maps`).
+    """
+    from .jacobian import assembly_maps
+
+    n, g = len(points), len(origins)
+    k_t = sorted({m.k_trans for m in arms})
+    k_r = sorted({m.k_rot for m in arms})
+    by_t = {k: next(m for m in arms if m.k_trans == k) for k in k_t}
+    by_r = {k: next(m for m in arms if m.k_rot == k) for k in k_r}
+    r = np.ascontiguousarray(points.T)[None, :, :] - origins[:, :, None]  # (G, 3, N)
+    rows = np.empty((len(k_t) * g + len(k_r) * 3 * g + 3, n))  # a_g per k_trans, b_g r_g per k_rot, b
+    for j, k in enumerate(k_t):
+        rows[j * g : (j + 1) * g] = by_t[k].w_trans.T
+    base = len(k_t) * g
+    for j, k in enumerate(k_r):
+        np.multiply(
+            r, by_r[k].w_rot.T[:, None, :], out=rows[base + 3 * g * j : base + 3 * g * (j + 1)].reshape(g, 3, n)
+        )
+    rows[-3:] = target.T
+    nt, width = len(k_t) * g, len(rows)
+    product = (rows[:-3] * weights) @ rows.T  # one product for every gain
+    h_idx, h_sign, g_idx, g_sign = assembly_maps(g)
+    # each arm's (4G, 4G + 3) block of the product, gathered for all arms at once
+    a = np.array([k_t.index(m.k_trans) * g for m in arms])
+    b = np.array([nt + k_r.index(m.k_rot) * 3 * g for m in arms])
+    sel = np.concatenate([a[:, None] + np.arange(g), b[:, None] + np.arange(3 * g)], axis=1)  # (D, 4G)
+    cols = np.concatenate([sel, np.broadcast_to(np.arange(width - 3, width), (len(arms), 3))], axis=1)
+    flat = product[sel[:, :, None], cols[:, None, :]].reshape(len(arms), -1)
+    flat = np.concatenate([flat, np.zeros((len(arms), 1))], axis=1)
+    hess = (flat[:, h_idx[0]] * h_sign[0] + flat[:, h_idx[1]] * h_sign[1]).reshape(len(arms), 6 * g, 6 * g)
+    grad = flat[:, g_idx[0]] * g_sign[0] + flat[:, g_idx[1]] * g_sign[1]
+    return hess, grad

@@ -393,38 +393,81 @@ class PointTracker:
             and np.array_equal(raw, last, equal_nan=True)
         )
         motion = self._frame_motion()
-        if self.frame is None:
-            predicted = raw if everything else np.where(seen[:, None], raw, np.nan)
-        elif motion is None:
-            predicted = self.frame
-        else:
-            gain = self.gain.value
-            predicted = self.frame + (motion if gain == 1.0 else gain * motion)
+        predicted = self._predicted(raw, seen, everything, motion)
         rejected = np.zeros(self.n, dtype=bool)
         gate = math.inf
         if stale:  # nothing new: the estimate is the frame as given, and nothing is learnt from it
             new = raw.copy() if everything else np.where(seen[:, None], raw, predicted)
             believed = seen
         else:
-            residual = raw - predicted  # NaN where unseen or unknown
-            common = everything and bool(self.known.all())  # every point seen and known
-            if not common:
-                residual = np.nan_to_num(residual)
-            dist = row_norms(residual)
-            comparable = seen if common else seen & self.known
-            if self.outlier_gate is not None and (common or comparable.any()):
-                gate = self._gate(dist if common else dist[comparable])
-                suspects = np.flatnonzero(dist > gate) if common else np.flatnonzero(comparable & (dist > gate))
-                if suspects.size and last is not None:  # a jump that the last frame saw too is real motion
-                    moved = np.nan_to_num(raw[suspects] - last[suspects], nan=np.inf)
-                    suspects = suspects[row_norms(moved) > gate]
-                rejected[suspects] = True
-            any_rejected = bool(rejected.any())
-            believed = seen & ~rejected if any_rejected else seen
-            copy = raw.copy()
-            new = copy if everything and not any_rejected else np.where(believed[:, None], raw, predicted)
-            self._learn(raw, believed, comparable, motion)
-            self.last_raw = copy
+            new, believed, gate = self._believe(raw, seen, everything, predicted, motion, rejected)
+        every = self._age_and_know(believed, everything, new)
+        now = new
+        if self.lag:  # carry the frame over the latency with the twists sent since
+            ahead = list(self._motions)[1:] if len(self._motions) > self.lag else list(self._motions)
+            if ahead:
+                now = new + self.gain.value * np.sum(ahead, axis=0)
+        var = self.noise_estimate.variance
+        self.report = TrackerReport(
+            noise=self.noise,
+            noise_estimate=math.sqrt(var) if math.isfinite(var) else math.nan,
+            seen=self.n if everything else int(seen.sum()),
+            rejected=int(rejected.sum()),
+            predicted=0 if every else int((self.known & ~believed).sum()),
+            unknown=0 if every else int((~self.known).sum()),
+            stale=bool(stale),
+            model_gain=self.gain.value,
+            gate=gate,
+        )
+        return now, self.known.copy()
+
+    def _predicted(self, raw: FloatArray, seen: BoolArray, everything: bool, motion: FloatArray | None) -> FloatArray:
+        """Where the model puts every point now: the last frame moved by the twists sent."""
+        if self.frame is None:
+            return raw if everything else np.where(seen[:, None], raw, np.nan)
+        if motion is None:
+            return self.frame
+        gain = self.gain.value
+        return self.frame + (motion if gain == 1.0 else gain * motion)
+
+    def _believe(
+        self,
+        raw: FloatArray,
+        seen: BoolArray,
+        everything: bool,
+        predicted: FloatArray,
+        motion: FloatArray | None,
+        rejected: BoolArray,
+    ) -> tuple[FloatArray, BoolArray, float]:
+        """A new frame: the outliers gated (marked in ``rejected``), the estimates learnt.
+
+        Returns ``(the frame's estimate (N, 3), the believed points (N,), the gate, m)``.
+        """
+        last = self.last_raw
+        gate = math.inf
+        residual = raw - predicted  # NaN where unseen or unknown
+        common = everything and bool(self.known.all())  # every point seen and known
+        if not common:
+            residual = np.nan_to_num(residual)
+        dist = row_norms(residual)
+        comparable = seen if common else seen & self.known
+        if self.outlier_gate is not None and (common or comparable.any()):
+            gate = self._gate(dist if common else dist[comparable])
+            suspects = np.flatnonzero(dist > gate) if common else np.flatnonzero(comparable & (dist > gate))
+            if suspects.size and last is not None:  # a jump that the last frame saw too is real motion
+                moved = np.nan_to_num(raw[suspects] - last[suspects], nan=np.inf)
+                suspects = suspects[row_norms(moved) > gate]
+            rejected[suspects] = True
+        any_rejected = bool(rejected.any())
+        believed = seen & ~rejected if any_rejected else seen
+        copy = raw.copy()
+        new = copy if everything and not any_rejected else np.where(believed[:, None], raw, predicted)
+        self._learn(raw, believed, comparable, motion)
+        self.last_raw = copy
+        return new, believed, gate
+
+    def _age_and_know(self, believed: BoolArray, everything: bool, new: FloatArray) -> bool:
+        """Each point's age and whether it is known, the frame kept; True when every point was believed."""
         every = bool(believed.all())
         if every:  # the common case: every point seen and believed
             self.age.fill(0)
@@ -436,25 +479,7 @@ class PointTracker:
         if not everything:
             self.known &= ~np.isnan(new[:, 0])
         self.frame = new
-        now = new
-        if self.lag:  # carry the frame over the latency with the twists sent since
-            ahead = list(self._motions)[1:] if len(self._motions) > self.lag else list(self._motions)
-            if ahead:
-                now = new + self.gain.value * np.sum(ahead, axis=0)
-        var = self.noise_estimate.variance
-        sigma = math.sqrt(var) if math.isfinite(var) else math.nan
-        self.report = TrackerReport(
-            noise=self.noise,
-            noise_estimate=sigma,
-            seen=self.n if everything else int(seen.sum()),
-            rejected=int(rejected.sum()),
-            predicted=0 if every else int((self.known & ~believed).sum()),
-            unknown=0 if every else int((~self.known).sum()),
-            stale=bool(stale),
-            model_gain=self.gain.value,
-            gate=gate,
-        )
-        return now, self.known.copy()
+        return every
 
     def _gate(self, dist: FloatArray) -> float:
         """The outlier gate, m: ``outlier_gate`` robust standard deviations of the residual norms.
