@@ -179,6 +179,8 @@ class ConvexMesh(Obstacle):
     """
 
     vertices: Any = ((0, 0, 0), (0.1, 0, 0), (0, 0.1, 0), (0, 0, 0.1))
+    #: (F, 3) the hull's triangles, outward (computed from the vertices)
+    faces: Any = field(init=False, repr=False, compare=False, default=None)
 
     def _check(self) -> None:
         v = as_points("vertices", self.vertices)
@@ -193,7 +195,7 @@ class ConvexMesh(Obstacle):
 
     def fcl_geometry(self) -> Any:
         """The shape as an FCL geometry."""
-        faces = self.faces  # type: ignore[attr-defined]
+        faces = self.faces
         flat = np.hstack([np.full((len(faces), 1), 3), faces]).ravel().astype(np.int32)
         return fcl.Convex(self.vertices, len(faces), flat)
 
