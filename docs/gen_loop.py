@@ -13,8 +13,7 @@ The study runs the noise-free fold (the fold's own k = 20 and K = 33 /s) at 9, 1
 nodes per side in every mode (pinv; qp with the paper and the constrained formulation, daqp),
 with the task's velocities as given (``task_scaling="none"``, the controller before) and scaled
 by each point's rigidity (``"rigidity"``, the default).  Per run: the mean and the swing
-(max - min) of the symmetry error over the last 0.2 s of each robot-held phase, the share of
-those ticks with both robot grippers at their speed limit, and the Gymnasium episode with zero
+(max - min) of the symmetry error over the last 0.2 s of each robot-held phase, and the Gymnasium episode with zero
 user actions (3 s): the largest error after 1 s and its largest change from one tick to the next.
 Deterministic: one run per cell.  Each run is appended to the data file as it ends.
 """
@@ -87,32 +86,19 @@ def rest_episode(nodes: int, mode: str, scaling: str) -> dict[str, float]:
 
 
 def run_one(cell: tuple[int, str, str]) -> dict[str, Any]:
-    """One cell: the noise-free fold's phase ends, swings and speed-limited share, and the rest episode."""
+    """One cell: the noise-free fold's phase ends and swings, and the rest episode."""
     from dr_qp_sim.experiment import FoldConfig, run_fold
 
     nodes, mode, scaling = cell
-    clamped: list[bool] = []
-
-    def hook(t: float, sensed: Any, robot: Any, twists: Any, ctrl: Any) -> Any:
-        speed = np.linalg.norm(np.c_[twists[:, :3], ctrl.config.rotation_speed_weight * twists[:, 3:]], axis=1)
-        clamped.append(bool(np.all(speed >= 0.999 * ctrl.config.max_speed)))
-        return twists
-
-    m = run_fold(FoldConfig(gif=False, **_config(nodes, mode, scaling)), None, progress=False, hook=hook).metrics
+    m = run_fold(FoldConfig(gif=False, **_config(nodes, mode, scaling)), None, progress=False).metrics
     series = np.array(m["symmetry_error"])
     out: dict[str, Any] = {"nodes": nodes, "mode": mode, "scaling": scaling, "success": m["success"]}
     out["max_stretch"] = m["max_stretch_ratio"]
-    times = np.arange(len(clamped)) * 0.01
     for ph in m["phases"]:
         if ph["name"] in PHASES:
             window = (series[:, 0] > ph["end"] - 0.2) & (series[:, 0] <= ph["end"])
             w = series[window][:, 1] / m["cloth_side"]
-            last = np.array(clamped)[(times > ph["end"] - 0.2) & (times <= ph["end"])]
-            out[ph["name"]] = {
-                "mean": float(w.mean()),
-                "swing": float(w.max() - w.min()),
-                "speed_limited": float(np.mean(last)) if last.size else None,
-            }
+            out[ph["name"]] = {"mean": float(w.mean()), "swing": float(w.max() - w.min())}
     out["rest"] = rest_episode(nodes, mode, scaling)
     return out
 
@@ -125,7 +111,7 @@ def tables(runs: list[dict[str, Any]]) -> tuple[str, str]:
     """The two markdown tables: the study, and the lags' stability limits."""
     rows = [
         "| nodes | mode | task scaling | "
-        + " | ".join(f"{p}: mean / swing / at limit" for p in PHASES)
+        + " | ".join(f"{p}: mean / swing" for p in PHASES)
         + " | at rest: max / max change | largest stretch |",
         "|---|---|---|" + "---|" * (len(PHASES) + 2),
     ]
@@ -134,8 +120,7 @@ def tables(runs: list[dict[str, Any]]) -> tuple[str, str]:
         cells = []
         for p in PHASES:
             c = r[p]
-            limited = "-" if c["speed_limited"] is None else f"{100 * c['speed_limited']:.0f} %"
-            cells.append(f"{_pct(c['mean'])} / {_pct(c['swing'])} / {limited}")
+            cells.append(f"{_pct(c['mean'])} / {_pct(c['swing'])}")
         rest = r["rest"]
         cells.append(f"{_pct(rest['max'])} / {_pct(rest['max_change'], 3)}")
         cells.append(f"{r['max_stretch']:.3f}")
