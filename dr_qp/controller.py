@@ -24,10 +24,10 @@ from .collision import GripperShape, Obstacle, ObstacleSet, Proximity, fcl_trans
 from .command import Command
 from .config import ControllerConfig
 from .errors import InvalidInputError
-from .formulations import ConstrainedQP, Formulation, PaperQP, Pinv, QPRunner
+from .formulations import Formulation, QPRunner, make_formulation, takes_limits
 from .geometry import neighbour_pairs, rest_distances, row_norms
 from .least_squares import LeastSquares
-from .limits import CollisionLimit, Limit, SpeedLimit, StretchLimit
+from .limits import CollisionLimit, Limit, StretchLimit
 from .models import Model, translation_response
 from .named_models import make_model
 from .sensing import PointTracker, as_sensed
@@ -212,7 +212,7 @@ class Controller:
 
     def _build_limits_and_terms(self, limits: Sequence[Limit] | None, terms: Sequence[Term]) -> None:
         """The constrained formulation's limits (refused elsewhere) and the objective terms of your own."""
-        if limits is not None and (self.mode != "qp" or self.formulation != "constrained"):
+        if limits is not None and not takes_limits(self.formulation if self._runner is not None else None):
             raise InvalidInputError(
                 "limits",
                 "limits only with mode='qp', formulation='constrained' (the only formulation with rows)",
@@ -230,12 +230,7 @@ class Controller:
                 raise InvalidInputError("terms", "dr_qp.terms.Term objects (with objective(tick))", type(term).__name__)
 
     def _make_formulation(self) -> Formulation:
-        ls = self._least_squares
-        if self.mode == "pinv" or self._runner is None:
-            return Pinv(ls)
-        if self.formulation == "paper":
-            return PaperQP(ls, self._runner)
-        return ConstrainedQP(ls, self._runner, self.limits, SpeedLimit(self.config))
+        return make_formulation(self.formulation, self._least_squares, self._runner, self.limits)
 
     # -- public helpers -------------------------------------------------------------------
     @property
@@ -490,7 +485,7 @@ class Controller:
         on = cfg.stretching_avoidance
         hit = np.flatnonzero(ratio > cfg.stretching_threshold) if on else np.zeros(0, np.intp)
         term = on and cfg.stretching_gain > 0 and hit.size > 0
-        term = term and (self.mode == "pinv" or self.formulation == "paper" or cfg.constrained_stretching_term)
+        term = term and self._formulation.stretching_term(cfg)
         return _Pairs(diff, length, ratio, hit, term)
 
     def _target(self, vel: FloatArray, pairs: _Pairs) -> FloatArray:
@@ -516,7 +511,7 @@ class Controller:
         if gain != 1.0:  # the model's measured gain: J scaled by it, so J^T W J by its square
             hessian, gradient = (gain * gain) * hessian, gain * gradient
         separation = None
-        if hit.size and ((term and cfg.stretching_form == "rates") or self.formulation == "constrained"):
+        if hit.size and ((term and cfg.stretching_form == "rates") or self._formulation.stretched_rows):
             unit = pairs.diff[hit] / pairs.length[hit, None]
             ends = np.concatenate([sp.i[hit], sp.j[hit]])
             separation = pair_separation_rows(self.model.point_rows(x, origins, ends), unit)  # (H, 6G)

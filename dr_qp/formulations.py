@@ -34,6 +34,8 @@ from .limits import Limit, SpeedLimit, assemble
 from .tick import Tick, TickRecord
 
 __all__ = [
+    "make_formulation",
+    "takes_limits",
     "Formulation",
     "QPRunner",
     "Pinv",
@@ -60,7 +62,17 @@ Fallback = Callable[[], FloatArray]
 
 
 class Formulation(Protocol):
-    """One way of solving a tick."""
+    """One way of solving a tick.
+
+    Attributes:
+        stretched_rows: whether it reads the stretched pairs' rows ``Tick.separation`` even
+            without the stretching term (the constrained QP's stretching rows).
+    """
+
+    stretched_rows: bool
+
+    def stretching_term(self, config: ControllerConfig) -> bool:
+        """Whether its objective has equation (1)'s stretching term."""
 
     def solve(self, tick: Tick, record: TickRecord) -> FloatArray:
         """The solved twist columns for ``tick``; what it did goes into ``record``."""
@@ -182,6 +194,12 @@ def equation_two(
 class Pinv:
     """Equations (1) and (2) with pseudo-inverses (within the speed limit)."""
 
+    stretched_rows = False
+
+    def stretching_term(self, config: ControllerConfig) -> bool:
+        """Always: the term is part of equation (1)."""
+        return True
+
     def __init__(self, least_squares: LeastSquares) -> None:
         self.ls = least_squares
 
@@ -198,6 +216,12 @@ class Pinv:
 
 class PaperQP:
     """Equations (1) and (2) as QPs: equal to :class:`Pinv` to the solver's tolerance."""
+
+    stretched_rows = False
+
+    def stretching_term(self, config: ControllerConfig) -> bool:
+        """Always: the term is part of equation (1)."""
+        return True
 
     def __init__(self, least_squares: LeastSquares, runner: QPRunner) -> None:
         self.ls = least_squares
@@ -260,6 +284,12 @@ class ConstrainedQP:
             :class:`dr_qp.limits.StretchLimit`), in this order.
         speed: the speed bounds.
     """
+
+    stretched_rows = True
+
+    def stretching_term(self, config: ControllerConfig) -> bool:
+        """``constrained_stretching_term``: the objective may keep the term beside the rows."""
+        return bool(config.constrained_stretching_term)
 
     def __init__(self, least_squares: LeastSquares, runner: QPRunner, limits: list[Limit], speed: SpeedLimit) -> None:
         self.ls = least_squares
@@ -518,3 +548,19 @@ def _active_labels(
     at_bound = (x - lb <= tol * (1 + np.abs(lb))) | (ub - x <= tol * (1 + np.abs(ub)))
     active += [bound_labels[k] for k in np.flatnonzero(at_bound)]
     return active
+
+
+def takes_limits(formulation: str | None) -> bool:
+    """Whether the formulation named (None: pinv mode) has rows for :mod:`dr_qp.limits`: only ``"constrained"``."""
+    return formulation == "constrained"
+
+
+def make_formulation(
+    formulation: str | None, least_squares: LeastSquares, runner: QPRunner | None, limits: list[Limit]
+) -> Formulation:
+    """The formulation of a controller: pinv mode without a QP runner, else the one named."""
+    if runner is None:
+        return Pinv(least_squares)
+    if formulation == "paper":
+        return PaperQP(least_squares, runner)
+    return ConstrainedQP(least_squares, runner, limits, SpeedLimit(least_squares.config))
