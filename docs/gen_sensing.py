@@ -12,7 +12,8 @@ largest stretch over the seeds, and the successes.  The faults are those of
 :class:`dr_qp_sim.sensing.SensingConfig`, each on top of the paper's noise (1.25 mm), which the
 controller is told except in the "undeclared" rows.  The seeds are not all held out:
 ``unseen_horizon`` (0.05 s) was chosen on seeds 100 and 101 at 15 x 15, which this table
-reports too; the other sensing defaults were not tuned on the fold.
+reports too (the pair filter's fix for dropout was checked on the same two seeds); the other
+sensing defaults were not tuned on the fold.
 """
 
 from __future__ import annotations
