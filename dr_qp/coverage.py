@@ -54,7 +54,10 @@ class CoverageTask:
         ``points`` (N, 3), NaN rows for points not seen; with no point seen the distances are
         ``inf`` and the indices -1.
         """
-        x = as_sensed("points", points)
+        return self._nearest(as_sensed("points", points))
+
+    def _nearest(self, x: FloatArray) -> tuple[FloatArray, IntArray]:
+        """:meth:`nearest` of checked points."""
         seen = np.flatnonzero(~np.isnan(x[:, 0]))
         if seen.size == 0:
             c = len(self.cover_points)
@@ -67,7 +70,7 @@ class CoverageTask:
 
         NaN when no point is seen.
         """
-        dist, _ = self.nearest(points)
+        dist, _ = self._nearest(as_sensed("points", points))
         if not np.isfinite(dist).any():
             return float("nan")
         return float(dist[dist >= self.threshold].sum())
@@ -87,7 +90,7 @@ class CoverageTask:
         n = len(x)
         velocity = np.zeros((n, 3))
         weights = np.zeros(n)
-        dist, k = self.nearest(x)
+        dist, k = self._nearest(x)
         far = np.flatnonzero((dist > self.threshold) & (k >= 0))
         if far.size == 0:
             return velocity, weights

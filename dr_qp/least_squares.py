@@ -106,7 +106,8 @@ def damped_solve(hess: FloatArray, grad: FloatArray, config: ControllerConfig) -
         inverse = None
     if inverse is not None:
         estimate = np.linalg.norm(hess, axis=(1, 2)) * np.linalg.norm(inverse, axis=(1, 2))
-        screened = ~(estimate < config.damping_threshold**-2)  # NaN screened too
+        limit = np.inf if config.damping_threshold == 0 else config.damping_threshold**-2  # 0: never damped
+        screened = ~(estimate < limit)  # NaN screened too
         solved[~screened] = np.einsum("ajk,ak->aj", inverse[~screened], grad[~screened])
     if screened.any():
         lam, vec = np.linalg.eigh(hess[screened])

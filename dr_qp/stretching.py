@@ -242,11 +242,11 @@ class PairFilter:
         self.alpha = as_scalar("alpha", alpha, minimum=0.0, strict=True)
         #: ticks a row may be away and still continue from its filtered value: one time constant
         self.memory = max(1, int(round(1.0 / self.alpha)))
-        self._state: FloatArray | None = None
+        self.reset()
 
     def reset(self) -> None:
         """Forget the filtered vectors (e.g. after a re-grasp or a jump in sensing)."""
-        self._state = None
+        self._state: FloatArray | None = None
         self._away: np.ndarray | None = None
 
     def update(self, sample: FloatArray, valid: np.ndarray | None = None) -> FloatArray:

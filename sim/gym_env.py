@@ -72,6 +72,7 @@ import dr_qp
 from .cloth import required_substeps
 from .config import BLOW_UP_SPEED, WORKSPACE, FoldConfig, SimulationBlowUp
 from .engine import Session, controlled_phases
+from .metrics import largest_distance
 from .scenarios import REGISTRY, gym_id, load_scenario
 from .scenarios.base import Outcome
 from .scene import FoldScene
@@ -415,8 +416,7 @@ class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         reference = float(
             np.linalg.norm(scene.plane.reflect(x[scene.task.user_nodes]) - self._rest_robot, axis=1).mean()
         )
-        corners = x[list(scene.corners.values())]
-        spread = float(np.linalg.norm(corners[:, None, :] - corners[None, :, :], axis=2).max())
+        spread = largest_distance(x[list(scene.corners.values())])
         stretch = float(scene.cloth.stretch(x).max())
         phase_end = {k: v / side for k, v in st.phase_end_error.items()}
         now = dict(phase_end) if session.done else {**phase_end, session.phase.name: error / side}

@@ -14,7 +14,7 @@ from .engine import RunState, Series, Session
 from .grid import quarter_mates
 from .scenarios.base import Outcome
 
-__all__ = ["run_metrics", "phase_symmetry", "value_at"]
+__all__ = ["run_metrics", "phase_symmetry", "value_at", "fold_quality", "largest_distance", "END_WINDOW"]
 
 
 def run_metrics(session: Session, wall: float, error: BaseException | None) -> dict[str, Any]:
@@ -43,8 +43,7 @@ def run_metrics(session: Session, wall: float, error: BaseException | None) -> d
     corners = st.corner_positions
     spread = None
     if corners:
-        c = np.array(list(corners.values()))
-        spread = float(max(np.linalg.norm(a - b) for a in c for b in c))
+        spread = largest_distance(np.array(list(corners.values())))
     complete = error is None and not st.stopped and len(st.phases) == len(session.phases) > 0
     limits = scenario.symmetry_limits(cfg)
     symmetry_ok = {k: symmetry.get(k, {}).get("end", math.inf) <= v for k, v in limits.items()}
@@ -113,6 +112,11 @@ def run_metrics(session: Session, wall: float, error: BaseException | None) -> d
     }
 
 
+def largest_distance(points: np.ndarray) -> float:
+    """The largest distance between two of the points (K, 3), m (the corners' spread)."""
+    return float(np.linalg.norm(points[:, None] - points[None], axis=2).max())
+
+
 #: ``layers``' tolerance: 1.5 cloth thicknesses (twice the soft body's collision margin), at least this, m
 LAYER_TOLERANCE = 0.01
 
@@ -139,7 +143,7 @@ def fold_quality(positions: np.ndarray, n: int, side: float, collision_margin: f
     centre = x[mates].mean(axis=1)
     dist = np.linalg.norm(x - centre, axis=1)
     corners = x[[0, n - 1, n * (n - 1), n * n - 1]]
-    spread = float(np.linalg.norm(corners[:, None] - corners[None], axis=2).max())
+    spread = largest_distance(corners)
     tolerance = max(1.5 * 2.0 * collision_margin, LAYER_TOLERANCE)
     return {
         "quarter_error": float(dist.mean() / side),

@@ -337,3 +337,15 @@ def test_adaptive_min_motion_reaches_every_named_adaptive_jacobian():
     assert all(m.min_motion == 1e-20 for m in dr_qp.reference_arms() if isinstance(m, dr_qp.AdaptiveJacobian))
     with pytest.raises(dr_qp.InvalidInputError, match="adaptive_min_motion"):
         dr_qp.ControllerConfig(adaptive_min_motion=-1.0)
+
+
+def test_a_zero_damping_threshold_never_damps_the_arms():
+    """``damping_threshold=0`` is a valid setting (no damping): the batched solve is the plain one."""
+    from dr_qp.least_squares import damped_solve
+
+    rng = np.random.default_rng(2)
+    basis = np.linalg.qr(rng.normal(size=(12, 12)))[0]
+    hess = np.stack([basis @ np.diag(np.logspace(0, -10, 12)) @ basis.T])  # ill-conditioned
+    grad = rng.normal(size=(1, 12))
+    out = damped_solve(hess, grad, dr_qp.ControllerConfig(damping_threshold=0.0))
+    np.testing.assert_allclose(hess[0] @ out[0], grad[0], rtol=1e-5, atol=1e-8)
