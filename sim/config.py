@@ -18,7 +18,7 @@ from .user import PHASE_NAMES
 if TYPE_CHECKING:  # pragma: no cover
     from .cloth import ClothSpec
 
-__all__ = ["FoldConfig", "SimulationBlowUp", "MODE_CHOICES", "ROBOTS", "BLOW_UP_SPEED", "WORKSPACE"]
+__all__ = ["FoldConfig", "SimulationBlowUp", "MODE_CHOICES", "ROBOTS", "BLOW_UP_SPEED", "WORKSPACE", "QUARTER_LIMIT"]
 
 #: Modes as the command line names them: pinv, or QP with one of the two formulations.
 MODE_CHOICES = ("pinv", "qp-paper", "qp-constrained")
@@ -26,6 +26,9 @@ MODE_CHOICES = ("pinv", "qp-paper", "qp-constrained")
 #: Who drives the autonomous grippers: dr_qp, or a baseline (mirror the user's grippers, follow
 #: their motion, or stand still).
 ROBOTS = ("controller", "mirror", "follow", "still")
+
+#: Default largest ``quarter_error`` of a folded cloth, fraction of the side (FoldConfig.quarter_limit).
+QUARTER_LIMIT = 0.12
 
 #: Node speed above which the simulation counts as blown up, m/s.
 BLOW_UP_SPEED = 20.0
@@ -77,11 +80,20 @@ class FoldConfig:
         allowed_stretch: largest allowed current/rest length of a structural pair: the fold
             fails if any pair ever exceeds it.
         corner_tolerance: the fold succeeds only if the four original corners end within this
-            fraction of the side of one another.
-        symmetry_limits: largest symmetry error (fraction of the side) allowed at the end of
-            each phase in which the autonomous grippers hold the cloth; None: the defaults of
-            :meth:`default_symmetry_limits` (the first fold and the re-grasp 2 %, the move to
-            the plane 6 %; with sensing noise 3 % and 8 %).
+            fraction of the side of one another (10 %).
+        symmetry_limits: largest symmetry error (fraction of the side, the mean over a phase's
+            last 0.2 s) allowed at the end of the phases that decide success; None: the
+            defaults of :meth:`default_symmetry_limits` (the first fold and the re-grasp 2 %,
+            3 % with sensing noise).  The move to the plane is measured and not limited: even
+            the mirror baseline ends it 14 % off (docs' folding page, "When is the cloth folded").
+        quarter_limit: the fold succeeds only if its ``quarter_error`` at the end (the mean
+            distance of a node to the centroid of its four mates, fraction of the side,
+            :func:`dr_qp_sim.metrics.fold_quality`) is at most this; chosen by looking at
+            rendered runs near it (docs' folding page).
+        mirror_ratio: ... and at most this times the mirror baseline's ``quarter_error`` on the
+            same scene (what the grasps themselves allow, :mod:`dr_qp_sim.reference`).
+        mirror_reference: measure the mirror baseline (once per scene, cached) to judge the
+            fold against it; False leaves that check out of the success rule (recorded as such).
         controller: overrides of :class:`dr_qp.ControllerConfig` on top of the library's
             defaults.  Default: this cloth's rigidity decay ``k_trans = k_rot = 20`` /m instead of
             the reference cloth's 14, chosen on tuning seeds 1 to 3 and confirmed on held-out
@@ -126,8 +138,11 @@ class FoldConfig:
     control_period: float = 0.01
     gain: float = 1.0 / 0.03
     allowed_stretch: float = 1.2
-    corner_tolerance: float = 0.15
+    corner_tolerance: float = 0.10
     symmetry_limits: dict[str, float] | None = None
+    quarter_limit: float = QUARTER_LIMIT
+    mirror_ratio: float = 1.1
+    mirror_reference: bool = True
     controller: dict[str, Any] = field(default_factory=lambda: {"k_trans": 20.0, "k_rot": 20.0})
     cloth: dict[str, Any] = field(default_factory=dict)
     robot: str = "controller"
@@ -146,7 +161,17 @@ class FoldConfig:
         object.__setattr__(self, "sensing", SensingConfig.from_any(self.sensing))
         if int(self.nodes) != self.nodes or self.nodes < 5 or self.nodes % 2 == 0:
             raise dr_qp.InvalidInputError("nodes", "an odd integer >= 5 (a node column on the plane)", repr(self.nodes))
-        for name in ("side", "dt", "control_period", "gain", "phase_time", "user_speed", "frame_period"):
+        for name in (
+            "side",
+            "dt",
+            "control_period",
+            "gain",
+            "phase_time",
+            "user_speed",
+            "frame_period",
+            "quarter_limit",
+            "mirror_ratio",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise dr_qp.InvalidInputError(name, "a positive number", repr(value))
@@ -182,13 +207,13 @@ class FoldConfig:
     def default_symmetry_limits(noise: float) -> dict[str, float]:
         """Symmetry error allowed at the end of each controlled phase, fraction of the side.
 
-        The first fold and the re-grasp after it 2 % without noise and 3 % with noise; the move
-        to the plane 6 % and 8 %.  Any noise counts as "with noise" (the limits are those for
-        the paper's noise, also at 4 times it).
+        The first fold and the re-grasp after it 2 % without noise and 3 % with noise.  Any
+        noise counts as "with noise" (the limits are those for the paper's noise, also at 4
+        times it).  The move to the plane has no limit (:class:`FoldConfig`, ``symmetry_limits``).
         """
         if noise > 0:
-            return {"fold": 0.03, "regrasp_1": 0.03, "to_plane": 0.08}
-        return {"fold": 0.02, "regrasp_1": 0.02, "to_plane": 0.06}
+            return {"fold": 0.03, "regrasp_1": 0.03}
+        return {"fold": 0.02, "regrasp_1": 0.02}
 
     @property
     def limits(self) -> dict[str, float]:

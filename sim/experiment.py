@@ -92,7 +92,9 @@ def run_fold(
     bar: Any = None
     try:
         session.start()
-        bar = _progress(session.total_time, progress, cfg.label)
+        bar = _progress(
+            session.total_time, progress, cfg.label if cfg.robot == "controller" else f"{cfg.robot} baseline"
+        )
         while not session.done:
             tick = session.state.tick_in_phase
             session.tick()
@@ -110,7 +112,8 @@ def run_fold(
             bar.close()
         session.close()
     st = session.state
-    metrics = run_metrics(session, time.perf_counter() - wall0, error)
+    mirror = _mirror_reference(cfg, session, error, progress)
+    metrics = run_metrics(session, time.perf_counter() - wall0, error, mirror)
     positions = st.positions if len(st.positions) else None
     result = FoldResult(metrics, st.frames, Path(out) if out is not None else None, positions)
     if out is not None and not keep_previous:
@@ -122,6 +125,18 @@ def run_fold(
     if error is not None:
         raise error
     return result
+
+
+def _mirror_reference(
+    cfg: FoldConfig, session: Session, error: BaseException | None, progress: bool | IO[str]
+) -> dict[str, Any] | None:
+    """The mirror baseline's fold quality on this run's scene, when the run is judged against it."""
+    judged = cfg.mirror_reference and cfg.robot != "mirror" and error is None and not session.state.stopped
+    if not judged or not any(ph.name == "display" for ph in session.phases):
+        return None
+    from .reference import mirror_fold_quality
+
+    return mirror_fold_quality(cfg, progress=progress)
 
 
 class _NoBar:

@@ -421,7 +421,7 @@ class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         phase_end = {k: v / side for k, v in st.phase_end_error.items()}
         now = dict(phase_end) if session.done else {**phase_end, session.phase.name: error / side}
         most = max([stretch, *(s for _, s in st.series.stretch)])
-        checks = self.scenario.checks(cfg, Outcome(True, most, spread, side, now))
+        checks = self.scenario.checks(cfg, Outcome(True, most, spread, side, now, at_end=False))
         collisions, contacts, distance = self._contacts()
         return {
             "symmetry_error": error,

@@ -17,13 +17,17 @@ from .scenarios.base import Outcome
 __all__ = ["run_metrics", "phase_symmetry", "value_at", "fold_quality", "largest_distance", "END_WINDOW"]
 
 
-def run_metrics(session: Session, wall: float, error: BaseException | None) -> dict[str, Any]:
+def run_metrics(
+    session: Session, wall: float, error: BaseException | None, mirror: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """The metrics of a run (what ``metrics.json`` holds), also of one that failed or was stopped.
 
     Args:
         session: the run's session (its world may be closed).
         wall: the run's wall time, s.
         error: what ended the run early (None: it ran to its end or a hook stopped it).
+        mirror: the mirror baseline's ``fold_quality`` on the same scene
+            (:func:`dr_qp_sim.reference.mirror_fold_quality`; None: not measured).
 
     Returns:
         The metrics dict: success and its checks (the scenario's rule,
@@ -46,8 +50,21 @@ def run_metrics(session: Session, wall: float, error: BaseException | None) -> d
         spread = largest_distance(np.array(list(corners.values())))
     complete = error is None and not st.stopped and len(st.phases) == len(session.phases) > 0
     limits = scenario.symmetry_limits(cfg)
-    symmetry_ok = {k: symmetry.get(k, {}).get("end", math.inf) <= v for k, v in limits.items()}
-    outcome = Outcome(complete, max_stretch, spread, L, {k: v["end"] for k, v in symmetry.items()})
+    symmetry_ok = {k: symmetry.get(k, {}).get("end_mean", math.inf) <= v for k, v in limits.items()}
+    quality = (
+        None
+        if st.positions is None or not any(ph.name == "display" for ph in session.phases)
+        else {"time": st.t, **fold_quality(st.positions, cfg.nodes, L, session.spec.collision_margin)}
+    )
+    outcome = Outcome(
+        complete,
+        max_stretch,
+        spread,
+        L,
+        {k: v["end_mean"] for k, v in symmetry.items()},
+        quarter_error=None if quality is None else quality["quarter_error"],
+        mirror_quarter_error=None if mirror is None else mirror["quarter_error"],
+    )
     checks = scenario.checks(cfg, outcome)
     min_obstacle = (
         min((d for _, d in rec.obstacle), default=None) if session.scenario.obstacles(cfg, session.spec) else None
@@ -91,9 +108,10 @@ def run_metrics(session: Session, wall: float, error: BaseException | None) -> d
         "prediction_error": _prediction_summary(rec, st),
         "corner_spread": spread,
         "corner_spread_fraction": None if spread is None else spread / L,
-        "fold_quality": None
-        if st.positions is None or not any(ph.name == "display" for ph in session.phases)
-        else {"time": st.t, **fold_quality(st.positions, cfg.nodes, L, session.spec.collision_margin)},
+        "fold_quality": quality,
+        "mirror_fold_quality": None if mirror is None else {k: v for k, v in mirror.items() if k != "cached"},
+        "quarter_limit": cfg.quarter_limit,
+        "mirror_ratio": cfg.mirror_ratio,
         "corner_positions": corners,
         "initial_grasp_sizes": st.initial_grasp_sizes,
         "final_grasp_sizes": {k: len(v) for k, v in st.final_grasp.items()},

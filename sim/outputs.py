@@ -84,10 +84,16 @@ def write_outputs_atomically(result: FoldResult, out: Path, *, gif: bool = True)
 
 
 def write_outputs(result: FoldResult, out: Path, *, gif: bool = True) -> None:
-    """Write ``metrics.json`` (always) and the figures (when frames were recorded)."""
+    """Write ``metrics.json`` (always), ``cloth_end.npy`` and the figures (when recorded).
+
+    ``cloth_end.npy``: the true node positions at the run's end, (N, 3) float64, m, row-major
+    over the grid (node ``r * n + c``), for a pipeline's own look at the folded cloth.
+    """
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "metrics.json", "w", encoding="utf-8") as f:
         json.dump(result.metrics, f, indent=1, default=json_default)
+    if result.positions is not None:
+        np.save(out / "cloth_end.npy", np.asarray(result.positions, dtype=np.float64))
     if result.frames:
         from .figures import animation, fold_strip, symmetry_plot
 

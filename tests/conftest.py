@@ -7,10 +7,14 @@ plain functions exposed through session-scoped fixtures, so hypothesis tests can
 from __future__ import annotations
 
 import os
+import tempfile
 
 # No wall-clock limit on the QPs by default in the tests: a loaded machine (CI) must not turn a
 # 105 ms scheduling hiccup into a failed tick.  The tests of the limit set it themselves.
 os.environ.setdefault("DR_QP_SOLVER_TIME_LIMIT", "none")
+# The mirror baselines the fold is judged against are measured afresh in a folder of this session:
+# a test never reads what another run of the harness (or an older harness) left in ~/.cache.
+os.environ["DR_QP_CACHE"] = tempfile.mkdtemp(prefix="dr_qp-test-cache-")
 
 from dataclasses import dataclass, field
 from typing import Any

@@ -59,6 +59,11 @@ class Outcome:
         corner_spread: largest distance between two of the cloth's four corners, m (None: not measured).
         phase_end: symmetry error at the end of each phase that has ended, fraction of the side.
         side: the cloth's side, m.
+        quarter_error: the cloth's ``quarter_error`` at the end
+            (:func:`dr_qp_sim.metrics.fold_quality`; None: not measured).
+        mirror_quarter_error: the mirror baseline's on the same scene (None: not measured).
+        at_end: the run is judged at its end; False (a Gymnasium episode, which ends before the
+            cloth is displayed) leaves out the checks of the cloth's final state.
     """
 
     completed: bool
@@ -66,6 +71,9 @@ class Outcome:
     corner_spread: float | None
     side: float
     phase_end: dict[str, float] = field(default_factory=dict)
+    quarter_error: float | None = None
+    mirror_quarter_error: float | None = None
+    at_end: bool = True
 
 
 class Scenario:

@@ -18,9 +18,11 @@ __all__ = ["FoldScenario"]
 class FoldScenario(Scenario):
     """The fold: the user folds its side twice, the autonomous grippers keep the cloth symmetric.
 
-    Success: the run completed, no pair over-stretched, the four corners end within
-    ``cfg.corner_tolerance`` of the side of one another, and each controlled phase ends within
-    its symmetry limit (:meth:`symmetry_limits`).
+    Success (:meth:`checks`): the run completed, no pair over-stretched, the first fold and the
+    re-grasp end within their symmetry limits (:meth:`symmetry_limits`), the four corners end
+    within ``cfg.corner_tolerance`` of the side of one another, and the cloth ends folded: its
+    ``quarter_error`` at most ``cfg.quarter_limit`` and at most ``cfg.mirror_ratio`` times the
+    mirror baseline's (docs' folding page, "When is the cloth folded").
     """
 
     name: ClassVar[str] = "fold"
@@ -45,10 +47,25 @@ class FoldScenario(Scenario):
         return cfg.default_symmetry_limits(cfg.noise)
 
     def checks(self, cfg: FoldConfig, outcome: Outcome) -> dict[str, bool]:
-        """``completed``, ``stretch_within_limit``, ``corners_together`` and ``symmetry_within_limits``."""
+        """The six checks of the fold (the class docstring), by name.
+
+        ``completed``, ``stretch_within_limit``, ``symmetry_within_limits``, ``corners_together``,
+        ``folded`` and ``folded_as_the_mirror``.  The last two need the cloth at the end (``outcome.at_end``); without it (a Gymnasium
+        episode) they are left out.  ``folded_as_the_mirror`` is left out when the mirror
+        baseline was not measured (``cfg.mirror_reference=False``), and holds for the mirror
+        baseline itself.
+        """
         checks = super().checks(cfg, outcome)
-        spread = outcome.corner_spread
-        checks["corners_together"] = spread is not None and spread <= cfg.corner_tolerance * outcome.side
         limits = self.symmetry_limits(cfg)
         checks["symmetry_within_limits"] = all(outcome.phase_end.get(k, math.inf) <= v for k, v in limits.items())
+        spread = outcome.corner_spread
+        checks["corners_together"] = spread is not None and spread <= cfg.corner_tolerance * outcome.side
+        if outcome.at_end:
+            quarter = outcome.quarter_error
+            checks["folded"] = quarter is not None and quarter <= cfg.quarter_limit
+            mirror = outcome.mirror_quarter_error
+            if cfg.robot == "mirror":
+                checks["folded_as_the_mirror"] = quarter is not None
+            elif mirror is not None:
+                checks["folded_as_the_mirror"] = quarter is not None and quarter <= cfg.mirror_ratio * mirror
         return checks

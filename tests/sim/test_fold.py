@@ -46,6 +46,7 @@ def test_small_fold_holds_symmetry_and_writes_metrics(small_run: tuple[experimen
         "phases",
         "phase_symmetry",
         "fold_quality",
+        "mirror_fold_quality",
         "symmetry_limits",
         "prediction_error",
         "controller_tick_ms",
@@ -68,18 +69,22 @@ def test_small_fold_holds_symmetry_and_writes_metrics(small_run: tuple[experimen
     assert m["config"]["controller_config"]["rotation"] == "full"
     assert m["config"]["controller_config"]["k_trans"] == 20.0 == FoldConfig().controller["k_trans"]
     assert m["max_angular_speed"] > 0.01  # the grippers really turn
-    assert m["corner_spread_fraction"] <= 0.15
+    assert m["corner_spread_fraction"] <= 0.10
+    # judged folded: against the documented limit and the mirror baseline on this scene
+    quarter, mirror = m["fold_quality"]["quarter_error"], m["mirror_fold_quality"]["quarter_error"]
+    assert checks["folded"] == (quarter <= m["quarter_limit"])
+    assert checks["folded_as_the_mirror"] == (quarter <= m["mirror_ratio"] * mirror)
     # symmetry in every phase: end, max and mean as fractions of the side, the end within its limit
     ps = m["phase_symmetry"]
     assert list(ps) == list(PHASE_NAMES)
     for name in m["symmetry_limits"]:
         assert 0 <= ps[name]["end"] <= ps[name]["max"] and ps[name]["mean"] <= ps[name]["max"], name
-        assert m["symmetry_within_limits"][name] == (ps[name]["end"] <= m["symmetry_limits"][name])
+        assert m["symmetry_within_limits"][name] == (ps[name]["end_mean"] <= m["symmetry_limits"][name])
     # the first fold and the re-grasp hold their limits; the move to the plane, where no
-    # autonomous gripper holds the fold line, is measured (its limit is not asserted here)
+    # autonomous gripper holds the fold line, is measured and not limited (docs' folding page)
     assert m["symmetry_within_limits"]["fold"] and m["symmetry_within_limits"]["regrasp_1"]
     assert ps["to_plane"]["end"] < 0.15
-    assert m["symmetry_limits"] == FoldConfig.default_symmetry_limits(0.0)
+    assert m["symmetry_limits"] == FoldConfig.default_symmetry_limits(0.0) == {"fold": 0.02, "regrasp_1": 0.02}
     assert ps["fold"]["end"] == pytest.approx(m["phase1_symmetry_error_fraction"])
     # the model's one-step prediction is recorded every controlled tick
     pred = m["prediction_error"]
@@ -133,6 +138,28 @@ def test_success_needs_every_controlled_phase_within_its_limit() -> None:
     assert m["success_checks"]["symmetry_within_limits"] is False and m["success"] is False
 
 
+def test_the_fold_is_judged_by_the_cloth_it_leaves_and_against_the_mirror_baseline() -> None:
+    """The same deterministic run: a tighter quarter limit fails ``folded``; the mirror is measured once."""
+    from dr_qp_sim.reference import mirror_fold_quality
+
+    loose = run_fold(FoldConfig(nodes=9, gif=False, quarter_limit=1.0, corner_tolerance=2.0), None, progress=False)
+    tight = run_fold(FoldConfig(nodes=9, gif=False, quarter_limit=1e-3, corner_tolerance=2.0), None, progress=False)
+    assert loose.metrics["success_checks"]["folded"] and not tight.metrics["success_checks"]["folded"]
+    assert loose.metrics["fold_quality"] == tight.metrics["fold_quality"]
+    mirror = loose.metrics["mirror_fold_quality"]
+    assert tight.metrics["mirror_fold_quality"] == mirror and mirror["quarter_error"] > 0
+    ratio = loose.metrics["fold_quality"]["quarter_error"] / mirror["quarter_error"]
+    assert loose.metrics["success_checks"]["folded_as_the_mirror"] == (ratio <= 1.1)
+    # the mirror baseline senses nothing: noise, seed and mode do not change it, so it is shared
+    noisy = FoldConfig(nodes=9, gif=False, noise=0.004, seed=7, mode="qp", formulation="constrained")
+    assert mirror_fold_quality(noisy) == {**mirror, "cached": True}
+    fresh = mirror_fold_quality(noisy, use_cache=False)
+    assert fresh["quarter_error"] == mirror["quarter_error"] and not fresh["cached"]
+    # without the reference the check is left out, and said so by its absence
+    alone = run_fold(FoldConfig(nodes=9, gif=False, mirror_reference=False), None, progress=False).metrics
+    assert "folded_as_the_mirror" not in alone["success_checks"] and alone["mirror_fold_quality"] is None
+
+
 def test_bad_fold_config_names_the_argument() -> None:
     with pytest.raises(dr_qp.InvalidInputError, match="nodes"):
         FoldConfig(nodes=10)
@@ -146,6 +173,8 @@ def test_bad_fold_config_names_the_argument() -> None:
         FoldConfig(scenario="unfold")
     with pytest.raises(dr_qp.InvalidInputError, match="symmetry_limits"):
         FoldConfig(symmetry_limits={"fold": -1.0})
+    with pytest.raises(dr_qp.InvalidInputError, match="quarter_limit"):
+        FoldConfig(quarter_limit=0.0)
 
 
 def test_scripted_user_is_smooth_and_speed_limited() -> None:
