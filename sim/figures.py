@@ -2,12 +2,22 @@
 
 ``fold.png`` and ``fold.gif`` show the cloth as a shaded mesh in perspective, drawn on the CPU
 with matplotlib from the recorded frames (:mod:`dr_qp_sim.render` does the geometry, the
-shading and the back-to-front sort; here the polygons become one ``PolyCollection``): the
-autonomous side coloured from black (symmetric) to red (its node's distance to the mirrored
-user-side node at :data:`~dr_qp_sim.render.ERROR_SCALE`, 10 % of the side, or more), the user
-side light grey (its back darker), the plane of symmetry faint red with a red outline, the autonomous grippers
-blue, the user's grey, obstacles orange.  One camera direction for the whole run
-(:data:`CAMERA_ANGLES`), so the frames compare; the same frames give the same bytes.  ``symmetry.png`` is a plain plot.
+shading and the back-to-front sort; :mod:`dr_qp_sim.figures_views` the panels, scale bars and
+colour bars).  While the robot holds the cloth the autonomous side is coloured from black
+(symmetric) to red (its node's distance to the mirrored user-side node at
+:data:`~dr_qp_sim.render.ERROR_SCALE`, 10 % of the side, or more) and the user side is light grey
+(its back darker); after the robot lets go (phases :data:`~dr_qp_sim.render.RELEASED_PHASES`)
+the whole cloth is coloured from black (every node on its four quarter mates: folded twice) to
+magenta (:data:`~dr_qp_sim.render.QUARTER_SCALE`, 20 % of the side, or more away from their
+centroid).  The plane of symmetry is faint red with a red outline, the autonomous grippers
+blue, the user's grey, both outlined on top of the cloth, obstacles orange.
+
+``fold.png``: six snapshots through one camera at one zoom (:func:`fold_camera`; their 10 cm bars
+are equal), then the end state enlarged from two sides (:func:`~dr_qp_sim.figures_views.fold_result_views`:
+across its layers, and a horizontal cut through the folded stack seen from above), each colour
+bar under the panels it colours.  ``fold.gif``: every frame, the camera following the cloth
+(:func:`follow_cameras`) at one zoom.  ``symmetry.png``: the symmetry error with each phase's
+limit, the phases and the stretch.  The same frames give the same bytes.
 """
 
 from __future__ import annotations
@@ -20,13 +30,22 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.collections import PolyCollection  # noqa: E402
-from matplotlib.colors import LinearSegmentedColormap  # noqa: E402
 
-from .render import BLACK_RGB, ERROR_SCALE, Camera, draw_list, scene_polygons  # noqa: E402
+from .figures_views import (  # noqa: E402
+    PNG_METADATA,
+    Panel,
+    _widen,
+    colour_bar,
+    draw_frame,
+    fold_result_views,
+    screen_limits,
+)
+from .render import RELEASED_PHASES, Camera, cloth_colouring  # noqa: E402
 
 __all__ = [
     "fold_strip",
+    "fold_result_views",
+    "follow_cameras",
     "symmetry_plot",
     "animation",
     "fold_camera",
@@ -37,7 +56,6 @@ __all__ = [
     "FrameRenderer",
 ]
 
-RED_TO_BLACK = LinearSegmentedColormap.from_list("red_black", [BLACK_RGB, (1.0, 0.0, 0.0)])
 PHASE_COLOURS = ["#f2f2f2", "#e3ecf7", "#f2f2f2", "#e3ecf7", "#f2f2f2"]
 
 #: ``(azimuth, elevation)`` of the camera, degrees (:class:`dr_qp_sim.render.Camera`): from
@@ -46,8 +64,20 @@ PHASE_COLOURS = ["#f2f2f2", "#e3ecf7", "#f2f2f2", "#e3ecf7", "#f2f2f2"]
 #: the second fold brings both halves to the plane, bulging away from the camera, so the layers
 #: show at the plane.  Seen from the front (-y) the first fold is a flat rectangle half as tall.
 CAMERA_ANGLES: tuple[float, float] = (150.0, 30.0)
-#: Metadata written into the PNG: none that varies (no time stamp, no software version).
-PNG_METADATA: dict[str, Any] = {"Software": None}
+#: Which frames the strip shows: (phase, where in it from 0 (its first frame) to 1 (its last)).
+SNAPSHOTS: tuple[tuple[str, float], ...] = (
+    ("fold", 0.0),
+    ("fold", 0.5),
+    ("fold", 1.0),
+    ("to_plane", 0.3),
+    ("to_plane", 1.0),
+    ("display", 1.0),
+)
+#: Behind a label on a plot, so that a curve under it does not hide it.
+LABEL_BOX: dict[str, Any] = {"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1.0}
+#: Width and height of one panel of the strip, inches (the end's two views are wider).
+PANEL_INCHES: tuple[float, float] = (2.0, 2.5)
+END_VIEW_WIDTH = 2.6
 
 
 def _bounds(frames: list[dict[str, Any]], pad: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
@@ -66,199 +96,303 @@ def fold_camera(frames: list[dict[str, Any]]) -> tuple[Camera, tuple[np.ndarray,
     return Camera((float(centre[0]), float(centre[1]), float(centre[2])), azimuth, elevation, 3.0 * side), (lo, hi)
 
 
-def _screen_limits(
-    frames: list[dict[str, Any]], camera: Camera, bounds: tuple, aspect: float | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """(2,) lower and upper screen corners that hold every frame's drawing, with a margin.
-
-    With ``aspect`` (height over width) the smaller side is widened to it, about the middle.
-    """
-    world = []
-    for f in frames:
-        geo = scene_polygons(f, bounds)
-        world += [geo["solid"][0].reshape(-1, 3), geo["plane"].reshape(-1, 3), geo["outline"].reshape(-1, 3)]
-    uv, _ = camera.project(np.concatenate(world))
-    lo, hi = uv.min(axis=0), uv.max(axis=0)
-    margin = 0.04 * (hi - lo).max()
-    lo, hi = lo - margin, hi + margin
-    if aspect is not None:
-        size = np.maximum(hi - lo, [(hi - lo)[1] / aspect, (hi - lo)[0] * aspect])
-        mid = 0.5 * (lo + hi)
-        lo, hi = mid - 0.5 * size, mid + 0.5 * size
-    return lo, hi
-
-
-class Panel:
-    """One matplotlib axes showing frames through a fixed camera (for the strip and the GIF).
-
-    Args:
-        ax: the axes (turned off: no ticks, equal aspect).
-        camera: the :class:`~dr_qp_sim.render.Camera`.
-        bounds: ``(lo (3,), hi (3,))`` box the plane of symmetry is drawn over, m.
-        limits: ``(lo (2,), hi (2,))`` screen corners (:func:`_screen_limits`).
-
-    A 10 cm bar at the bottom left gives the scale at the depth of the box's middle.  The
-    drawing is one ``PolyCollection`` that :meth:`show` refills, so a GIF does not rebuild the
-    axes for every frame.
-    """
-
-    def __init__(self, ax: Any, camera: Camera, bounds: tuple, limits: tuple) -> None:
-        self.ax, self.camera, self.bounds = ax, camera, bounds
-        self.polys = PolyCollection([], closed=True)
-        ax.add_collection(self.polys)
-        lo, hi = limits
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ax.set_aspect("equal")
-        ax.set_axis_off()
-        self.title = ax.set_title("", fontsize=8)
-        _scale_bar(ax, camera, 0.5 * (bounds[0] + bounds[1]), limits)
-
-    def show(self, frame: dict[str, Any]) -> None:
-        """Draw ``frame`` (replacing what was drawn) and title it with its time and phase."""
-        d = draw_list(frame, self.camera, self.bounds)
-        self.polys.set_verts(d.polygons)  # one (P, 4, 2) array: matplotlib's fast path
-        self.polys.set_facecolor(d.facecolors)
-        self.polys.set_edgecolor(d.edgecolors)
-        self.polys.set_linewidth(d.linewidths)
-        self.title.set_text(f"t = {frame['t']:.1f} s  ({frame['phase']})")
-
-
-def draw_frame(ax: Any, frame: dict[str, Any], camera: Camera, bounds: tuple, limits: tuple) -> Panel:
-    """Draw one frame into a matplotlib axes (a :class:`Panel` showing it)."""
-    panel = Panel(ax, camera, bounds, limits)
-    panel.show(frame)
-    return panel
-
-
-def _scale_bar(ax: Any, camera: Camera, at: np.ndarray, limits: tuple, length: float = 0.1) -> None:
-    """A horizontal bar of ``length`` m (seen at the point ``at``) in the bottom left corner."""
-    _, right, _, _ = camera.basis()
-    uv, _ = camera.project(np.stack([at, at + length * right]))
-    width = float(uv[1, 0] - uv[0, 0])
-    lo, hi = limits
-    x0, y0 = lo[0] + 0.04 * (hi[0] - lo[0]), lo[1] + 0.04 * (hi[1] - lo[1])
-    ax.plot([x0, x0 + width], [y0, y0], color="black", lw=1.5, solid_capstyle="butt")
-    ax.text(
-        x0 + 0.5 * width, y0 + 0.015 * (hi[1] - lo[1]), f"{100 * length:.0f} cm", ha="center", va="bottom", fontsize=6
-    )
-
-
 def _snapshot_frames(frames: list[dict[str, Any]], count: int = 6) -> list[dict[str, Any]]:
     """Frames at the start, during and at the end of each phase, ``count`` in all."""
     wanted = []
     by_phase: dict[str, list[dict[str, Any]]] = {}
     for f in frames:
         by_phase.setdefault(f["phase"], []).append(f)
-    picks = [("fold", 0.0), ("fold", 0.5), ("fold", 1.0), ("to_plane", 0.3), ("to_plane", 1.0), ("display", 1.0)]
-    for name, where in picks[:count]:
+    for name, where in SNAPSHOTS[:count]:
         group = by_phase.get(name)
         if group:
             wanted.append(group[min(len(group) - 1, int(where * (len(group) - 1)))])
     return wanted or frames[:: max(1, len(frames) // count)][:count]
 
 
-def _colourbar(fig: Any, rect: list[float], side: float) -> None:
-    """The error scale as a small vertical bar: 0 to ERROR_SCALE of the side, in % and cm."""
-    cax = fig.add_axes(rect)
-    mappable = plt.cm.ScalarMappable(cmap=RED_TO_BLACK, norm=plt.Normalize(0.0, 100 * ERROR_SCALE))
-    bar = fig.colorbar(mappable, cax=cax)
-    bar.ax.tick_params(labelsize=6)
-    bar.set_label(
-        f"symmetry error, % of side ({100 * ERROR_SCALE:.0f} % = {100 * ERROR_SCALE * side:.0f} cm)", fontsize=6
-    )
+def _bar_inches(panel: Panel) -> float:
+    """The length of a panel's 10 cm bar on its figure, inches."""
+    ax = panel.ax
+    x0, x1 = ax.get_xlim()
+    return float(panel.bar_pixels / (x1 - x0) * ax.get_position().width * ax.figure.get_figwidth())
+
+
+def _quality_text(metrics: dict[str, Any]) -> str:
+    """``quarter error 7.4 % (limit 10 %)`` from the metrics, or "" without ``fold_quality``."""
+    quality = metrics.get("fold_quality") or {}
+    if quality.get("quarter_error") is None:
+        return ""
+    limit = metrics.get("quarter_limit")
+    tail = f" (limit {100 * limit:g} %)" if limit is not None else ""
+    return f"; mean distance to the 4 mates at the end {100 * quality['quarter_error']:.1f} % of the side{tail}"
 
 
 def fold_strip(result: Any, path: Path) -> None:
-    """The strip of snapshots (like the paper's Fig. 1) as a PNG: six shaded perspective views.
+    """The strip of snapshots (like the paper's Fig. 1) as a PNG, then the end state enlarged.
 
-    One camera direction for all (:func:`fold_camera`); each panel is fitted to its own frame,
-    with the plane drawn over that frame's cloth, so that the folded cloth at the end is as
-    large as the flat one at the start (the 10 cm bars give the scale).
+    ``result``: ``frames`` (recorded frames, :func:`dr_qp_sim.scene.frame`) and ``metrics``
+    (``mode``, ``success``, ``cloth_side``; ``fold_quality`` and ``quarter_limit`` if known).
     """
-    frames = _snapshot_frames(result.frames)
-    camera, _ = fold_camera(result.frames)
-    width, aspect = 2.2, 1.25
-    fig, axes = plt.subplots(1, len(frames), figsize=(width * len(frames) + 0.7, width * aspect + 0.45), squeeze=False)
-    for ax, frame in zip(axes[0], frames):
-        bounds = _bounds([frame])
-        draw_frame(ax, frame, camera, bounds, _screen_limits([frame], camera, bounds, aspect))
-    fig.suptitle(f"collaborative fold, {result.metrics['mode']}: success = {result.metrics['success']}", fontsize=9)
-    fig.subplots_adjust(left=0.005, right=1 - 0.85 / fig.get_figwidth(), bottom=0.01, top=0.88, wspace=0.03)
-    _colourbar(fig, [1 - 0.6 / fig.get_figwidth(), 0.12, 0.08 / fig.get_figwidth(), 0.66], result.metrics["cloth_side"])
+    fig, _, _ = _strip_figure(result)
     fig.savefig(path, dpi=110, metadata=PNG_METADATA)
     plt.close(fig)
 
 
-def symmetry_plot(metrics: dict[str, Any], path: Path) -> None:
-    """Symmetry error and largest stretch against time, one axis each, phases shaded, as a PNG.
+def _strip_figure(result: Any) -> tuple[Any, list[Panel], list[Panel]]:
+    """The figure of :func:`fold_strip`, its snapshot panels and its two end views (none if the run did not end).
 
-    Top: the symmetry error (% of the side) with each phase's limit at its end (dotted).
-    Bottom: the largest stretch ratio of a structural pair with the allowed stretch (dashed).
-    Every line is in a legend.
+    Six shaded perspective views (:func:`_snapshot_frames`) through one camera at one zoom
+    (:func:`fold_camera`, the screen box that holds all six): the 10 cm bars are equal and the
+    cloth's size and place compare from panel to panel.  When the run reached the phases after
+    the robot let go, two more panels show its last frame larger, at one scale of their own
+    (:func:`~dr_qp_sim.figures_views.fold_result_views`: across its layers, and a cut through
+    the folded stack from above), with the zoom in their heading.  Under the panels coloured by
+    the mirror error its colour bar, under those coloured by the quarter-mate distance its own.
     """
+    frames = _snapshot_frames(result.frames)
+    last = result.frames[-1]
+    ends = last["phase"] in RELEASED_PHASES
+    camera, _ = fold_camera(result.frames)
+    boxes = [_bounds([f]) for f in frames]  # the plane drawn over each frame's own cloth
+    side = float(result.metrics["cloth_side"])
+    w, h = PANEL_INCHES
+    gap, edge, top, bottom = 0.35, 0.05, 0.62, 0.5
+    widths = [w] * len(frames) + ([END_VIEW_WIDTH] * 2 if ends else [])
+    count = len(widths)
+    lefts = list(edge + np.cumsum([0.0, *widths[:-1]]) + gap * (np.arange(count) >= len(frames)))
+    fig_w, fig_h = lefts[-1] + widths[-1] + edge, h + top + bottom
+    fig = plt.figure(figsize=(fig_w, fig_h))
+    axes = [fig.add_axes((x / fig_w, bottom / fig_h, wk / fig_w, h / fig_h)) for x, wk in zip(lefts, widths)]
+    limits = screen_limits(frames, camera, boxes, h / w)
+    panels = [draw_frame(ax, frame, camera, box, limits) for ax, frame, box in zip(axes, frames, boxes)]
+    views: list[Panel] = []
+    kinds = [cloth_colouring(f) for f in frames]
+    groups = {"mirror": [k for k, c in enumerate(kinds) if c == "mirror"]}
+    groups["quarter"] = [k for k, c in enumerate(kinds) if c == "quarter"]
+    if ends:
+        n = int(round(np.sqrt(len(last["points"]))))
+        views = fold_result_views(last["points"], n, side, (axes[-2], axes[-1]), user=last["user"], robot=last["robot"])
+        zoom = _bar_inches(views[0]) / _bar_inches(panels[0])
+        middle = (lefts[-1]) / fig_w
+        fig.text(middle, 1 - 0.2 / fig_h, f"the end, {zoom:.1f} \u00d7 larger", ha="center", va="top", fontsize=8.5)
+        groups["quarter"] += [count - 2, count - 1]
+    for kind, members in groups.items():
+        if members:
+            x0, x1 = lefts[members[0]], lefts[members[-1]] + widths[members[-1]]
+            length = min(1.8, 0.8 * (x1 - x0))
+            mid = 0.5 * (x0 + x1)
+            colour_bar(fig, ((mid - 0.5 * length) / fig_w, 0.17 / fig_h, length / fig_w, 0.07 / fig_h), kind, side)
+    title = f"collaborative fold, {result.metrics['mode']}: success = {result.metrics['success']}"
+    fig.suptitle(
+        title + _quality_text(result.metrics),
+        x=0.5 * (lefts[0] + lefts[len(frames) - 1] + w) / fig_w,
+        y=1 - 0.06 / fig_h,
+        fontsize=9,
+    )
+    return fig, panels, views
+
+
+def _limit(
+    ax: Any, value: float, start: float, end: float, colour: str, text: str, window: float, below: bool = False
+) -> None:
+    """One limit (value in %) over a phase: dotted over it, solid over the last ``window`` s, labelled above it (or below)."""
+    ax.hlines(value, start, end, colors=colour, linestyles=":", lw=1.0, zorder=3)
+    ax.hlines(value, max(start, end - window), end, colors=colour, lw=2.4, zorder=3)
+    ax.annotate(
+        text,
+        (start, value),
+        xytext=(2, -3 if below else 2),
+        textcoords="offset points",
+        fontsize=6.5,
+        color=colour,
+        va="top" if below else "bottom",
+    )
+
+
+def symmetry_plot(metrics: dict[str, Any], path: Path) -> None:
+    """Symmetry error and largest stretch against time, one axis each, phases shaded and named, as a PNG.
+
+    Top, one axis in % of the side: the symmetry error (grey after the robot lets go, where it
+    no longer counts), each phase's limit (``symmetry_limits``) drawn over its phase, dotted,
+    and solid over the last :data:`~dr_qp_sim.metrics.END_WINDOW` s where it is judged, with the
+    phase's end (``phase_symmetry[...]["end_mean"]``) as a dot; after the robot lets go, the
+    mean distance to the four quarter mates at the end (``fold_quality``) with its limit
+    (``quarter_limit``).  Bottom: the largest stretch ratio of a structural pair with the
+    allowed stretch (dashed).  A dashed line marks where the robot lets go.
+    """
+    fig = _symmetry_figure(metrics)
+    fig.savefig(path, dpi=110, metadata=PNG_METADATA)
+    plt.close(fig)
+
+
+def _symmetry_figure(metrics: dict[str, Any]) -> Any:
+    """The figure of :func:`symmetry_plot`."""
     L = metrics["cloth_side"]
+    window = 0.2  # dr_qp_sim.metrics.END_WINDOW (not imported: that module loads the engine)
     series = np.array(metrics["symmetry_error"], dtype=float).reshape(-1, 2)
     stretch = np.array(metrics.get("stretch_ratio") or [], dtype=float).reshape(-1, 2)
+    phases = metrics["phases"]
     rows = 2 if len(stretch) else 1
-    fig, axes = plt.subplots(rows, 1, figsize=(7.0, 2.4 + 1.6 * rows), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(rows, 1, figsize=(7.0, 2.6 + 1.5 * rows), sharex=True, squeeze=False)
     ax = axes[0, 0]
+    released = next((ph["start"] for ph in phases if ph["name"] in RELEASED_PHASES), None)
     for a in axes[:, 0]:
-        for k, ph in enumerate(metrics["phases"]):
-            a.axvspan(ph["start"], ph["end"], color=PHASE_COLOURS[k % len(PHASE_COLOURS)], zorder=0)
-    for ph in metrics["phases"]:
+        for k, ph in enumerate(phases):
+            a.axvspan(ph["start"], ph["end"], color=PHASE_COLOURS[k % len(PHASE_COLOURS)], zorder=0, lw=0)
+        if released is not None:
+            a.axvline(released, color="0.3", ls="--", lw=0.8, zorder=1)
+    for ph in phases:
+        mid = 0.5 * (ph["start"] + ph["end"])
+        ax.text(mid, 1.01, ph["name"], transform=ax.get_xaxis_transform(), ha="center", va="bottom", fontsize=7)
+    limits = metrics.get("symmetry_limits") or {}
+    for ph in phases if limits else ():  # the phases the robot holds the cloth in, without a limit
+        if ph["name"] not in limits and (released is None or ph["end"] <= released + 1e-9):
+            mid = 0.5 * (ph["start"] + ph["end"])
+            ax.text(
+                mid,
+                0.97,
+                "no limit",
+                transform=ax.get_xaxis_transform(),
+                ha="center",
+                va="top",
+                fontsize=6.5,
+                bbox=LABEL_BOX,
+            )
+    if released is not None:
         ax.text(
-            0.5 * (ph["start"] + ph["end"]),
-            1.0,
-            ph["name"],
-            transform=ax.get_xaxis_transform(),
-            ha="center",
-            va="bottom",
-            fontsize=7,
+            released, 0.97, " robot lets go", transform=ax.get_xaxis_transform(), fontsize=6.5, va="top", bbox=LABEL_BOX
         )
     if len(series):
-        ax.plot(series[:, 0], 100 * series[:, 1] / L, color="black", lw=1.2, label="symmetry error")
-    limits = metrics.get("symmetry_limits") or {}
-    labelled = False
-    for ph in metrics["phases"]:
-        if ph["name"] in limits:
-            ax.hlines(
-                100 * limits[ph["name"]],
+        held = series[:, 0] <= (released if released is not None else np.inf)
+        ax.plot(series[held, 0], 100 * series[held, 1] / L, color="black", lw=1.2, label="symmetry error")
+        if not held.all():
+            after = np.flatnonzero(~held)
+            after = np.r_[after[0] - 1, after] if after[0] > 0 else after
+            ax.plot(
+                series[after, 0],
+                100 * series[after, 1] / L,
+                color="0.6",
+                lw=1.0,
+                label="symmetry error after it (not judged)",
+            )
+    ends = metrics.get("phase_symmetry") or {}
+    for ph in phases:
+        name = ph["name"]
+        if name in limits:
+            _limit(
+                ax,
+                100 * limits[name],
                 ph["start"],
                 ph["end"],
-                colors="tab:red",
-                linestyles=":",
-                lw=1.2,
-                label=None if labelled else "limit at the end of the phase",
+                "tab:red",
+                f"{name} limit {100 * limits[name]:g} %",
+                window,
             )
-            labelled = True
-    ax.set_ylabel("symmetry error\n(% of side)")
+            end = (ends.get(name) or {}).get("end_mean")
+            if end is not None:
+                ax.plot([ph["end"]], [100 * end], "o", color="tab:red", ms=3.5, zorder=4)
+    if limits:
+        ax.plot([], [], "o-", color="tab:red", ms=3.5, lw=2.4, label=f"limit, judged over a phase's last {window:g} s")
+    quality = (metrics.get("fold_quality") or {}).get("quarter_error")
+    last = phases[-1] if phases else None
+    if quality is not None and last is not None:
+        colour = "#c010b0"
+        limit = metrics.get("quarter_limit")
+        if limit is not None:
+            _limit(ax, 100 * limit, last["start"], last["end"], colour, f"4-mate limit {100 * limit:g} %", 0.0, True)
+        ax.plot(
+            [last["end"]],
+            [100 * quality],
+            "D",
+            color=colour,
+            ms=4,
+            zorder=4,
+            label="distance to the 4 mates at the end (mean)",
+        )
+        mirror = (metrics.get("mirror_fold_quality") or {}).get("quarter_error")
+        if mirror is not None:
+            ax.plot(
+                [last["end"]],
+                [100 * mirror],
+                "D",
+                mfc="none",
+                color=colour,
+                ms=6,
+                zorder=4,
+                label="the same, mirror baseline",
+            )
+    ax.set_ylabel("% of the side")
     ax.set_ylim(bottom=0)
-    ax.legend(fontsize=7, loc="upper left")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=6.5, loc="upper left", framealpha=0.9)
     if len(stretch):
         ax2 = axes[1, 0]
         ax2.plot(stretch[:, 0], stretch[:, 1], color="tab:orange", lw=0.8, label="largest stretch ratio")
         allowed = metrics["allowed_stretch"]
         ax2.axhline(allowed, color="tab:orange", ls="--", lw=0.8, label=f"allowed stretch ({allowed:g})")
         ax2.set_ylabel("current / rest\nlength")
-        ax2.legend(fontsize=7, loc="upper left")
+        ax2.legend(fontsize=6.5, loc="upper left")
     axes[-1, 0].set_xlabel("time (s)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
+
+
+def follow_cameras(frames: list[dict[str, Any]], smoothing: float = 0.5) -> list[Camera]:
+    """One camera per frame aimed at the cloth's centre, smoothed in time, all from one side and distance.
+
+    The target is the mean node position of each frame, averaged over the frames with a
+    Gaussian weight in time (standard deviation ``smoothing`` s), so the camera glides instead
+    of shaking; direction :data:`CAMERA_ANGLES`, distance three cloth sides (so one zoom).
+    """
+    centres = np.stack([np.asarray(f["points"], dtype=float).mean(axis=0) for f in frames])  # (F, 3)
+    t = np.array([float(f["t"]) for f in frames])
+    weight = np.exp(-0.5 * ((t[:, None] - t[None, :]) / smoothing) ** 2)
+    target = (weight / weight.sum(axis=1, keepdims=True)) @ centres
+    azimuth, elevation = CAMERA_ANGLES
+    distance = 3.0 * float(frames[0]["scene"].side)
+    return [Camera((float(c[0]), float(c[1]), float(c[2])), azimuth, elevation, distance) for c in target]
+
+
+def _follow_limits(frames: list[dict[str, Any]], cameras: list[Camera], aspect: float) -> tuple:
+    """Screen corners (2,) that hold every frame's cloth and grippers seen by its own camera."""
+    lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+    for f, cam in zip(frames, cameras):
+        pts = np.concatenate([f["points"], f["user"][:, :3], f["robot"][:, :3]]).astype(float)
+        uv, _ = cam.project(pts)
+        lo, hi = np.minimum(lo, uv.min(axis=0)), np.maximum(hi, uv.max(axis=0))
+    pad = 0.06 * (hi - lo).max()
+    lo, hi = lo - pad, hi + pad
+    lo[1] -= 0.07 * (hi - lo)[1]  # room for the scale bar
+    return _widen(lo, hi, aspect)
+
+
+def _gif_figure(result: Any) -> tuple[Any, Panel, dict[str, Any], list[Camera]]:
+    """The figure of :func:`animation`, its panel, its colour bars by colouring and one camera per frame."""
+    frames = result.frames
+    cameras = follow_cameras(frames)
+    _, bounds = fold_camera(frames)
+    fig = plt.figure(figsize=(4.0, 4.0), dpi=80)
+    rect = (0.0, 0.13, 1.0, 0.8)
+    ax = fig.add_axes(rect)
+    panel = Panel(ax, cameras[0], bounds, _follow_limits(frames, cameras, rect[3] / rect[2]))
+    side = float(result.metrics["cloth_side"])
+    bars = {kind: colour_bar(fig, (0.25, 0.05, 0.5, 0.022), kind, side, 7.0) for kind in ("mirror", "quarter")}
+    return fig, panel, bars, cameras
 
 
 def animation(result: Any, path: Path, fps: int = 10) -> None:
-    """The whole run as an animated GIF: one frame per recorded frame, one camera and one zoom."""
-    frames = result.frames
-    camera, bounds = fold_camera(frames)
-    fig = plt.figure(figsize=(4.0, 4.0), dpi=80)
-    ax = fig.add_axes((0.0, 0.0, 0.84, 0.93))
-    panel = Panel(ax, camera, bounds, _screen_limits(frames, camera, bounds, 0.93 / 0.84))
-    _colourbar(fig, [0.86, 0.15, 0.03, 0.65], result.metrics["cloth_side"])
+    """The whole run as an animated GIF: one image per recorded frame, the camera following the cloth.
+
+    :func:`follow_cameras` re-aims the camera at the cloth, at one zoom that keeps every frame's
+    cloth and grippers in view (its 10 cm bar holds for all); under the picture the colour
+    bar of the frame's colouring (the mirror error, then the distance to the four mates).
+    """
+    fig, panel, bars, cameras = _gif_figure(result)
     images = []
-    for frame in frames:
-        panel.show(frame)
+    for frame, camera in zip(result.frames, cameras):
+        kind = cloth_colouring(frame)
+        for name, bar in bars.items():
+            bar.set_visible(name == kind)
+        panel.show(frame, camera)
         fig.canvas.draw()
         images.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     plt.close(fig)
@@ -303,7 +437,7 @@ class FrameRenderer:
         width, height = size
         self.fig = plt.figure(figsize=(width / 80, height / 80), dpi=80)
         ax = self.fig.add_axes((0.0, 0.0, 1.0, 0.93))
-        self.panel = Panel(ax, camera, bounds, _screen_limits([first], camera, bounds, 0.93 * height / width))
+        self.panel = Panel(ax, camera, bounds, screen_limits([first], camera, bounds, 0.93 * height / width))
         self.size = (width, height)
 
     def render(self, frame: dict[str, Any]) -> np.ndarray:

@@ -10,12 +10,19 @@ the scene, so the cloth, the grippers and the obstacles hide one another (where 
 the cloth touch, a square of the one behind can show through).  The same frame gives the same
 arrays, bit for bit.
 
-Colours.  The user-side cloth is light grey, its back (the side facing +y at rest) darker.
-Each autonomous-side square is coloured by the symmetry error of its nodes (the mean over its
+Colours.  While the robot holds the cloth (every phase but :data:`RELEASED_PHASES`) the
+user-side cloth is light grey, its back (the side facing +y at rest) darker, and each
+autonomous-side square is coloured by the symmetry error of its nodes (the mean over its
 autonomous-side nodes of the distance between the node and the mirror image of its user-side
 partner, ``frame["errors"]``) on a fixed scale: black at 0, red at :data:`ERROR_SCALE` (10 %) of
-the cloth side and beyond.  The same scale for every frame and every run, so a colour means the
-same distance everywhere.  Autonomous grippers are blue, the user's grey, obstacles orange.
+the cloth side and beyond.  After the robot lets go the mirror error means nothing any more, and
+every square is coloured by the distance of its nodes to the centroid of their four quarter
+mates (:func:`quarter_distances`; 0 where the cloth is folded twice): black at 0, magenta at
+:data:`QUARTER_SCALE` (20 %) of the side and beyond.  The same scales for every frame and every
+run, so a colour means the same distance everywhere.  Autonomous grippers are blue, the user's
+grey, obstacles orange; every gripper is drawn again on top, faint and outlined dark
+(:func:`gripper_overlay`), so one inside or behind the folded cloth stays visible.  The meshes of
+the grippers and the obstacles are :mod:`dr_qp_sim.meshes`'.
 """
 
 from __future__ import annotations
@@ -25,13 +32,20 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import ConvexHull
 
 import dr_qp
+
+from .meshes import _BOX_CORNERS, _BOX_FACES, box_triangles, obstacle_mesh, obstacle_triangles, rotation_matrices
 
 __all__ = [
     "Scene",
     "Camera",
+    "QUARTER_SCALE",
+    "RELEASED_PHASES",
+    "quarter_distances",
+    "quarter_colours",
+    "cloth_colouring",
+    "gripper_overlay",
     "DrawList",
     "ERROR_SCALE",
     "error_colours",
@@ -50,9 +64,20 @@ IntArray = NDArray[np.intp]
 
 ERROR_SCALE: float = 0.10
 """Symmetry error drawn full red, as a fraction of the cloth side (black is 0; larger errors
-saturate).  10 % of a 0.5 m side is 5 cm; the fold's limits are 2 % (the first fold) and 6 %
-(the move to the plane)."""
+saturate).  10 % of a 0.5 m side is 5 cm; the fold's limits are 2 % (the first fold and the
+re-grasp; 3 % with noise)."""
 
+QUARTER_SCALE: float = 0.20
+"""Distance of a node to the centroid of its four quarter mates drawn full magenta, as a
+fraction of the cloth side (black is 0, a cloth folded twice; larger distances saturate).  Twice
+the mirror error's scale: the fold's rule allows a mean of 10 % (``FoldConfig.quarter_limit``),
+which is then the middle of the scale, so a cloth that passes reads dark and one that fails
+bright."""
+
+#: The phases after the robot lets go: their frames are coloured by the quarter-mate distance.
+RELEASED_PHASES: tuple[str, ...] = ("regrasp_2", "display")
+
+QUARTER_RGB = (0.95, 0.10, 0.85)  # the far end of the quarter-mate scale: magenta, not the mirror error's red
 USER_CLOTH_RGB = (0.80, 0.80, 0.80)
 #: The back of the user-side cloth (the side that faces +y at rest): a darker grey, so that a
 #: flap turned over shows as a change of tone.  (The autonomous side keeps its error colours on
@@ -170,117 +195,50 @@ def grid_quads(n: int) -> IntArray:
     return np.stack([a, a + n, a + n + 1, a + 1], axis=1).astype(np.intp)
 
 
-def rotation_matrices(quaternions: FloatArray) -> FloatArray:
-    """(..., 3, 3) rotation matrices of (..., 4) unit quaternions ``(x, y, z, w)``."""
-    q = np.asarray(quaternions, dtype=float)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
-        ],
-        axis=-2,
-    )
-
-
-_BOX_CORNERS = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=float)
-_BOX_FACES = np.array(
-    [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4]]
-    + [[1, 5, 7], [1, 7, 3]]
-)
-
-
-def box_triangles(poses: FloatArray, half_extents: FloatArray) -> FloatArray:
-    """World triangles of boxes: (G, 7) poses and (3,) half sides (m) -> (G * 12, 3, 3), m."""
-    poses = np.asarray(poses, dtype=float).reshape(-1, 7)
-    local = _BOX_CORNERS * np.asarray(half_extents, dtype=float)  # (8, 3)
-    corners = np.einsum("gij,vj->gvi", rotation_matrices(poses[:, 3:]), local) + poses[:, None, :3]
-    return corners[:, _BOX_FACES].reshape(-1, 3, 3)
-
-
-def _sphere_mesh(rings: int = 8, segments: int = 16) -> tuple[FloatArray, IntArray]:
-    """A UV sphere of radius 1: vertices (V, 3) and triangles (T, 3)."""
-    theta = np.linspace(0.0, np.pi, rings + 1)
-    phi = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
-    t, ph = np.meshgrid(theta, phi, indexing="ij")
-    v = np.stack([np.sin(t) * np.cos(ph), np.sin(t) * np.sin(ph), np.cos(t)], axis=-1).reshape(-1, 3)
-    r, s = np.meshgrid(np.arange(rings), np.arange(segments), indexing="ij")
-    a = r * segments + s
-    b = r * segments + (s + 1) % segments
-    c, d = a + segments, b + segments
-    faces = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3), np.stack([b, c, d], -1).reshape(-1, 3)])
-    return v, faces
-
-
-def _local_mesh(obstacle: Any) -> tuple[FloatArray, IntArray]:
-    """Vertices (V, 3, in the obstacle's frame, m) and triangles (T, 3) of one obstacle."""
-    kind = type(obstacle).__name__
-    if kind == "Sphere":
-        v, f = _sphere_mesh()
-        return v * obstacle.radius, f
-    if kind == "Box":
-        return _BOX_CORNERS * obstacle.half_extents, _BOX_FACES
-    if kind == "Cylinder":
-        return _cylinder_mesh(obstacle.radius, obstacle.length)
-    if kind == "Capsule":
-        v, f = _sphere_mesh(rings=9)
-        v = v * obstacle.radius
-        v[:, 2] += np.sign(np.round(v[:, 2], 12)) * 0.5 * obstacle.length  # the halves apart
-        return v, f
-    if kind == "ConvexMesh":
-        v = np.asarray(obstacle.vertices, dtype=float)
-        return v, ConvexHull(v).simplices
-    raise TypeError(f"obstacle: cannot draw a {kind}")
-
-
-def _cylinder_mesh(radius: float, length: float, segments: int = 16) -> tuple[FloatArray, IntArray]:
-    """A cylinder along z, centred: vertices (2 segments + 2, 3) and triangles (4 segments, 3)."""
-    phi = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
-    ring = np.stack([radius * np.cos(phi), radius * np.sin(phi)], axis=-1)
-    h = 0.5 * length
-    v = np.concatenate([np.c_[ring, np.full(segments, -h)], np.c_[ring, np.full(segments, h)], [[0, 0, -h], [0, 0, h]]])
-    s = np.arange(segments)
-    t = (s + 1) % segments
-    top, bottom = 2 * segments + 1, 2 * segments
-    faces = np.concatenate(
-        [
-            np.stack([s, t, t + segments], -1),
-            np.stack([s, t + segments, s + segments], -1),
-            np.stack([np.full(segments, bottom), t, s], -1),
-            np.stack([np.full(segments, top), s + segments, t + segments], -1),
-        ]
-    )
-    return v, faces
-
-
-def obstacle_mesh(obstacles: Any) -> FloatArray:
-    """World triangles (T, 3, 3) of a sequence of ``dr_qp`` obstacles, m ((0, 3, 3) for none)."""
-    return np.concatenate([np.zeros((0, 3, 3)), *(obstacle_triangles(ob) for ob in obstacles)])
-
-
-def obstacle_triangles(obstacle: Any) -> FloatArray:
-    """World triangles (T, 3, 3) of a ``dr_qp`` obstacle (Sphere, Box, Cylinder, Capsule, ConvexMesh), m."""
-    v, f = _local_mesh(obstacle)
-    world = v @ rotation_matrices(obstacle.quaternion).T + np.asarray(obstacle.position, dtype=float)
-    return world[f]
-
-
 def error_colours(errors: FloatArray, side: float) -> FloatArray:
     """(K, 3) RGB of symmetry errors (K,) in m on the fixed scale: dark at 0, red at ``ERROR_SCALE * side``."""
     t = np.clip(np.asarray(errors, dtype=float) / (ERROR_SCALE * side), 0.0, 1.0)[:, None]
     return (1.0 - t) * np.asarray(BLACK_RGB) + t * np.array([1.0, 0.0, 0.0])
 
 
-def _cloth(frame: dict[str, Any]) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-    """Cloth quads (F, 4, 3), their RGB (F, 3) and which are on the user side (F,).
+def quarter_distances(points: FloatArray, n: int) -> FloatArray:
+    """(n*n,) distance of each node to the centroid of its four quarter mates, m.
 
-    The user side is grey, the autonomous side on the error scale: a square with an
-    autonomous-side node is coloured by the mean error of those nodes.
+    ``points`` (n*n, 3) node positions, m; the mates are :func:`dr_qp_sim.grid.quarter_mates`
+    (the node itself among them), so the distance is 0 for every node of a cloth folded twice.
+    """
+    from .grid import quarter_mates
+
+    x = np.asarray(points, dtype=float)
+    return np.asarray(np.linalg.norm(x - x[quarter_mates(n)].mean(axis=1), axis=1), dtype=float)
+
+
+def quarter_colours(distances: FloatArray, side: float) -> FloatArray:
+    """(K, 3) RGB of quarter-mate distances (K,) in m: dark at 0, magenta at ``QUARTER_SCALE * side``."""
+    t = np.clip(np.asarray(distances, dtype=float) / (QUARTER_SCALE * side), 0.0, 1.0)[:, None]
+    return (1.0 - t) * np.asarray(BLACK_RGB) + t * np.asarray(QUARTER_RGB)
+
+
+def cloth_colouring(frame: dict[str, Any]) -> str:
+    """``"quarter"`` for a frame after the robot let go (:data:`RELEASED_PHASES`), else ``"mirror"``."""
+    return "quarter" if frame.get("phase") in RELEASED_PHASES else "mirror"
+
+
+def _cloth(frame: dict[str, Any], colouring: str | None = None) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Cloth quads (F, 4, 3), their RGB (F, 3) and which are on the user side (F,), grey.
+
+    ``colouring`` ``"mirror"``: the user side grey, the autonomous side on the error scale (a
+    square with an autonomous-side node is coloured by the mean error of those nodes);
+    ``"quarter"``: every square by the mean quarter-mate distance of its four nodes, and none
+    counts as grey user side; None: :func:`cloth_colouring` of the frame.
     """
     scene: Scene = frame["scene"]
     points = np.asarray(frame["points"], dtype=float)
     n = len(points)
+    if (colouring or cloth_colouring(frame)) == "quarter":
+        side_n = int(round(np.sqrt(n)))
+        face = quarter_distances(points, side_n)[scene.faces].mean(axis=1)
+        return points[scene.faces], quarter_colours(face, scene.side), np.zeros(len(scene.faces), dtype=bool)
     on_robot = np.zeros(n)
     on_robot[scene.robot_nodes] = 1.0
     error = np.zeros(n)
@@ -321,13 +279,16 @@ def _as_quads(triangles: FloatArray) -> FloatArray:
     return np.concatenate([triangles, triangles[:, 2:]], axis=1)
 
 
-def scene_polygons(frame: dict[str, Any], bounds: tuple[FloatArray, FloatArray]) -> dict[str, Any]:
+def scene_polygons(
+    frame: dict[str, Any], bounds: tuple[FloatArray, FloatArray], colouring: str | None = None
+) -> dict[str, Any]:
     """The frame's world geometry as quads (a triangle repeats its last vertex), m.
 
     Args:
         frame: a recorded frame (``dr_qp_sim.experiment``): ``points``, ``errors``, ``user`` and
             ``robot`` poses, ``scene``.
         bounds: ``(lo (3,), hi (3,))`` box that the plane of symmetry is drawn over, m.
+        colouring: ``"mirror"``, ``"quarter"`` or None (by the frame's phase, :func:`_cloth`).
 
     Returns:
         ``{"solid": (quads (P, 4, 3), rgb (P, 3)), "user_cloth": (P,) bool, "plane": quads (T, 4, 3),
@@ -335,7 +296,7 @@ def scene_polygons(frame: dict[str, Any], bounds: tuple[FloatArray, FloatArray])
         cloth's quads marked), then the plane's tiles and edges.
     """
     scene: Scene = frame["scene"]
-    cloth, cloth_rgb, user_side = _cloth(frame)
+    cloth, cloth_rgb, user_side = _cloth(frame, colouring)
     groups = [(cloth, cloth_rgb)]
     for poses, colour in ((frame["user"], USER_GRIPPER_RGB), (frame["robot"], AUTONOMOUS_RGB)):
         tris = _as_quads(box_triangles(poses, scene.gripper_half_extents))
@@ -365,13 +326,23 @@ def shade(quads: FloatArray, rgb: FloatArray, light: FloatArray, ambient: float 
     return np.clip(rgb * lit[:, None], 0.0, 1.0)
 
 
-def draw_list(frame: dict[str, Any], camera: Camera, bounds: tuple[FloatArray, FloatArray]) -> DrawList:
+def draw_list(
+    frame: dict[str, Any],
+    camera: Camera,
+    bounds: tuple[FloatArray, FloatArray],
+    *,
+    colouring: str | None = None,
+    plane: bool = True,
+    overlay: bool = True,
+) -> DrawList:
     """The frame seen by ``camera``: shaded polygons, the faint plane and its red outline, back to front.
 
     Where the camera sees the back of the user-side cloth it is drawn darker
-    (:data:`USER_CLOTH_BACK_RGB`).
+    (:data:`USER_CLOTH_BACK_RGB`).  ``colouring`` as :func:`scene_polygons`; ``plane=False``
+    leaves the plane of symmetry out; ``overlay`` draws the grippers again on top
+    (:func:`gripper_overlay`), after everything else.
     """
-    geo = scene_polygons(frame, bounds)
+    geo = scene_polygons(frame, bounds, colouring)
     solid, rgb = geo["solid"]
     eye = camera.basis()[0]
     normal = np.cross(solid[:, 2] - solid[:, 0], solid[:, 3] - solid[:, 1])  # towards -y at rest
@@ -380,22 +351,67 @@ def draw_list(frame: dict[str, Any], camera: Camera, bounds: tuple[FloatArray, F
     face_rgba = np.concatenate([shade(solid, rgb, camera.light()), np.ones((len(solid), 1))], axis=1)
     edge_rgba = face_rgba.copy()
     edge_rgba[:, :3] = 0.7 * edge_rgba[:, :3] + 0.3 * 0.45  # the mesh lines: darker on light faces, lighter on dark
-    plane = geo["plane"]
-    segs = geo["outline"]
+    tiles = geo["plane"] if plane else np.zeros((0, 4, 3))
+    segs = geo["outline"] if plane else np.zeros((0, 2, 3))
     # a line is a triangle with a repeated vertex, the outline's long edges split so that
     # each piece sorts at its own depth
     lines = _as_quads(_split_segments(segs, 12))
-    world = np.concatenate([solid, plane, lines])
+    world = np.concatenate([solid, tiles, lines])
     facecolors = np.concatenate(
-        [face_rgba, np.tile(PLANE_RGBA, (len(plane), 1)), np.zeros((len(lines), 4))],
+        [face_rgba, np.tile(PLANE_RGBA, (len(tiles), 1)), np.zeros((len(lines), 4))],
     )
     edgecolors = np.concatenate(
-        [edge_rgba, np.zeros((len(plane), 4)), np.tile([*PLANE_EDGE_RGB, 1.0], (len(lines), 1))],
+        [edge_rgba, np.zeros((len(tiles), 4)), np.tile([*PLANE_EDGE_RGB, 1.0], (len(lines), 1))],
     )
-    widths = np.concatenate([np.full(len(solid), 0.3), np.zeros(len(plane)), np.full(len(lines), 1.2)])
+    widths = np.concatenate([np.full(len(solid), 0.3), np.zeros(len(tiles)), np.full(len(lines), 1.2)])
     uv, depth = camera.project(world)
     order = np.argsort(-depth.mean(axis=1), kind="stable")
-    return DrawList(uv[order], facecolors[order], edgecolors[order], widths[order])
+    drawn = DrawList(uv[order], facecolors[order], edgecolors[order], widths[order])
+    if not overlay:
+        return drawn
+    extra = gripper_overlay(frame, camera)
+    return DrawList(
+        *(np.concatenate([a, b]) for a, b in zip(_fields(drawn), _fields(extra))),
+    )
+
+
+def _fields(d: DrawList) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    return d.polygons, d.facecolors, d.edgecolors, d.linewidths
+
+
+#: each box face as a quad of :data:`_BOX_CORNERS` (the two triangles of :data:`_BOX_FACES`)
+_BOX_QUADS = np.concatenate([_BOX_FACES[0::2], _BOX_FACES[1::2, 2:]], axis=1)
+#: fill opacity and outline of the grippers drawn on top
+OVERLAY_ALPHA = 0.45
+OVERLAY_EDGE_RGBA = (0.05, 0.05, 0.05, 0.9)
+
+
+def gripper_overlay(frame: dict[str, Any], camera: Camera) -> DrawList:
+    """The grippers again, to be drawn over everything: their faces towards the camera, faint, outlined.
+
+    Each box's faces that face the camera (they tile its silhouette without overlap) filled with
+    the gripper's colour at :data:`OVERLAY_ALPHA` and edged dark: a gripper in view looks as
+    before with a crisp outline, one inside or behind the cloth shows through it.  Far faces
+    first, so the fills stack the same way every time.
+    """
+    scene: Scene = frame["scene"]
+    groups = [(frame["user"], USER_GRIPPER_RGB), (frame["robot"], AUTONOMOUS_RGB)]
+    poses = np.concatenate([np.asarray(p, dtype=float).reshape(-1, 7) for p, _ in groups])
+    rgb = np.concatenate([np.tile(c, (len(np.asarray(p).reshape(-1, 7)), 1)) for p, c in groups])
+    local = _BOX_CORNERS * np.asarray(scene.gripper_half_extents, dtype=float)
+    corners = np.einsum("gij,vj->gvi", rotation_matrices(poses[:, 3:]), local) + poses[:, None, :3]  # (G, 8, 3)
+    quads = corners[:, _BOX_QUADS]  # (G, 6, 4, 3)
+    centre = quads.mean(axis=2)  # (G, 6, 3)
+    outward = centre - poses[:, None, :3]
+    eye = camera.basis()[0]
+    front = np.einsum("gfi,gfi->gf", outward, eye - centre) > 0
+    world = quads[front]
+    colours = np.repeat(rgb, 6, axis=0)[front.ravel()]
+    uv, depth = camera.project(world)
+    order = np.argsort(-depth.mean(axis=1), kind="stable")
+    face = np.concatenate([colours, np.full((len(colours), 1), OVERLAY_ALPHA)], axis=1)
+    edge = np.tile(OVERLAY_EDGE_RGBA, (len(colours), 1))
+    return DrawList(uv[order], face[order], edge[order], np.full(len(colours), 0.5))
 
 
 def _split_segments(segments: FloatArray, pieces: int) -> FloatArray:

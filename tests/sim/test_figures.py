@@ -8,17 +8,19 @@ from types import SimpleNamespace
 from typing import Any
 
 import imageio.v2 as imageio
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
-from dr_qp_sim import figures, render
+from dr_qp_sim import figures, figures_views, render
 from dr_qp_sim.cloth import grid_points
 from dr_qp_sim.experiment import FoldConfig, StopRun, run_fold
 from dr_qp_sim.grippers import FACING_CLOTH
 from dr_qp_sim.render import ERROR_SCALE, Scene, draw_list, error_colours, grid_quads, obstacle_mesh, scene_polygons
+from matplotlib.collections import PolyCollection
 
 import dr_qp
 
-N, SIDE, TOP = 7, 0.5, 1.0
+N, SIDE, TOP = 9, 0.5, 1.0
 
 
 def _scene(obstacles: tuple[Any, ...] = ()) -> tuple[Scene, dr_qp.SymmetryTask]:
@@ -43,8 +45,13 @@ def _frame(points: np.ndarray, scene: Scene, task: dr_qp.SymmetryTask, t: float 
     }
 
 
+def _phase(k: int, count: int) -> str:
+    """The phase of frame ``k`` of ``count``: the fold, the move to the plane, then the robot lets go."""
+    return "fold" if k < count // 2 else "to_plane" if k < count - 2 else "regrasp_2" if k < count - 1 else "display"
+
+
 def _folding_frames(obstacles: tuple[Any, ...] = (), count: int = 8) -> SimpleNamespace:
-    """A 7 x 7 cloth whose bottom rolls up towards +y, symmetrically, over ``count`` frames."""
+    """A 9 x 9 cloth whose bottom rolls up towards +y, symmetrically, over ``count`` frames."""
     scene, task = _scene(obstacles)
     rest = grid_points(N, SIDE, TOP)
     frames = []
@@ -56,7 +63,7 @@ def _folding_frames(obstacles: tuple[Any, ...] = (), count: int = 8) -> SimpleNa
         arc = below[lower] - SIDE / 2
         x[lower, 1] = np.sin(angle * arc / (SIDE / 2)) * SIDE / 4
         x[lower, 2] = TOP - SIDE / 2 - np.sin(angle * arc / (SIDE / 2)) * arc
-        frames.append(_frame(x, scene, task, t=0.5 * k, phase="fold" if k < count - 1 else "display"))
+        frames.append(_frame(x, scene, task, t=0.5 * k, phase=_phase(k, count)))
     metrics = {"mode": "pinv", "success": True, "cloth_side": SIDE}
     return SimpleNamespace(frames=frames, metrics=metrics)
 
@@ -66,8 +73,10 @@ def test_the_strip_and_the_gif_have_the_expected_size(tmp_path: Path) -> None:
     figures.fold_strip(result, tmp_path / "fold.png")
     figures.animation(result, tmp_path / "fold.gif")
     strip = imageio.imread(tmp_path / "fold.png")
+    w, h = figures.PANEL_INCHES
     panels = len(figures._snapshot_frames(result.frames))
-    assert strip.shape[:2] == (round(110 * (2.2 * 1.25 + 0.45)), round(110 * (2.2 * panels + 0.7)))
+    assert strip.shape[0] == round(110 * (h + 0.62 + 0.5))
+    assert strip.shape[1] == round(110 * (2 * 0.05 + panels * w + 0.35 + 2 * figures.END_VIEW_WIDTH))
     assert strip.std() > 5
     gif = imageio.mimread(tmp_path / "fold.gif")
     assert len(gif) == len(result.frames) and gif[0].shape[:2] == (320, 320)
@@ -239,3 +248,191 @@ def test_two_runs_of_the_same_fold_draw_the_same_bytes(tmp_path: Path) -> None:
         figures.animation(result, tmp_path / f"fold{k}.gif")
     assert (tmp_path / "fold1.png").read_bytes() == (tmp_path / "fold2.png").read_bytes()
     assert (tmp_path / "fold1.gif").read_bytes() == (tmp_path / "fold2.gif").read_bytes()
+
+
+def _double_folded(n: int = N, gap: float = 0.0) -> np.ndarray:
+    """(n*n, 3) a cloth folded twice: every node on its three quarter mates (4 layers ``gap`` apart, m)."""
+    rows, cols = np.divmod(np.arange(n * n), n)
+    u, v = cols / (n - 1), rows / (n - 1)
+    layer = 2 * (u > 0.5) + (v > 0.5)
+    a, b = np.minimum(u, 1 - u), np.minimum(v, 1 - v)
+    return np.c_[(layer - 1.5) * gap, (0.5 - a) * SIDE - SIDE / 4, TOP - b * SIDE]
+
+
+def test_every_snapshot_has_one_camera_and_one_zoom() -> None:
+    fig, panels, views = figures._strip_figure(_folding_frames())
+    try:
+        assert len(panels) == 6 and len(views) == 2
+        assert len({p.camera for p in panels}) == 1  # one camera (a frozen dataclass: equal by value)
+        assert len({(p.ax.get_xlim(), p.ax.get_ylim()) for p in panels}) == 1  # one zoom
+        inches = [figures._bar_inches(p) for p in panels]
+        np.testing.assert_allclose(inches, inches[0], rtol=1e-12)  # the 10 cm bars are equal
+        # the end's two views: one scale of their own, the same for both
+        assert figures._bar_inches(views[0]) == pytest.approx(figures._bar_inches(views[1]), rel=1e-9)
+    finally:
+        plt.close(fig)
+
+
+def test_after_the_robot_lets_go_the_cloth_is_coloured_by_the_distance_to_its_four_mates() -> None:
+    scene, task = _scene()
+    folded = _double_folded()
+    assert np.all(render.quarter_distances(folded, N) == 0.0)
+    for phase in render.RELEASED_PHASES:
+        _, rgb = scene_polygons(
+            _frame(folded, scene, task, phase=phase), figures._bounds([_frame(folded, scene, task)])
+        )["solid"]
+        assert np.all(rgb[: len(scene.faces)] == render.BLACK_RGB), phase  # folded twice: black, both sides
+    # before it lets go the same cloth has the mirror colours: the user side grey
+    _, rgb = scene_polygons(
+        _frame(folded, scene, task, phase="to_plane"), figures._bounds([_frame(folded, scene, task)])
+    )["solid"]
+    assert np.any(np.all(rgb[: len(scene.faces)] == render.USER_CLOTH_RGB, axis=1))
+    # a flat cloth after the release: its corners are a side's diagonal from their mates' centroid, magenta
+    flat = _frame(grid_points(N, SIDE, TOP), scene, task, phase="display")
+    _, rgb = scene_polygons(flat, figures._bounds([flat]))["solid"]
+    corner_square = np.any(scene.faces == 0, axis=1)
+    np.testing.assert_allclose(rgb[: len(scene.faces)][corner_square][0], render.QUARTER_RGB)
+    middle = render.quarter_distances(grid_points(N, SIDE, TOP), N)[N * N // 2]
+    assert middle == 0.0  # the centre node is its own four mates
+
+
+def test_the_quarter_scale_runs_from_dark_to_magenta_at_its_limit() -> None:
+    d = np.array([0.0, 0.5, 1.0, 2.0]) * render.QUARTER_SCALE * SIDE
+    rgb = render.quarter_colours(d, SIDE)
+    np.testing.assert_allclose(rgb[0], render.BLACK_RGB)
+    np.testing.assert_allclose(rgb[2:], [render.QUARTER_RGB] * 2)
+    assert rgb[0, 0] < rgb[1, 0] < rgb[2, 0]
+
+
+def _blue_pixels(image: np.ndarray) -> int:
+    rgb = image[..., :3].astype(float)
+    return int(np.sum((rgb[..., 2] > 1.6 * rgb[..., 0] + 20) & (rgb[..., 2] > 1.3 * rgb[..., 1])))
+
+
+def test_a_gripper_behind_the_cloth_stays_visible(tmp_path: Path) -> None:
+    scene, task = _scene()
+    frame = _frame(grid_points(N, SIDE, TOP), scene, task)
+    frame["robot"][:, :3] = [[0.1, 0.05, TOP - 0.2], [0.15, 0.05, TOP - 0.3]]  # 5 cm behind the cloth (on +y)
+    frame["user"] = np.zeros((0, 7))
+    camera = render.Camera(target=(0.0, 0.0, TOP - SIDE / 2), azimuth=0.0, elevation=5.0, distance=1.5)
+    bounds = figures._bounds([frame])
+    counts = []
+    for overlay in (False, True):
+        d = draw_list(frame, camera, bounds, overlay=overlay)
+        fig = plt.figure(figsize=(3, 3), dpi=80)
+        ax = fig.add_axes((0, 0, 1, 1))
+        ax.add_collection(PolyCollection(d.polygons, facecolors=d.facecolors, edgecolors=d.edgecolors))
+        lo, hi = d.polygons.reshape(-1, 2).min(axis=0), d.polygons.reshape(-1, 2).max(axis=0)
+        ax.set_xlim(lo[0], hi[0]), ax.set_ylim(lo[1], hi[1])
+        fig.canvas.draw()
+        counts.append(_blue_pixels(np.asarray(fig.canvas.buffer_rgba())))
+        plt.close(fig)
+        if overlay:  # drawn last, after every cloth square, faint and outlined
+            faint = np.flatnonzero(d.facecolors[:, 3] == render.OVERLAY_ALPHA)
+            assert len(faint) > 0 and faint.min() == len(d.polygons) - len(faint)
+    assert counts[0] == 0 and counts[1] > 20, counts
+
+
+def test_the_symmetry_plot_draws_each_limit_over_its_phase_and_names_the_phases() -> None:
+    phases = [
+        {"name": "fold", "start": 0.0, "end": 4.5},
+        {"name": "regrasp_1", "start": 4.5, "end": 9.0},
+        {"name": "to_plane", "start": 9.0, "end": 13.5},
+        {"name": "regrasp_2", "start": 13.5, "end": 15.5},
+        {"name": "display", "start": 15.5, "end": 17.75},
+    ]
+    t = np.arange(0.0, 17.75, 0.05)
+    metrics = {
+        "cloth_side": SIDE,
+        "phases": phases,
+        "symmetry_error": np.c_[t, 0.002 + 0.05 * (t > 9)].tolist(),
+        "symmetry_limits": {"fold": 0.02, "regrasp_1": 0.03},
+        "phase_symmetry": {"fold": {"end_mean": 0.004}, "regrasp_1": {"end_mean": 0.004}},
+        "fold_quality": {"quarter_error": 0.07},
+        "quarter_limit": 0.1,
+        "stretch_ratio": np.c_[t, 1.05 + 0 * t].tolist(),
+        "allowed_stretch": 1.2,
+    }
+    fig = figures._symmetry_figure(metrics)
+    try:
+        ax = fig.axes[0]
+        assert len(fig.axes) == 2 and ax.get_ylabel() == "% of the side"  # one % axis, one stretch axis
+        segments = [
+            (round(float(seg[0, 1]), 9), float(seg[0, 0]), float(seg[1, 0]))
+            for coll in ax.collections
+            for seg in coll.get_segments()
+            if len(seg) == 2 and seg[0, 1] == seg[1, 1]
+        ]
+        for name, start, end, value in (
+            ("fold", 0.0, 4.5, 2.0),
+            ("regrasp_1", 4.5, 9.0, 3.0),
+            ("display", 15.5, 17.75, 10.0),
+        ):
+            assert (value, start, end) in segments, name  # each limit spans its own phase
+        assert not any(start >= 9.0 and end <= 13.5 for _, start, end in segments)  # the move to the plane: none
+        texts = {txt.get_text() for txt in ax.texts}
+        assert {p["name"] for p in phases} <= texts
+        assert {"fold limit 2 %", "regrasp_1 limit 3 %", "4-mate limit 10 %", "no limit"} <= texts
+        assert any("lets go" in txt for txt in texts)
+    finally:
+        plt.close(fig)
+
+
+def _translating_frames(count: int = 12, travel: float = 0.4) -> SimpleNamespace:
+    """A flat 9 x 9 cloth sliding ``travel`` m towards +x over ``count`` frames (0.5 s apart)."""
+    scene, task = _scene()
+    rest = grid_points(N, SIDE, TOP)
+    frames = [_frame(rest + [travel * k / (count - 1), 0.0, 0.0], scene, task, t=0.5 * k) for k in range(count)]
+    return SimpleNamespace(frames=frames, metrics={"mode": "pinv", "success": True, "cloth_side": SIDE})
+
+
+def _dark_centroid(image: np.ndarray) -> np.ndarray:
+    """(2,) column and row of the mean of the image's dark pixels (the cloth: black autonomous side)."""
+    rows, cols = np.nonzero(image[..., :3].max(axis=-1) < 70)
+    return np.array([cols.mean(), rows.mean()])
+
+
+def test_the_gif_camera_follows_the_cloth(tmp_path: Path) -> None:
+    result = _translating_frames()
+    cameras = figures.follow_cameras(result.frames)
+    targets = np.array([c.target for c in cameras])
+    centres = np.array([f["points"].mean(axis=0) for f in result.frames])
+    assert np.all(np.diff(targets[:, 0]) > 0)  # it moves with the cloth, smoothly
+    np.testing.assert_allclose(targets[3:-3], centres[3:-3], atol=0.01)  # and keeps it in the middle
+    assert len({(c.azimuth, c.elevation, c.distance) for c in cameras}) == 1  # one direction, one zoom
+    figures.animation(result, tmp_path / "fold.gif")
+    gif = imageio.mimread(tmp_path / "fold.gif")
+    width = gif[0].shape[1]
+    drift = np.abs(_dark_centroid(gif[-1]) - _dark_centroid(gif[0]))
+    # the cloth slides 0.4 m (80 % of its side) but stays put on the screen
+    assert drift[0] < 0.1 * width, drift
+    fig, panel, bars, _ = figures._gif_figure(result)
+    try:
+        for bar in bars.values():  # the colour bars are small
+            box = bar.get_position()
+            assert box.width * box.height < 0.02
+    finally:
+        plt.close(fig)
+
+
+def test_the_final_state_views_need_only_positions(tmp_path: Path) -> None:
+    folded = _double_folded(gap=0.005)
+    for k in (1, 2):
+        figures.fold_result_views(folded, N, SIDE, tmp_path / f"end{k}.png", title="folded")
+    assert (tmp_path / "end1.png").read_bytes() == (tmp_path / "end2.png").read_bytes()
+    image = imageio.imread(tmp_path / "end1.png")
+    assert image.std() > 5
+    fig, axes = plt.subplots(1, 2)
+    try:
+        panels = figures.fold_result_views(folded, N, SIDE, (axes[0], axes[1]), user=folded[:1], robot=folded[[N - 1]])
+        assert [p.ax for p in panels] == list(axes)
+        assert panels[0].bar_pixels == pytest.approx(panels[1].bar_pixels)  # one scale
+    finally:
+        plt.close(fig)
+    # the cut through the middle of the stack meets its four layers, each 5 mm from the next,
+    # and says how far apart they are (at most 1.5 gaps from their mates' centroid)
+    segments, distances = figures_views.horizontal_cut(folded, N, TOP - SIDE / 4 - 1e-3)
+    layers = np.unique(np.round(segments[..., 0], 6))
+    assert np.all(np.isin([-0.0075, -0.0025, 0.0025, 0.0075], layers))
+    assert np.all(segments[..., 2] == pytest.approx(TOP - SIDE / 4 - 1e-3))
+    assert 0 < distances.max() <= 1.5 * 0.005 + 1e-9
