@@ -180,6 +180,7 @@ class Controller:
             latency=cfg.sensing_latency,
             unseen_horizon=cfg.unseen_horizon,
             estimate_gain=cfg.gain_estimation,
+            rest_points=self.rest_points,
         )
         self._tracked: tuple[Any, FloatArray, Any] | None = None  # (input, estimate, known) of track()
 

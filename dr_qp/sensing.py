@@ -122,6 +122,31 @@ def noise_from_differences(differences: FloatArray, variance_factor: FloatArray 
     return MAD_TO_STD * _median(d)
 
 
+def neighbour_table(n_points: int, links: IntArray) -> tuple[IntArray, BoolArray]:
+    """Each point's linked neighbours as a padded index table.
+
+    Args:
+        n_points: N.
+        links: (P, 2) point index pairs.
+
+    Returns:
+        ``(table (N, W), real (N, W))``: row i lists i's neighbours, padded with i itself up to
+        the largest degree W (at least 1); ``real`` marks the entries that are neighbours.
+    """
+    links = np.asarray(links, dtype=np.intp).reshape(-1, 2)
+    ends = np.concatenate([links, links[:, ::-1]])  # both directions
+    ends = ends[np.argsort(ends[:, 0], kind="stable")]
+    degree = np.bincount(ends[:, 0], minlength=n_points)
+    width = max(1, int(degree.max()) if len(ends) else 1)
+    start = np.concatenate([[0], np.cumsum(degree)[:-1]])
+    slot = np.arange(len(ends)) - start[ends[:, 0]]
+    table = np.tile(np.arange(n_points)[:, None], (1, width))
+    table[ends[:, 0], slot] = ends[:, 1]
+    real = np.zeros(table.shape, dtype=bool)
+    real[ends[:, 0], slot] = True
+    return table, real
+
+
 class NoiseEstimate:
     """Online estimate of white sensing noise from how each point's offset to its neighbours changes.
 
@@ -146,17 +171,8 @@ class NoiseEstimate:
     """
 
     def __init__(self, n_points: int, links: IntArray, keep: float) -> None:
-        ends = np.concatenate([links, links[:, ::-1]])  # both directions
-        ends = ends[np.argsort(ends[:, 0], kind="stable")]
-        degree = np.bincount(ends[:, 0], minlength=n_points)
-        width = max(1, int(degree.max()) if len(ends) else 1)
-        # each point's neighbours as a padded (N, width) index array; a pad is the point itself
-        start = np.concatenate([[0], np.cumsum(degree)[:-1]])
-        slot = np.arange(len(ends)) - start[ends[:, 0]]
-        table = np.tile(np.arange(n_points)[:, None], (1, width))
-        table[ends[:, 0], slot] = ends[:, 1]
-        real = np.zeros(table.shape, dtype=bool)
-        real[ends[:, 0], slot] = True
+        table, real = neighbour_table(n_points, links)
+        degree = real.sum(axis=1)
         sample = np.unique(np.linspace(0, n_points - 1, min(n_points, SAMPLE)).round().astype(np.intp))
         sample = sample[degree[sample] > 0]
         self.sample = sample
@@ -305,6 +321,9 @@ class PointTracker:
         estimate_gain: measure the model's gain online.
         noise_time: time constant of the noise estimate's average, s.
         gain_time: the gain estimate's forgetting time, s.
+        rest_points: (N, 3) the object at rest, m: each point's rest distance to its nearest
+            neighbour sets the spatial test of a point that has no prediction (the first frame,
+            a point seen again after the horizon); None uses ``spacing`` for every point.
     """
 
     def __init__(
@@ -323,6 +342,7 @@ class PointTracker:
         estimate_gain: bool = True,
         noise_time: float = 0.5,
         gain_time: float = 0.5,
+        rest_points: FloatArray | None = None,
     ) -> None:
         self.n = n_points
         self.spacing = spacing
@@ -336,6 +356,8 @@ class PointTracker:
         self.estimate_gain = estimate_gain
         self.noise_keep = math.exp(-period / noise_time)
         self.noise_estimate = NoiseEstimate(n_points, links, self.noise_keep)
+        self._table, self._real = neighbour_table(n_points, links)
+        self._reach = self._spatial_reach(rest_points, spacing)
         # prior: 10 % of the reference speed (0.2 m/s) at every point, for one forgetting time
         prior = n_points * (0.02 * period) ** 2 * (gain_time / period)
         self.gain = GainEstimate(period, gain_time, prior)
@@ -353,6 +375,35 @@ class PointTracker:
         self._resid_scale = math.nan
         self.gain.reset()
         self.report = TrackerReport(self.declared, math.nan, 0, 0, 0, self.n, False, 1.0, math.inf)
+
+    def _spatial_reach(self, rest: FloatArray | None, spacing: float) -> FloatArray:
+        """(N,) farthest a point without a prediction may be from its nearest seen neighbour, m.
+
+        1.5 times its rest distance to its nearest neighbour (a pair stretched by half) plus a
+        quarter of the spacing for the noise; a point without neighbours is never refused.
+        """
+        if rest is None:
+            nearest = np.full(self.n, spacing)
+        else:
+            d = row_norms((rest[self._table] - rest[:, None, :]).reshape(-1, 3)).reshape(self._table.shape)
+            nearest = np.where(self._real, d, np.inf).min(axis=1)
+        return np.where(np.isfinite(nearest), 1.5 * nearest + 0.25 * spacing, np.inf)
+
+    def _spatial_outliers(self, raw: FloatArray, fresh: BoolArray) -> BoolArray:
+        """(N,) the ``fresh`` points (seen, no prediction) farther from every seen neighbour than their reach.
+
+        A camera's flying pixel jumps several spacings: without a prediction to compare with, it
+        is told from the cloth by being far from all its neighbours (a real point is within a
+        stretched spacing of at least one).  Neighbours unseen this frame do not count.
+        """
+        idx = np.flatnonzero(fresh)
+        nbr = self._table[idx]
+        d = row_norms((raw[nbr] - raw[idx, None, :]).reshape(-1, 3)).reshape(nbr.shape)
+        d = np.where(self._real[idx] & np.isfinite(d), d, np.inf)
+        out = np.zeros(self.n, dtype=bool)
+        nearest = d.min(axis=1)
+        out[idx] = np.isfinite(nearest) & (nearest > self._reach[idx])
+        return out
 
     @property
     def noise(self) -> float:
@@ -384,6 +435,14 @@ class PointTracker:
             caller chose (they are the previous estimate, or NaN before any).
         """
         seen = ~np.isnan(raw[:, 0])
+        odd = None
+        if self.outlier_gate is not None and not self.known.all():  # points without a prediction
+            odd = self._spatial_outliers(raw, seen & ~self.known)
+            if odd.any():  # not believed this frame: as if unseen
+                raw = np.where(odd[:, None], np.nan, raw)
+                seen &= ~odd
+            else:
+                odd = None
         everything = bool(seen.all())  # the common case: every point seen (no NaN to mind)
         last = self.last_raw
         # a stale frame: the first rows decide at once in the common case of a new one
@@ -401,6 +460,8 @@ class PointTracker:
             believed = seen
         else:
             new, believed, gate = self._believe(raw, seen, everything, predicted, motion, rejected)
+        if odd is not None:
+            rejected |= odd
         every = self._age_and_know(believed, everything, new)
         now = new
         if self.lag:  # carry the frame over the latency with the twists sent since
@@ -501,7 +562,9 @@ class PointTracker:
         """Update the noise and gain estimates from a new frame."""
         if self.estimate_noise:
             self.noise_estimate.update(raw, believed)
-        ok = believed & comparable
+        # a point's motion over the tick: believed now and in the last frame (the step from an
+        # outlier back to the cloth is no motion; a 10 cm one in the sum swamps every real one)
+        ok = believed & comparable & self.believed
         if self.estimate_gain and motion is not None and self.last_raw is not None and ok.any():
             step = raw - self.last_raw
             use = ok & ~np.isnan(step[:, 0])

@@ -110,6 +110,46 @@ def test_an_outlier_is_not_believed_unless_the_next_frame_confirms_it() -> None:
     np.testing.assert_array_equal(estimate[40], again[40])
 
 
+def test_an_outlier_in_the_first_frame_is_told_from_the_cloth_by_its_neighbours() -> None:
+    """No prediction yet: a point far from every neighbour is not believed; a stretched cloth is."""
+    rest, nodes, poses = _setup(9)
+    kw = {"mode": "qp", "solver": "daqp", "formulation": "constrained"}
+    frame = rest.copy()
+    frame[40] += [0.0, 0.1, 0.0]  # a flying pixel on the very first frame
+    ctrl = dr_qp.Controller(rest, nodes, **kw)
+    cmd = ctrl.step(frame, poses, np.zeros_like(rest))
+    assert cmd.sensing.rejected == 1 and cmd.sensing.unknown == 1 and cmd.stretched_pairs == 0
+    blind = dr_qp.Controller(rest, nodes, outlier_gate=None, **kw)
+    assert blind.step(frame, poses, np.zeros_like(rest)).stretched_pairs == 4  # what it spared
+    # a cloth stretched by 40 % everywhere, or folded onto itself, is the cloth
+    stretched = dr_qp.Controller(rest, nodes)
+    stretched.track(1.4 * rest)
+    assert stretched.tracker.report.rejected == 0
+    folded = rest.copy()
+    folded[:, 2] = np.abs(folded[:, 2] - 0.25)
+    stretched.tracker.reset()
+    stretched.track(folded)
+    assert stretched.tracker.report.rejected == 0
+
+
+def test_the_step_back_from_an_outlier_is_no_motion_for_the_gain() -> None:
+    """The model's gain learns from points believed in both frames only."""
+    rest = _grid(9)
+    links = dr_qp.neighbour_pairs(rest)
+    trackers = [PointTracker(len(rest), links, 0.0625, 0.01, 1.1, rest_points=rest) for _ in range(2)]
+    step = np.tile([0.002, 0.0, 0.0], (len(rest), 1))  # the cloth moves 2 mm per tick, as predicted
+    for k in range(8):
+        frame = rest + k * step
+        for tracker, jump in zip(trackers, (False, True)):
+            raw = frame.copy()
+            if jump and k == 4:
+                raw[40] += [0.1, 0.0, 0.0]  # along the motion: the step back looks like -10 cm of it
+            tracker.update(raw)
+            tracker.sent(step)
+    assert trackers[1].report.rejected == 0  # the jump was gated on tick 4, the point back on 5
+    assert trackers[1].gain.value == pytest.approx(trackers[0].gain.value, rel=1e-3)
+
+
 def test_an_outlier_makes_no_stretching_row() -> None:
     rest, nodes, poses = _setup(9)
     kw = {"mode": "qp", "solver": "daqp", "formulation": "constrained"}
