@@ -37,7 +37,7 @@ from .backends import BACKENDS, RayNotAvailableError, SweepError, make_backend
 from .cli import add_parser, run, settings_from_args
 from .grid import Cell, Grid, RunSpec, grid_from_settings, load_grid_file, run_id_for
 from .report import format_table, plot_success_vs_noise, plot_symmetry_error, write_reports
-from .results import RESULT_FIELDS, read_results
+from .results import RESULT_FIELDS, read_results, rebuild_results
 from .runner import SweepResult, check_out_folder, run_sweep
 from .stats import summarise, wilson_interval
 
@@ -60,6 +60,7 @@ __all__ = [
     "run_sweep",
     "load_grid_file",
     "read_results",
+    "rebuild_results",
     "summarise",
     "wilson_interval",
     "format_table",

@@ -13,8 +13,8 @@ from ..config import MODE_CHOICES, FoldConfig
 from ..scenarios import SCENARIO_NAMES
 from .backends import BACKENDS, SweepError
 from .grid import _FILE_OPTIONS, _GRID_KEYS, Grid, grid_from_settings, load_grid_file
-from .report import format_table
-from .results import read_results
+from .report import format_table, write_reports
+from .results import read_results, rebuild_results
 from .runner import check_out_folder, run_sweep
 
 # --------------------------------------------------------------------------- command line
@@ -73,6 +73,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="output folder (default runs/sweep)")
     p.add_argument("--retry-failed", action="store_true", default=None, help="run again the runs recorded as failed")
     p.add_argument("--dry-run", action="store_true", help="list the runs and how many are done, run nothing")
+    p.add_argument(
+        "--rebuild",
+        action="store_true",
+        help="rewrite results.csv and the reports from the run folders' metrics.json with this version's "
+        "columns (a sweep recorded by an older version), run nothing",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p
@@ -110,6 +116,14 @@ def run(args: argparse.Namespace) -> int:
             for s in specs:
                 print(("done  " if s.run_id in rows else "to do ") + s.run_id)
             print(f"{len(specs)} runs in {len(grid.cells())} cells, {done} done in {out}")
+            return 0
+        if args.rebuild:
+            n = rebuild_results(specs, out)
+            summary = write_reports(grid, out)
+            print(format_table(summary))
+            print(
+                f"rebuilt {out}/results.csv from {n} run folders; {summary['successes']} of {summary['runs']} successful"
+            )
             return 0
         check_out_folder(out)
         print(

@@ -25,10 +25,12 @@ _COLUMNS = (
     ("nodes", "nodes"),
     ("runs", "runs"),
     ("success", "success [95% CI]"),
-    ("checks", "corners / sym ok"),
+    ("checks", "sym / corners / folded / as mirror"),
     ("phase1", "fold end % [IQR]"),
     ("regrasp1", "re-grasp end % [IQR]"),
     ("final", "to-plane end % [IQR]"),
+    ("quarter", "quarter % [IQR]"),
+    ("mirror", "mirror's quarter %"),
     ("stretch", "max stretch"),
     ("obst_dist", "min obst mm"),
     ("tick", "tick ms"),
@@ -78,7 +80,12 @@ def _cells_text(cell: Mapping[str, Any]) -> dict[str, str]:
         "nodes": str(cell["nodes"]),
         "runs": runs,
         "success": success,
-        "checks": f"{cell.get('corners_together', 0)} / {cell.get('symmetry_within_limits', 0)}",
+        "checks": " / ".join(
+            str(cell.get(k, 0))
+            for k in ("symmetry_within_limits", "corners_together", "folded", "folded_as_the_mirror")
+        ),
+        "quarter": _spread(cell.get("quarter_error_pct") or {}),
+        "mirror": _spread(cell.get("mirror_quarter_error_pct") or {}),
         "final": _spread(cell["final_symmetry_error_pct"]),
         "phase1": _spread(cell["phase1_symmetry_error_pct"]),
         "regrasp1": _spread(cell.get("regrasp1_symmetry_error_pct") or {}),
@@ -108,10 +115,13 @@ def format_table(summary: Mapping[str, Any], markdown: bool = False) -> str:
 
 _LEGEND = (
     "success: successful runs / runs (a failed run counts as unsuccessful), 95 % Wilson interval; a cell "
-    "without noise is deterministic and is one run (yes/no). corners / sym ok: runs whose four corners ended "
-    "together / whose symmetry error was within its limit at the end of every controlled phase. "
-    "Symmetry errors: % of the cloth side at the end of the first fold, of the re-grasp and of the move to "
-    "the plane, median [first, third quartile] over completed runs. max stretch: largest current/rest length of a structural "
+    "without noise is deterministic and is one run (yes/no). sym / corners / folded / as mirror: completed runs "
+    "whose first fold and re-grasp ended within their symmetry limits / whose four corners ended together / "
+    "whose quarter error ended within its limit / within 1.1 times the mirror baseline's (the success rule's "
+    "checks, docs' folding page). Symmetry errors: % of the cloth side at the end (the mean over the last "
+    "0.2 s) of the first fold, of the re-grasp and of the move to the plane (measured, not limited), median "
+    "[first, third quartile] over completed runs. quarter: the cloth's quarter error at the end, % of the side; "
+    "mirror's: the mirror baseline's on the same scene. max stretch: largest current/rest length of a structural "
     "pair in any completed run. min obst: smallest gripper-obstacle distance in any completed run, mm "
     "(negative: penetration). tick: median of the runs' median controller tick, ms. failed: runs that "
     "raised, blew up or lost their worker."

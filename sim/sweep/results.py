@@ -32,9 +32,14 @@ RESULT_FIELDS = (
     "success",
     "corners_together",
     "symmetry_within_limits",
+    "folded",
+    "folded_as_the_mirror",
     "final_symmetry_error_fraction",
     "phase1_symmetry_error_fraction",
     "regrasp1_symmetry_error_fraction",
+    "quarter_error",
+    "mirror_quarter_error",
+    "corner_spread_fraction",
     "max_stretch_ratio",
     "min_obstacle_distance",
     "controller_tick_ms",
@@ -44,7 +49,13 @@ RESULT_FIELDS = (
     "finished_at",
 )
 _METRIC_COLUMNS = RESULT_FIELDS[RESULT_FIELDS.index("final_symmetry_error_fraction") : RESULT_FIELDS.index("error")]
-_CHECK_COLUMNS = ("corners_together", "symmetry_within_limits")
+_CHECK_COLUMNS = ("corners_together", "symmetry_within_limits", "folded", "folded_as_the_mirror")
+#: the phase-end columns: the phase's ``end_mean`` (the mean over its last 0.2 s, what success reads)
+_PHASE_COLUMNS = {
+    "phase1_symmetry_error_fraction": "fold",
+    "regrasp1_symmetry_error_fraction": "regrasp_1",
+    "final_symmetry_error_fraction": "to_plane",
+}
 
 # --------------------------------------------------------------------------- results.csv
 
@@ -80,13 +91,48 @@ def _row(spec: RunSpec, record: Mapping[str, Any]) -> dict[str, str]:
         "finished_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
     m = dict(m)
-    m["regrasp1_symmetry_error_fraction"] = (m.get("phase_symmetry") or {}).get("regrasp_1", {}).get("end")
+    phases = m.get("phase_symmetry") or {}
+    for key, phase in _PHASE_COLUMNS.items():
+        m[key] = (phases.get(phase) or {}).get("end_mean")
+    m["quarter_error"] = (m.get("fold_quality") or {}).get("quarter_error")
+    m["mirror_quarter_error"] = (m.get("mirror_fold_quality") or {}).get("quarter_error")
     for key in _METRIC_COLUMNS:
         row[key] = _fmt(m.get(key))
     checks = m.get("success_checks") or {}
     for key in _CHECK_COLUMNS:
         row[key] = _fmt(checks.get(key)) if key in checks else ""
     return {k: row[k] for k in RESULT_FIELDS}
+
+
+def rebuild_results(specs: list[RunSpec], out: Path) -> int:
+    """Write ``out/results.csv`` again from the run folders, with this version's columns.
+
+    Each run's row is made from its recorded ``runs/<run_id>/metrics.json`` (what the version
+    that ran it measured and judged; nothing is run again), keeping the worker and the time of
+    the old row where there is one.  A run without a metrics file stays not done.
+
+    Returns:
+        The number of rows written.
+    """
+    old = read_results(out / "results.csv")
+    rows = []
+    for spec in specs:
+        folder = out / "runs" / spec.run_id
+        if not (folder / "metrics.json").is_file():
+            continue
+        metrics = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))
+        status = "failed" if (folder / "error.txt").is_file() else "ok"
+        row = _row(spec, {"status": status, "metrics": metrics, "error": metrics.get("error")})
+        before = old.get(spec.run_id) or {}
+        row.update({k: before[k] for k in ("worker", "finished_at") if before.get(k)})
+        rows.append(row)
+    tmp = out / f".results.csv.tmp{os.getpid()}"
+    with open(tmp, "w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=RESULT_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, out / "results.csv")
+    return len(rows)
 
 
 def read_results(path: str | Path) -> dict[str, dict[str, str]]:

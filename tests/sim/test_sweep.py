@@ -27,6 +27,7 @@ from dr_qp_sim.sweep import (
     format_table,
     grid_from_settings,
     read_results,
+    rebuild_results,
     run_sweep,
     settings_from_args,
     wilson_interval,
@@ -182,8 +183,15 @@ def test_local_sweep_writes_results_summary_and_plots(local_sweep: tuple[Path, s
         assert not (folder / "fold.gif").exists()  # --no-gif is the default in sweeps
         if row["status"] == "ok":
             m = _metrics(out, row["run_id"])
-            assert float(row["final_symmetry_error_fraction"]) == m["final_symmetry_error_fraction"]
+            assert float(row["final_symmetry_error_fraction"]) == m["phase_symmetry"]["to_plane"]["end_mean"]
+            assert float(row["quarter_error"]) == m["fold_quality"]["quarter_error"]
+            assert float(row["mirror_quarter_error"]) == m["mirror_fold_quality"]["quarter_error"]
+            assert row["folded"] == ("true" if m["success_checks"]["folded"] else "false")
             assert row["success"] == ("true" if m["success"] else "false")
+    # results.csv made again from the run folders (a sweep of an older version) is the same
+    before = read_results(out / "results.csv")
+    assert rebuild_results(grid.runs(), out) == len(before)
+    assert read_results(out / "results.csv") == before
 
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["runs"] == summary["planned"] == 6 and len(summary["cells"]) == 4
@@ -285,7 +293,8 @@ def fake_fold(config: Any, out: Path) -> dict[str, Any]:
         os._exit(3)
     if config.seed == 2:
         raise RuntimeError("injected failure")
-    metrics = {"success": True, "final_symmetry_error_fraction": 0.01 * (config.seed + 1), "seed": config.seed}
+    end = 0.01 * (config.seed + 1)
+    metrics = {"success": True, "phase_symmetry": {"to_plane": {"end_mean": end}}, "seed": config.seed}
     (out / "metrics.json").write_text(json.dumps(metrics), encoding="utf-8")
     return metrics
 
