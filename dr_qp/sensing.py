@@ -17,7 +17,9 @@ twists did:
 * **noise** is estimated online (:class:`NoiseEstimate`) from how each point's offset to its
   neighbours changes from tick to tick, and used as if it had been declared;
 * **latency** (``sensing_latency``): the estimate is carried forward over it with the model and
-  the twists the controller sent since the frame was taken;
+  the twists the controller sent since the frame was taken, and with each point's own recent
+  motion that those twists do not explain (the user's hand, the object settling), averaged over
+  ``drift_time``;
 * **stale** frames (equal to the last one) bring nothing new: the estimate is the frame as it
   is (the fold measured them harmless), and neither the gate nor the estimates learn from it;
 * the **model's gain** (actual over predicted motion, one scalar, :class:`GainEstimate`) is
@@ -324,6 +326,10 @@ class PointTracker:
         rest_points: (N, 3) the object at rest, m: each point's rest distance to its nearest
             neighbour sets the spatial test of a point that has no prediction (the first frame,
             a point seen again after the horizon); None uses ``spacing`` for every point.
+        drift_time: with a latency, the time constant, s, over which each point's motion that
+            the sent twists do not explain (the user's hand, the object's own swing) is averaged
+            to carry the frame forward; 0: only the twists (0.1 s: chosen on tuning seeds 1 and
+            2 of the fold at 15 x 15, docs' Sensing page).
     """
 
     def __init__(
@@ -343,8 +349,10 @@ class PointTracker:
         noise_time: float = 0.5,
         gain_time: float = 0.5,
         rest_points: FloatArray | None = None,
+        drift_time: float = 0.1,
     ) -> None:
         self.n = n_points
+        self._drift_keep = math.exp(-period / drift_time) if drift_time > 0 else 1.0
         self.spacing = spacing
         self.period = period
         self.floor = noise_floor(spacing, threshold)
@@ -371,6 +379,7 @@ class PointTracker:
         self.age = np.zeros(self.n, dtype=np.intp)  # ticks since each point was last believed
         self.last_raw: FloatArray | None = None
         self._motions: deque[FloatArray] = deque(maxlen=self.lag + 1)  # predicted motion of sent twists
+        self._drift: FloatArray | None = None  # unexplained motion per tick (N, 3), with a latency
         self.noise_estimate.reset()
         self._resid_scale = math.nan
         self.gain.reset()
@@ -462,12 +471,18 @@ class PointTracker:
             new, believed, gate = self._believe(raw, seen, everything, predicted, motion, rejected)
         if odd is not None:
             rejected |= odd
+        if self.lag and stale and self._drift is not None:  # nothing seen moving: the drift fades
+            self._drift *= self._drift_keep
+        elif self.lag and motion is not None:
+            self._learn_drift(new - predicted, believed & self.believed & self.known)
         every = self._age_and_know(believed, everything, new)
         now = new
         if self.lag:  # carry the frame over the latency with the twists sent since
             ahead = list(self._motions)[1:] if len(self._motions) > self.lag else list(self._motions)
             if ahead:
                 now = new + self.gain.value * np.sum(ahead, axis=0)
+            if self._drift is not None:
+                now = now + self.lag * self._drift
         var = self.noise_estimate.variance
         self.report = TrackerReport(
             noise=self.noise,
@@ -481,6 +496,17 @@ class PointTracker:
             gate=gate,
         )
         return now, self.known.copy()
+
+    def _learn_drift(self, residual: FloatArray, ok: BoolArray) -> None:
+        """Average the points' motion per tick that the sent twists do not explain (N, 3), m.
+
+        ``residual``: this frame less its prediction; ``ok``: the points believed in both frames.
+        """
+        if self._drift_keep >= 1.0:
+            return
+        if self._drift is None:
+            self._drift = np.zeros((self.n, 3))
+        self._drift[ok] += (1.0 - self._drift_keep) * (residual[ok] - self._drift[ok])
 
     def _predicted(self, raw: FloatArray, seen: BoolArray, everything: bool, motion: FloatArray | None) -> FloatArray:
         """Where the model puts every point now: the last frame moved by the twists sent."""

@@ -246,6 +246,30 @@ def test_latency_is_carried_forward_with_the_sent_twists() -> None:
             assert late < 1e-12
 
 
+def test_motion_the_twists_do_not_explain_is_carried_over_the_latency_and_fades_when_it_stops() -> None:
+    """The user's hand moves the cloth at 5 cm/s, the robot sends nothing, the camera is 3 ticks late."""
+    rest = _grid(9)
+    links = dr_qp.neighbour_pairs(rest)
+    period, lag = 0.01, 3
+    trackers = {
+        tau: PointTracker(len(rest), links, 0.0625, period, 1.1, latency=lag * period, drift_time=tau)
+        for tau in (0.1, 0.0)
+    }
+    step = np.tile([0.0005, 0.0, 0.0], (len(rest), 1))  # 5 cm/s
+    moving, still = 60, 60
+    truth = [rest + min(k, moving) * step for k in range(moving + still + lag)]
+    behind = {tau: [] for tau in trackers}
+    for k in range(lag, moving + still + lag):
+        for tau, tracker in trackers.items():
+            estimate, _ = tracker.update(truth[k - lag])
+            tracker.sent(np.zeros_like(rest))
+            behind[tau].append(float(np.abs(estimate - truth[k])[:, 0].max()))
+    three_ticks = lag * 0.0005
+    assert behind[0.0][moving - 5] == pytest.approx(three_ticks)  # the frame as it was, 3 ticks old
+    assert behind[0.1][moving - 5] < 0.01 * three_ticks  # carried forward: the present
+    assert max(behind[0.1][moving + 40 :]) < 0.05 * three_ticks  # after the hand stops, it fades
+
+
 def test_a_stale_frame_brings_nothing_new() -> None:
     rest, nodes, poses = _setup(9)
     ctrl = dr_qp.Controller(rest, nodes)
