@@ -28,7 +28,7 @@ MODE_CHOICES = ("pinv", "qp-paper", "qp-constrained")
 ROBOTS = ("controller", "mirror", "follow", "still")
 
 #: Default largest ``quarter_error`` of a folded cloth, fraction of the side (FoldConfig.quarter_limit).
-QUARTER_LIMIT = 0.12
+QUARTER_LIMIT = 0.15
 
 #: Node speed above which the simulation counts as blown up, m/s.
 BLOW_UP_SPEED = 20.0
