@@ -50,6 +50,10 @@ MODES: dict[str, dict[str, Any]] = {
     "qp-constrained": {"mode": "qp", "formulation": "constrained", "solver": "daqp"},
 }
 PHASES = ("fold", "regrasp_1", "to_plane")
+#: The rows of the success rule of the folded cloth (phase ends as the mean over the last 0.2 s);
+#: the rows without it were run before (the phase's last sample, the old rule), and a cell that
+#: has rows of this rule shows only those.
+RULE = "folded"
 
 
 def run_one(job: tuple[str, str, int]) -> dict[str, Any]:
@@ -59,7 +63,7 @@ def run_one(job: tuple[str, str, int]) -> dict[str, Any]:
     fault, mode, seed = job
     noise, sensing = FAULTS[fault]
     t0 = time.time()
-    row: dict[str, Any] = {"fault": fault, "mode": mode, "seed": seed, "nodes": NODES}
+    row: dict[str, Any] = {"fault": fault, "mode": mode, "seed": seed, "nodes": NODES, "rule": RULE}
     cfg = FoldConfig(nodes=NODES, noise=noise, seed=seed, gif=False, sensing=sensing, **MODES[mode])
     try:
         m = run_fold(cfg, None, progress=False).metrics
@@ -70,8 +74,10 @@ def run_one(job: tuple[str, str, int]) -> dict[str, Any]:
     for ph in m["phases"]:
         if ph["name"] in PHASES:
             window = series[(series[:, 0] > ph["end"] - 0.2) & (series[:, 0] <= ph["end"])][:, 1] / m["cloth_side"]
-            row[ph["name"]] = m["phase_symmetry"][ph["name"]]["end"]
+            row[ph["name"]] = m["phase_symmetry"][ph["name"]]["end_mean"]
             row[ph["name"] + "_swing"] = float(window.max() - window.min())
+    row["quarter_error"] = (m.get("fold_quality") or {}).get("quarter_error")
+    row["mirror_quarter_error"] = (m.get("mirror_fold_quality") or {}).get("quarter_error")
     est = m["sensing"].get("noise_estimate")
     row.update(
         success=m["success"],
@@ -108,6 +114,9 @@ def table(rows: list[dict[str, Any]]) -> str:
             cell = [r for r in rows if r["fault"] == fault and r["mode"] == mode]
             if not cell:
                 continue
+            current = [r for r in cell if r.get("rule") == RULE]
+            cell = current or cell
+            old = "" if current else " (old rule)"
             ok = [r for r in cell if r.get("fold") is not None]
 
             def med(key: str, ok: list[dict[str, Any]] = ok) -> str:
@@ -119,7 +128,7 @@ def table(rows: list[dict[str, Any]]) -> str:
             note = f" ({failed} failed)" if failed else ""
             lines.append(
                 f"| {fault} | {mode} | {len(cell)} | {med('fold')} | {med('regrasp_1')} | {med('to_plane')} "
-                f"| {stretch} | {wins} of {len(cell)}{note} |"
+                f"| {stretch} | {wins} of {len(cell)}{note}{old} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -135,7 +144,7 @@ def main() -> None:
     args = parser.parse_args()
     rows = [json.loads(line) for line in RUNS.read_text().splitlines() if line.strip()] if RUNS.exists() else []
     if args.run:
-        done = {(r["fault"], r["mode"], r["seed"]) for r in rows}
+        done = {(r["fault"], r["mode"], r["seed"]) for r in rows if r.get("rule") == RULE}
         jobs = [
             (f, m, s)
             for f in args.faults.split(",")

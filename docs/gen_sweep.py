@@ -2,7 +2,8 @@
 
     dr-qp sweep --modes pinv,qp-paper,qp-constrained --noise 0,0.00125,0.005 --nodes 25 \
         --seeds 20 --seed-start 100 --out runs/sweep25
-    python docs/gen_sweep.py runs/sweep25/summary.json   # keep that summary, then write
+    dr-qp sweep --modes pinv --noise 0.00125 --nodes 13,17,35 --seeds 10 --seed-start 100 --out runs/sizes
+    python docs/gen_sweep.py runs/sweep25/summary.json runs/sizes/summary.json   # keep them, then write
     python docs/gen_sweep.py                             # rewrite from the committed summary
 
 It copies the sweep's ``summary.json`` to ``docs/generated/sweep_summary.json`` (committed, so
@@ -25,6 +26,7 @@ DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
 GENERATED = DOCS / "generated"
 SUMMARY = GENERATED / "sweep_summary.json"
+SIZES = GENERATED / "sizes_summary.json"
 
 
 def command(grid: dict[str, Any]) -> str:
@@ -65,46 +67,101 @@ def sweep_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: The sweep's targets: success in at least this share of the runs at each noise level (x the paper's).
+TARGETS = {1: 0.95, 4: 0.80}
+CHECKS = (
+    ("symmetry_within_limits", "the first fold and the re-grasp within their limits"),
+    ("corners_together", "the corners together"),
+    ("folded", "the quarter error within its limit"),
+    ("folded_as_the_mirror", "within 1.1 times the mirror baseline's"),
+)
+
+
 def findings(summary: dict[str, Any]) -> str:
     """The paragraph of docs/sweeps.md that quotes the sweep's numbers, every one from the summary."""
     cells = summary["cells"]
     noisy = sorted({c["noise"] for c in cells if c["noise"] > 0})
-    paper, four = noisy[0], noisy[-1]
-    pinv = {c["noise"]: c for c in cells if c["mode"] == "pinv"}
-    con = {c["noise"]: c for c in cells if c["mode"] == "qp-constrained"}
+    paper = noisy[0]
+    modes = list(dict.fromkeys(c["mode"] for c in cells))
+    by = {(c["mode"], c["noise"]): c for c in cells}
 
-    def same(key: str) -> bool:  # whether every mode gives pinv mode's value at every noise level
-        return all(c[key] == pinv[c["noise"]][key] for c in cells)
+    def wins(c: dict[str, Any]) -> str:
+        return f"{c['successes']} of {c['runs']}"
 
     def med(c: dict[str, Any], key: str) -> str:
-        return f"{c[key]['median']:.1f} %"
+        q = c.get(key) or {}
+        return "-" if q.get("median") is None else f"{q['median']:.2f} %"
 
-    from dr_qp_sim.experiment import FoldConfig
-
-    every = " in every mode" if same("successes") else " in pinv mode"
-    lim = {n: {k: f"{100 * v:g}" for k, v in FoldConfig.default_symmetry_limits(n).items()} for n in (0.0, paper)}
+    met = all(
+        by[(m, n)]["success_rate"] is not None
+        and by[(m, n)]["success_rate"] >= TARGETS.get(round(n / paper), TARGETS[4])
+        for m in modes
+        for n in noisy
+    )
+    per_mode = "; ".join(
+        f"{m}: "
+        + " and ".join(wins(by[(m, n)]) for n in noisy)
+        + (f" (without noise: {'yes' if by[(m, 0.0)]['successes'] else 'no'})" if (m, 0.0) in by else "")
+        for m in modes
+    )
+    misses = []
+    for m in modes:
+        for n in noisy:
+            c = by[(m, n)]
+            failed = [
+                f"{label} in {c['completed'] - c[key]}" for key, label in CHECKS if c.get(key, 0) < c["completed"]
+            ]
+            if failed:
+                misses.append(f"{m} at {1e3 * n:g} mm: " + ", ".join(failed))
+    pinv = {c["noise"]: c for c in cells if c["mode"] == modes[0]}
     lines = [
-        "**The targets are not reached.** The aim was success in at least 95 % of the runs at the paper's "
-        f"noise and 80 % at four times it; measured: {pinv[paper]['successes']} of {pinv[paper]['runs']} and "
-        f"{pinv[four]['successes']} of {pinv[four]['runs']}{every}. The first fold and the re-grasp hold their "
-        f"limits in the median (pinv mode: first fold {med(pinv[paper], 'phase1_symmetry_error_pct')} and "
-        f"{med(pinv[four], 'phase1_symmetry_error_pct')} of the side, limit {lim[paper]['fold']} %; re-grasp "
-        f"{med(pinv[paper], 'regrasp1_symmetry_error_pct')} and {med(pinv[four], 'regrasp1_symmetry_error_pct')}), "
-        f"the corners end together in {pinv[paper]['corners_together']} and {pinv[four]['corners_together']} of "
-        f"{pinv[paper]['runs']}, and the largest stretch of any run is "
-        f"{max(c['max_stretch_ratio'] for c in cells):.3f} (allowed 1.2). What fails is the move to the plane: "
-        f"{med(pinv[paper], 'final_symmetry_error_pct')} and {med(pinv[four], 'final_symmetry_error_pct')} of the "
-        f"side in the median against a limit of {lim[paper]['to_plane']} % with noise "
-        f"({pinv[0.0]['final_symmetry_error_pct']['median']:.1f} % without noise, limit {lim[0.0]['to_plane']} %).",
-        "",
-        "The three modes give the same runs to within a few hundredths of a percent: the paper QP equals pinv "
-        "mode to solver tolerance, and the constrained QP, whose rows rarely bind in the fold, tracks within "
-        f"{con[paper]['final_symmetry_error_pct']['median'] / pinv[paper]['final_symmetry_error_pct']['median']:.3f} "
-        "times pinv mode's symmetry error at the paper's noise "
-        f"({con[paper]['final_symmetry_error_pct']['median']:.2f} % against "
-        f"{pinv[paper]['final_symmetry_error_pct']['median']:.2f} %); {summary['failures']} of {summary['runs']} "
-        "runs failed (raised, blew up or lost their worker).",
+        ("**The targets are met.**" if met else "**The targets are not all met.**")
+        + " The aim was success under the rule of the [folding page](folding.md#running-it) in at least "
+        "95 % of the runs at the paper's noise and 80 % at four times it; measured, at "
+        + " and ".join(f"{1e3 * n:g} mm" for n in noisy)
+        + f": {per_mode}. "
+        + ("Where a run failed, the checks that failed: " + "; ".join(misses) + ". " if misses else "")
+        + f"In {modes[0]} mode the first fold ends at {med(pinv[paper], 'phase1_symmetry_error_pct')} of the side "
+        f"in the median at the paper's noise (re-grasp {med(pinv[paper], 'regrasp1_symmetry_error_pct')}), the "
+        f"cloth's quarter error at {med(pinv[paper], 'quarter_error_pct')} against the mirror baseline's "
+        f"{med(pinv[paper], 'mirror_quarter_error_pct')}, and the move to the plane, measured and not limited, at "
+        f"{med(pinv[paper], 'final_symmetry_error_pct')}. The largest stretch of any run is "
+        f"{max(c['max_stretch_ratio'] for c in cells if c['max_stretch_ratio'] is not None):.3f} (allowed 1.2); "
+        f"{summary['failures']} of {summary['runs']} runs failed (raised, blew up or lost their worker).",
     ]
+    return "\n".join(lines) + "\n"
+
+
+def sizes_table(sizes: dict[str, Any], sweep: dict[str, Any]) -> str:
+    """Per cloth size, pinv mode at the paper's noise: the phase ends, the quarter errors, corners, success."""
+    paper = min(c["noise"] for c in sizes["cells"] if c["noise"] > 0)
+    cells = [c for c in sizes["cells"] if c["mode"] == "pinv" and c["noise"] == paper]
+    cells += [
+        c
+        for c in sweep["cells"]
+        if c["mode"] == "pinv" and c["noise"] == paper and c["nodes"] not in {x["nodes"] for x in cells}
+    ]
+
+    def med(c: dict[str, Any], key: str) -> str:
+        q = c.get(key) or {}
+        return "-" if q.get("median") is None else f"{q['median']:.2f}"
+
+    grid = sizes["grid"]
+    lines = [
+        f"pinv mode at {1e3 * paper:g} mm; seeds {grid['seed_start']} to {grid['seed_start'] + grid['seeds'] - 1} "
+        f"(the 25 x 25 row: the sweep's seeds {sweep['grid']['seed_start']} to "
+        f"{sweep['grid']['seed_start'] + sweep['grid']['seeds'] - 1}); medians, % of the side.",
+        "",
+        "| nodes | runs | first fold | re-grasp | to the plane | quarter error | mirror's | corners together | success |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in sorted(cells, key=lambda c: c["nodes"]):
+        lines.append(
+            f"| {c['nodes']} | {c['runs']} | {med(c, 'phase1_symmetry_error_pct')} | "
+            f"{med(c, 'regrasp1_symmetry_error_pct')} | {med(c, 'final_symmetry_error_pct')} | "
+            f"{med(c, 'quarter_error_pct')} | {med(c, 'mirror_quarter_error_pct')} | "
+            f"{c['corners_together']} of {c['completed']} | {c['successes']} of {c['runs']} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -113,11 +170,14 @@ def main(argv: list[str]) -> int:
     sys.path.insert(0, str(ROOT))
     from dr_qp_sim.sweep.report import plot_success_vs_noise
 
-    if argv:
-        summary = json.loads(Path(argv[0]).read_text(encoding="utf-8"))
+    for given, kept in zip(argv, (SUMMARY, SIZES)):  # the sweep's summary, then the sizes' one
+        summary = json.loads(Path(given).read_text(encoding="utf-8"))
         summary.setdefault("measured", date.today().isoformat())
-        SUMMARY.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+        kept.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
     summary = json.loads(SUMMARY.read_text(encoding="utf-8"))
+    if SIZES.exists():
+        sizes = json.loads(SIZES.read_text(encoding="utf-8"))
+        (GENERATED / "sizes_table.md").write_text(sizes_table(sizes, summary), encoding="utf-8")
     (GENERATED / "sweep_table.md").write_text(sweep_table(summary), encoding="utf-8")
     (GENERATED / "sweep_findings.md").write_text(findings(summary), encoding="utf-8")
     plot_success_vs_noise(summary, GENERATED / "sweep_success_vs_noise.png")
