@@ -69,6 +69,7 @@ nav:
       - Coverage: api/coverage.md
       - Sensing noise: api/noise.md
       - Sensing: api/sensing.md
+      - Noise and gain estimates: api/estimates.md
       - Geometry: api/geometry.md
       - QP building and solving: api/qp.md
       - Errors: api/errors.md

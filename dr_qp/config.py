@@ -125,9 +125,9 @@ class ControllerConfig:
             the estimate in the same way (:class:`dr_qp.sensing.PointTracker`).
         noise_estimation: estimate the sensing noise online when ``sensing_noise`` is 0
             (default True): from the second differences in time of the points' residuals
-            against the model (:func:`dr_qp.sensing.noise_from_differences`), averaged over
+            against the model (:func:`dr_qp.estimates.noise_from_differences`), averaged over
             0.5 s, reported per tick (``Command.sensing``).  An estimate below
-            :func:`dr_qp.sensing.noise_floor` (where noise cannot trigger the stretching term
+            :func:`dr_qp.estimates.noise_floor` (where noise cannot trigger the stretching term
             on neighbour pairs) counts as no noise.  Measured on the fold: undeclared noise of
             1.25 mm had ended the fold 93 to 98 % of the side off symmetric (docs' Sensing page).
         outlier_gate: a sensed point farther from the model's prediction than this many robust
@@ -143,7 +143,7 @@ class ControllerConfig:
             become a target: with 0.5 s the camera-occluded fold ended 67 % off).  The
             stretching pairs watch only points seen this tick.
         gain_estimation: measure the model's gain online (actual over predicted motion of the
-            points, one scalar, :class:`dr_qp.sensing.GainEstimate`) and scale the Jacobian by
+            points, one scalar, :class:`dr_qp.estimates.GainEstimate`) and scale the Jacobian by
             it, so that the loop gain per tick is what the task asks for.  Default False: on the
             noise-free 25 x 25 fold the estimate (median 1.47) did not remove the swing at the
             end of the first fold (1.87 % of the side over its last 0.2 s, 1.85 % without it)
