@@ -65,6 +65,8 @@ nav:
       - Stretching: api/stretching.md
       - Diagnostics: api/diagnostics.md
       - Collision: api/collision.md
+      - Shapes: api/shapes.md
+      - Proximity queries: api/proximity_queries.md
       - Symmetry task: api/symmetry.md
       - Coverage: api/coverage.md
       - Sensing noise: api/noise.md

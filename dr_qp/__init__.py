@@ -16,21 +16,7 @@ sensing noise so that 6-DoF grippers work on a floppy, noisily sensed object.
 """
 
 from .bandits import KFMANB, KFMANDB, ModelSelector, UCB1Normal, reference_arms
-from .collision import (
-    Box,
-    Capsule,
-    ConvexMesh,
-    Cylinder,
-    GripperShape,
-    Obstacle,
-    ObstacleSet,
-    Proximity,
-    Sphere,
-    avoid_obstacle,
-    collision_gamma,
-    gamma_of,
-    proximity,
-)
+from .collision import avoid_obstacle, collision_gamma, gamma_of
 from .command import Command
 from .config import ControllerConfig
 from .controller import FORMULATIONS, MODES, Controller
@@ -53,6 +39,7 @@ from .limits import CollisionLimit, Limit, Rows, SpeedLimit, StretchLimit
 from .models import AdaptiveJacobian, DiminishingRigidity, LeastSquaresWindow, Model
 from .named_models import MODEL_NAMES
 from .noise import PAPER_NOISE_FRACTION, add_sensing_noise, box_muller
+from .proximity_queries import ObstacleSet, Proximity, proximity
 from .qp import (
     SOLVER_LICENSES,
     SOLVER_TOLERANCES,
@@ -61,6 +48,7 @@ from .qp import (
     build_least_squares_problem,
     build_projection_problem,
 )
+from .shapes import Box, Capsule, ConvexMesh, Cylinder, GripperShape, Obstacle, Sphere
 from .stretching import (
     PairFilter,
     filter_factor,

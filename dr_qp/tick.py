@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ._validation import FloatArray, IntArray
-from .collision import Proximity
+from .proximity_queries import Proximity
 
 __all__ = ["Tick", "TickRecord"]
 

@@ -11,7 +11,7 @@ twists ``[vx, vy, vz, wx, wy, wz]`` in the world frame: linear velocity of the g
 (m/s) and angular velocity (rad/s).
 
 Shape.  The box has the controller's half-extents in the gripper's own frame (the same
-``dr_qp.collision.GripperShape`` is passed to both worlds), 15 x 15 x 5 mm by default with the
+``dr_qp.shapes.GripperShape`` is passed to both worlds), 15 x 15 x 5 mm by default with the
 thin side along local z.  A gripper holding the hanging cloth is turned by :data:`FACING_CLOTH`
 (90 degrees about x), which puts local z along world y: the thin side normal to the cloth.
 
@@ -48,7 +48,7 @@ IntArray = NDArray[np.intp]
 
 DEFAULT_HALF_EXTENTS: tuple[float, float, float] = (0.015, 0.015, 0.005)
 """Half-extents (x, y, z) of the gripper box in its own frame, m: the reference's 15 x 15 x 5 mm
-(the reference scene, docs/folding.md), equal to ``dr_qp.collision.GripperShape()``; thin side along local z."""
+(the reference scene, docs/folding.md), equal to ``dr_qp.shapes.GripperShape()``; thin side along local z."""
 
 FACING_CLOTH: tuple[float, float, float, float] = (float(np.sqrt(0.5)), 0.0, 0.0, float(np.sqrt(0.5)))
 """Orientation ``(x, y, z, w)`` that turns the box's thin local z onto world -y, the normal of the
@@ -65,7 +65,7 @@ _ROLE_RGBA = {"autonomous": AUTONOMOUS_RGBA, "user": USER_RGBA}
 
 
 def _half_extents(shape: Any) -> FloatArray:
-    """Half-extents (3,) from a ``dr_qp.collision.GripperShape``, a 3-sequence or ``None``."""
+    """Half-extents (3,) from a ``dr_qp.shapes.GripperShape``, a 3-sequence or ``None``."""
     if shape is None:
         he = DEFAULT_HALF_EXTENTS
     elif hasattr(shape, "half_extents"):
@@ -102,7 +102,7 @@ class Gripper:
         Initial ``[x, y, z, qx, qy, qz, qw]`` (m, unit quaternion) or a position (then the
         orientation is :data:`FACING_CLOTH`).
     shape : GripperShape or sequence of 3 float, optional
-        ``dr_qp.collision.GripperShape`` (its ``half_extents`` are used) or half-extents in m;
+        ``dr_qp.shapes.GripperShape`` (its ``half_extents`` are used) or half-extents in m;
         default :data:`DEFAULT_HALF_EXTENTS`.
     role : {"autonomous", "user"}
         Sets the colour (blue or grey) unless ``rgba`` is given.

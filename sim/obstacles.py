@@ -1,6 +1,6 @@
 """Static pybullet obstacles built from the controller's own obstacle descriptions.
 
-:func:`create_obstacle` takes a ``dr_qp.collision`` obstacle (``Box``, ``Sphere``,
+:func:`create_obstacle` takes a ``dr_qp.shapes`` obstacle (``Box``, ``Sphere``,
 ``Cylinder``, ``Capsule``, ``ConvexMesh``: frozen dataclasses with a position, an ``(x, y, z, w)``
 quaternion and shape parameters) and builds the same shape at the same pose in pybullet, so the
 controller's FCL picture of the world and the simulator's cannot disagree.
@@ -120,13 +120,13 @@ def create_obstacle(
     cloth: Cloth | None = None,
     cloth_contact: bool = False,
 ) -> int:
-    """Build a static (mass 0) pybullet body from a ``dr_qp.collision`` obstacle.
+    """Build a static (mass 0) pybullet body from a ``dr_qp.shapes`` obstacle.
 
     Parameters
     ----------
     client : int
         pybullet client id.
-    obstacle : dr_qp.collision.Box, Sphere, Cylinder, Capsule or ConvexMesh
+    obstacle : dr_qp.shapes.Box, Sphere, Cylinder, Capsule or ConvexMesh
         Shape and pose (``position`` (3,) m, ``quaternion`` (4,) ``(x, y, z, w)``).
     rgba : sequence of 4 float
         Colour of the visual shape.
