@@ -56,6 +56,7 @@ nav:
       - Tick: api/tick.md
       - Models: api/models.md
       - Bandits: api/bandits.md
+      - Arms: api/arms.md
       - Formulations: api/formulations.md
       - Least squares: api/least_squares.md
       - Limits: api/limits.md

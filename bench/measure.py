@@ -458,7 +458,7 @@ def _measure_arms(scene: Scene, repeats: int) -> dict[str, Any]:
     Batched (``arm_answers``), against 60 separate controller ticks (one Controller per arm),
     medians over ``repeats`` rounds.
     """
-    from dr_qp.bandits import arm_answers, reference_arms
+    from dr_qp.arms import arm_answers, reference_arms
 
     arms = reference_arms()
     distances = dr_qp.rest_distances(scene.rest, [np.asarray(a) for a in scene.gripper_nodes])

@@ -195,7 +195,7 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
                 arms["batched_ms"],
                 ARMS_LIMIT_MS,
                 f"the reference {arms['arms']} arms' answers at {REFERENCE_N} x {REFERENCE_N}, batched "
-                f"(dr_qp.bandits.arm_answers): {_fmt(arms['batched_ms'])} ms, against {_fmt(arms['separate_ms'])} ms "
+                f"(dr_qp.arms.arm_answers): {_fmt(arms['batched_ms'])} ms, against {_fmt(arms['separate_ms'])} ms "
                 f"for {arms['arms']} separate ticks (limit {ARMS_LIMIT_MS:g} ms)",
             )
         )

@@ -15,7 +15,8 @@ sensing noise so that 6-DoF grippers work on a floppy, noisily sensed object.
     (2, 6)
 """
 
-from .bandits import KFMANB, KFMANDB, ModelSelector, UCB1Normal, reference_arms
+from .arms import reference_arms
+from .bandits import KFMANB, KFMANDB, ModelSelector, UCB1Normal
 from .collision import avoid_obstacle, collision_gamma, gamma_of
 from .command import Command
 from .config import ControllerConfig

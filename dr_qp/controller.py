@@ -87,7 +87,7 @@ class Controller:
             (the default: ``DiminishingRigidity(config.k_trans, config.k_rot)``), ``"adaptive"``
             (``AdaptiveJacobian(1e-6)`` from that), ``"least-squares"`` (``LeastSquaresWindow()``)
             or ``"bandit"`` (the reference 60 arms with KF-MANB, seeded by ``config.model_seed``:
-            :func:`dr_qp.bandits.reference_arms`), or ``"bandit-kfmandb"`` (the same arms with
+            :func:`dr_qp.arms.reference_arms`), or ``"bandit-kfmandb"`` (the same arms with
             the correlated :class:`dr_qp.KFMANDB`, which evaluates every arm every tick).  Any model works in every mode and
             formulation; a learning one learns from consecutive steps (see ``applied_twists``).
         limits: the constrained formulation's limits (:mod:`dr_qp.limits`); default

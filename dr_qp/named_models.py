@@ -21,7 +21,8 @@ def make_model(model: Any, config: ControllerConfig) -> Any:
     """The model object for ``Controller(model=...)``: an object, None (``"dr"``) or a name."""
     if model is None or isinstance(model, str):
         name = "dr" if model is None else check_choice("model", model, MODEL_NAMES)
-        from .bandits import KFMANB, KFMANDB, Bandit, ModelSelector, reference_arms
+        from .arms import reference_arms
+        from .bandits import KFMANB, KFMANDB, Bandit, ModelSelector
         from .models import AdaptiveJacobian, LeastSquaresWindow
 
         k = (config.k_trans, config.k_rot)
