@@ -58,6 +58,10 @@ nav:
       - Bandits: api/bandits.md
       - Arms: api/arms.md
       - Formulations: api/formulations.md
+      - Constrained QP: api/constrained.md
+      - Equation (2) over a tick: api/blend.md
+      - QP runner: api/qp_runner.md
+      - QP scaling: api/scaling.md
       - Least squares: api/least_squares.md
       - Limits: api/limits.md
       - Terms: api/terms.md

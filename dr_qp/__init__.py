@@ -20,11 +20,12 @@ from .bandits import KFMANB, KFMANDB, ModelSelector, UCB1Normal
 from .collision import avoid_obstacle, collision_gamma, gamma_of
 from .command import Command
 from .config import ControllerConfig
+from .constrained import ConstrainedQP
 from .controller import FORMULATIONS, MODES, Controller
 from .coverage import CoverageTask
 from .diagnostics import prediction_error
 from .errors import DrQPError, InvalidInputError, NoSolutionFound, SolverNotAvailableError
-from .formulations import ConstrainedQP, PaperQP, Pinv
+from .formulations import PaperQP, Pinv
 from .geometry import (
     all_pairs,
     baseline_pairs,

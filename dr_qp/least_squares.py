@@ -2,16 +2,20 @@
 
 Shared by every formulation, so that pinv mode and the QPs solve the identical problem:
 :class:`LeastSquares` holds what does not change from tick to tick (the solved columns, the
-speed metric) and the speed limit's multipliers of the last tick (a warm start).
+speed metric) and the speed limit's multipliers of the last tick (a warm start).  Every
+formulation starts the same way: the tick's problem (:meth:`LeastSquares.problem`) and its
+closed-form answers (:meth:`LeastSquares.closed_form`).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
 from ._validation import BoolArray, FloatArray, IntArray
 from .config import ControllerConfig
-from .tick import TickRecord
+from .tick import Tick, TickRecord
 
 __all__ = [
     "LeastSquares",
@@ -21,6 +25,8 @@ __all__ = [
     "tikhonov",
     "damped_solve",
     "SpeedNorm",
+    "TickProblem",
+    "ClosedForm",
 ]
 
 #: Largest number of Newton steps of the speed-limited least squares (a tick needs 3 to 6).
@@ -28,6 +34,34 @@ SPEED_ITERATIONS = 30
 
 #: ``(eigenvalues, eigenvectors, largest eigenvalue, Tikhonov term or None)`` of a Hessian.
 Conditioning = tuple[FloatArray, FloatArray, float, "float | None"]
+
+
+class TickProblem(NamedTuple):
+    """One tick's least squares ``min 1/2 q^T H q - g^T q`` over the solved columns (:meth:`LeastSquares.problem`).
+
+    Attributes:
+        hess: ``H`` with the rotation weight; grad: ``g``; cond: the conditioning of ``H``.
+    """
+
+    hess: FloatArray
+    grad: FloatArray
+    cond: Conditioning
+
+
+class ClosedForm(NamedTuple):
+    """The closed-form answers of a tick's least squares (:meth:`LeastSquares.closed_form`).
+
+    Attributes:
+        full: the exact answer (damped when ill-conditioned) over the solved columns.
+        exact: its applied columns (:meth:`LeastSquares.reduce`).
+        limited: ``exact`` within the speed limit (:meth:`LeastSquares.speed_limited`).
+        mu: the speed limit's diagonal added to ``H``, or None when the limit did not act.
+    """
+
+    full: FloatArray
+    exact: FloatArray
+    limited: FloatArray
+    mu: FloatArray | None
 
 
 class SpeedNorm:
@@ -160,6 +194,19 @@ class LeastSquares:
             hess = hess[np.ix_(self.translation, self.translation)]
             grad = grad[self.translation]
         return hess, grad
+
+    def problem(self, tick: Tick) -> TickProblem:
+        """The tick's least squares: :meth:`matrices` of its ``J^T W J`` and ``J^T W b``, and their conditioning."""
+        hess, grad = self.matrices(tick.hessian, tick.gradient)
+        return TickProblem(hess, grad, self.conditioning(hess))
+
+    def closed_form(self, problem: TickProblem, record: TickRecord) -> ClosedForm:
+        """What every formulation starts from: the exact answer, its applied columns, and those within the speed limit."""
+        hess, grad, cond = problem
+        full = self.exact(hess, grad, record, cond)
+        exact = self.reduce(full)
+        limited, mu = self.speed_limited(hess, grad, exact, cond, record)
+        return ClosedForm(full, exact, limited, mu)
 
     def conditioning(self, hess: FloatArray) -> Conditioning:
         """Eigen-decomposition of ``hess`` and the Tikhonov term when it is ill-conditioned.

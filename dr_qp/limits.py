@@ -1,7 +1,7 @@
 """Limits of the constrained formulation: each gives its rows ``G q <= h`` (or bounds) from the tick.
 
 A limit is any object with ``rows(tick) -> Rows`` over all 6G twist columns, with one label per
-row; :class:`dr_qp.formulations.ConstrainedQP` assembles whatever limits it is given
+row; :class:`dr_qp.constrained.ConstrainedQP` assembles whatever limits it is given
 (:func:`assemble`), so a new limit is a new class and nothing else changes:
 
 * :class:`SpeedLimit`: the box ``|v_k| <= max_speed``, ``|w_k| <= max_speed / rotation_speed_weight``
@@ -58,7 +58,7 @@ class SpeedLimit:
     """The speed box of every gripper: ``|v_k| <= max_speed``, ``|w_k| <= max_speed / rotation_speed_weight``.
 
     It contains each gripper's speed ball ``|[v, rotation_speed_weight w]| <= max_speed``, which
-    the formulation holds after the QP (see :class:`dr_qp.formulations.ConstrainedQP`).
+    the formulation holds after the QP (see :class:`dr_qp.constrained.ConstrainedQP`).
     """
 
     def __init__(self, config: ControllerConfig) -> None:
