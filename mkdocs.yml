@@ -52,6 +52,8 @@ nav:
   - API reference:
       - api/index.md
       - Controller: api/controller.md
+      - Input checks: api/inputs.md
+      - Tick builder: api/tick_builder.md
       - Named models: api/named_models.md
       - Tick: api/tick.md
       - Models: api/models.md

@@ -1,15 +1,22 @@
-"""What one control tick produced: the :class:`Command` that :meth:`dr_qp.Controller.step` returns."""
+"""What one control tick produced: the :class:`Command` that :meth:`dr_qp.Controller.step` returns.
+
+:func:`assemble_command` makes it from the tick, the twists and what the tick did (its
+:class:`dr_qp.tick.TickRecord`).
+"""
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from ._validation import FloatArray
 from .sensing import TrackerReport
-from .tick import Tick
+from .tick import Tick, TickRecord
 
-__all__ = ["Command"]
+__all__ = ["Command", "assemble_command"]
 
 
 @dataclass(frozen=True)
@@ -91,3 +98,66 @@ class Command:
     def total_time(self) -> float:
         """Seconds for the whole tick."""
         return self.timings.get("total", 0.0)
+
+
+def assemble_command(
+    tick: Tick,
+    twists: FloatArray,
+    clamped: Any,
+    record: TickRecord,
+    *,
+    started: float,
+    mode: str,
+    formulation: str,
+    solver: str | None,
+    model: str,
+    sensing: TrackerReport,
+) -> Command:
+    """The :class:`Command` of one tick: its twists (G, 6) and ``clamped`` (G,), and what ``record`` says the tick did.
+
+    Args:
+        tick: the tick the twists were computed from.
+        twists: (G, 6) the twists sent.
+        clamped: (G,) bool, the grippers the speed limit acted on.
+        record: what the tick did; its timings get ``total`` (since ``started``) and zeros for
+            the stages that did not run.
+        started: ``time.perf_counter()`` when the tick started.
+        mode: the controller's mode.
+        formulation: its formulation (the command's is None in pinv mode).
+        solver: its solver (the command's is None outside QP mode).
+        model: the acting model's ``repr``.
+        sensing: the tracker's report.
+    """
+    timings = record.timings
+    timings["total"] = time.perf_counter() - started
+    for key in ("build", "solve"):
+        timings.setdefault(key, 0.0)
+    return Command(
+        twists=twists,
+        gamma=tick.gamma,
+        obstacle_distance=tick.distance,
+        mode=mode,
+        formulation=None if mode == "pinv" else formulation,
+        solver=solver if mode == "qp" else None,
+        active_rows=tuple(record.active),
+        n_rows=record.n_rows,
+        damped=record.damped,
+        clamped=clamped,
+        fallback_used=record.fallback_reason is not None,
+        fallback_reason=record.fallback_reason,
+        max_stretch_ratio=_nanmax(tick.pair_ratio),
+        stretched_pairs=int(tick.stretched.size),
+        relaxed_rows=record.relaxed,
+        least_violation_only=record.least_violation_only,
+        timings=timings,
+        problems=record.problems,
+        tick=tick,
+        model=model,
+        sensing=sensing,
+    )
+
+
+def _nanmax(values: FloatArray) -> float:
+    """The largest non-NaN value, or NaN when there is none."""
+    finite = values[~np.isnan(values)]
+    return float(finite.max()) if finite.size else float("nan")

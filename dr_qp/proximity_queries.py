@@ -2,8 +2,9 @@
 
 :func:`proximity` gives the signed distance, the nearest points and the push normal between a
 gripper and one obstacle (:mod:`dr_qp.shapes`); :class:`ObstacleSet` culls a set of obstacles
-with their bounding boxes and queries the rest, nearest first.  Equation (2) turns the nearest
-distance into its blend factor (:mod:`dr_qp.collision`).
+with their bounding boxes and queries the rest, nearest first; :class:`GripperQueries` runs
+those queries for every gripper at its pose each tick.  Equation (2) turns the nearest distance
+into its blend factor (:mod:`dr_qp.collision`).
 """
 
 from __future__ import annotations
@@ -17,9 +18,9 @@ import numpy as np
 
 from ._validation import FloatArray
 from .errors import InvalidInputError
-from .shapes import Obstacle
+from .shapes import GripperShape, Obstacle, fcl_transform
 
-__all__ = ["Proximity", "proximity", "ObstacleSet"]
+__all__ = ["Proximity", "proximity", "ObstacleSet", "GripperQueries"]
 
 
 @dataclass(frozen=True)
@@ -152,3 +153,25 @@ class ObstacleSet:
         data = fcl.DistanceData(request=fcl.DistanceRequest(enable_signed_distance=True))
         self._manager.distance(gripper, data, fcl.defaultDistanceCallback)
         return float(data.result.min_distance)
+
+
+class GripperQueries:
+    """The grippers' python-fcl objects and bounding radii, and their queries against the obstacles.
+
+    Args:
+        shapes: one :class:`dr_qp.GripperShape` per gripper.
+    """
+
+    def __init__(self, shapes: Sequence[GripperShape]) -> None:
+        self.objects = [s.fcl_object() for s in shapes]  # one FCL object per gripper, moved every tick
+        self.radii = np.array([s.bounding_radius() for s in shapes])
+
+    def query(self, poses: FloatArray, obstacle_set: ObstacleSet, max_distance: float) -> list[list[Proximity]]:
+        """Per gripper at ``poses`` (G, 7): the obstacles within ``max_distance`` (m), nearest first."""
+        if len(obstacle_set) == 0:
+            return [[] for _ in range(len(self.objects))]
+        out = []
+        for gi, obj in enumerate(self.objects):
+            obj.setTransform(fcl_transform(poses[gi, :3], poses[gi, 3:]))
+            out.append(obstacle_set.query(obj, poses[gi, :3], float(self.radii[gi]), max_distance))
+        return out

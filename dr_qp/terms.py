@@ -15,6 +15,8 @@ reference twist (a nominal motion, or the last command for smoothness).
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -23,7 +25,7 @@ from ._validation import FloatArray, as_array, as_scalar
 from .errors import InvalidInputError
 from .tick import Tick
 
-__all__ = ["Term", "TwistTarget", "term_objective"]
+__all__ = ["Term", "TwistTarget", "term_objective", "add_terms"]
 
 
 @runtime_checkable
@@ -47,6 +49,20 @@ def term_objective(term: Term, tick: Tick) -> tuple[FloatArray, FloatArray]:
     if not np.allclose(hess, hess.T, rtol=1e-10, atol=1e-12 * max(1.0, float(np.abs(hess).max()))):
         raise InvalidInputError(f"terms[{name}].H", "a symmetric (6G, 6G) matrix", "an asymmetric one")
     return hess, grad
+
+
+def add_terms(tick: Tick, terms: Sequence[Term]) -> Tick:
+    """The tick with the terms' objectives added to its ``hessian`` and ``gradient`` (``tick`` itself without terms).
+
+    Every term sees the tick as it came from the builder (:func:`term_objective`, checked).
+    """
+    if not terms:
+        return tick
+    hessian, gradient = tick.hessian, tick.gradient
+    for own in terms:  # the terms of your own see the tick; their objectives add up
+        h, c = term_objective(own, tick)
+        hessian, gradient = hessian + h, gradient + c
+    return dataclasses.replace(tick, hessian=hessian, gradient=gradient)
 
 
 class TwistTarget:
