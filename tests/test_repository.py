@@ -24,3 +24,44 @@ def test_nothing_cites_a_file_outside_the_repository():
         if p.exists() and OUTSIDE in p.read_text(encoding="utf-8")
     ]
     assert not citing, citing
+
+
+LIBRARY = ROOT / "dr_qp"
+#: issue 23's sizes: lines per library module (controller.py: fewer), per function
+MODULE_LINES, CONTROLLER_LINES, FUNCTION_LINES = 450, 300, 70
+
+
+def _library() -> list[tuple[Path, str]]:
+    return [(p, p.read_text(encoding="utf-8")) for p in sorted(LIBRARY.glob("*.py"))]
+
+
+def test_library_modules_and_functions_keep_their_sizes():
+    import ast
+
+    too_long = []
+    for path, text in _library():
+        limit = CONTROLLER_LINES if path.name == "controller.py" else MODULE_LINES
+        if len(text.splitlines()) > limit:
+            too_long.append(f"{path.name}: {len(text.splitlines())} lines (at most {limit})")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno is not None:
+                length = node.end_lineno - node.lineno + 1
+                if length > FUNCTION_LINES:
+                    too_long.append(f"{path.name}:{node.lineno} {node.name}: {length} lines (at most {FUNCTION_LINES})")
+    assert not too_long, too_long
+
+
+def test_library_imports_no_private_name_and_ignores_no_type():
+    import ast
+
+    found = []
+    for path, text in _library():
+        if "type: ignore" in text:
+            found.append(f"{path.name}: type: ignore")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.ImportFrom) and node.level:  # from .module import name
+                found += [f"{path.name}:{node.lineno} {a.name}" for a in node.names if a.name.startswith("_")]
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                names = [node.module or ""] if isinstance(node, ast.ImportFrom) else [a.name for a in node.names]
+                found += [f"{path.name}:{node.lineno} {n}" for n in names if n.split(".")[0] == "pybullet"]
+    assert not found, found
