@@ -248,6 +248,16 @@ class PairFilter:
         """Forget the filtered vectors (e.g. after a re-grasp or a jump in sensing)."""
         self._state: FloatArray | None = None
         self._away: np.ndarray | None = None
+        self._samples = 0
+
+    @property
+    def settled(self) -> bool:
+        """Whether the filter has had :attr:`memory` samples (one time constant) since it started.
+
+        Before, its output still carries most of one raw sample's noise, which the stretch pairs'
+        baseline (:func:`noise_baseline`) does not allow for.
+        """
+        return self._samples >= self.memory
 
     def update(self, sample: FloatArray, valid: np.ndarray | None = None) -> FloatArray:
         """Filtered vectors after one more sample, same shape (e.g. (P, 3)), m.
@@ -259,6 +269,7 @@ class PairFilter:
         tick); after longer it starts again from its sample.
         """
         if self._state is None or self._state.shape != sample.shape:
+            self._samples = 0
             self._state = np.array(sample, dtype=np.float64)
             self._away = None if valid is None else np.where(valid, 0, self.memory + 1)
         elif valid is None and self._away is None:
@@ -269,6 +280,7 @@ class PairFilter:
             step = np.where(now, np.where(away <= self.memory, self.alpha, 1.0), 0.0)
             self._state += step[:, None] * (sample - self._state)
             self._away = None if valid is None else np.where(now, 0, away + 1)
+        self._samples += 1
         return self._state
 
 

@@ -139,7 +139,8 @@ class TickBuilder:
         ratio = length / sp.rest_lengths
         if watched is not None:  # a predicted end would make a stretch of the model's own making
             ratio = np.where(watched, ratio, np.nan)
-        on = cfg.stretching_avoidance
+        # under noise a pair is judged only once its filter has settled (one time constant)
+        on = cfg.stretching_avoidance and (sp.filter is None or sp.filter.settled)
         hit = np.flatnonzero(ratio > cfg.stretching_threshold) if on else np.zeros(0, np.intp)
         term = on and cfg.stretching_gain > 0 and hit.size > 0
         term = term and formulation.stretching_term(cfg)

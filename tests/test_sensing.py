@@ -270,6 +270,16 @@ def test_motion_the_twists_do_not_explain_is_carried_over_the_latency_and_fades_
     assert max(behind[0.1][moving + 40 :]) < 0.05 * three_ticks  # after the hand stops, it fades
 
 
+def test_under_noise_a_pair_is_judged_once_its_filter_has_settled() -> None:
+    """The filter's first outputs carry one raw sample's noise, which the pairs' baseline does not allow for."""
+    rest, nodes, poses = _setup(9)
+    ctrl = dr_qp.Controller(rest, nodes, sensing_noise=PAPER_NOISE, mode="qp", solver="daqp", formulation="constrained")
+    stretched = rest * [1.4, 1.0, 1.4]  # every pair 40 % too long, from the first frame on
+    memory = 5  # stretch_filter_time 0.05 s over the 0.01 s tick
+    counts = [ctrl.step(stretched, poses, np.zeros_like(rest)).stretched_pairs for _ in range(memory + 2)]
+    assert counts[: memory - 1] == [0] * (memory - 1) and counts[-1] > 0
+
+
 def test_a_stale_frame_brings_nothing_new() -> None:
     rest, nodes, poses = _setup(9)
     ctrl = dr_qp.Controller(rest, nodes)
