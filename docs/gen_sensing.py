@@ -63,7 +63,14 @@ def run_one(job: tuple[str, str, int]) -> dict[str, Any]:
     fault, mode, seed = job
     noise, sensing = FAULTS[fault]
     t0 = time.time()
-    row: dict[str, Any] = {"fault": fault, "mode": mode, "seed": seed, "nodes": NODES, "rule": RULE}
+    row: dict[str, Any] = {
+        "fault": fault,
+        "mode": mode,
+        "seed": seed,
+        "nodes": NODES,
+        "rule": RULE,
+        "commit": _commit(),
+    }
     cfg = FoldConfig(nodes=NODES, noise=noise, seed=seed, gif=False, sensing=sensing, **MODES[mode])
     try:
         m = run_fold(cfg, None, progress=False).metrics
@@ -89,6 +96,16 @@ def run_one(job: tuple[str, str, int]) -> dict[str, Any]:
         wall_s=round(time.time() - t0, 1),
     )
     return row
+
+
+def _commit() -> str:
+    """The checkout's commit (short), which a row records."""
+    import subprocess
+
+    done = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=DOCS, capture_output=True, text=True, check=False
+    )
+    return done.stdout.strip() or "unknown"
 
 
 def _one_thread() -> None:
