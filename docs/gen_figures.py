@@ -56,8 +56,16 @@ def caption(metrics_file: Path | None) -> str:
     except (OSError, ValueError):
         return ""
     parts = [f"mode {m.get('mode')}", f"{m.get('nodes')} x {m.get('nodes')} nodes", f"noise {m.get('noise')} m"]
-    if isinstance(m.get("final_symmetry_error_fraction"), (int, float)):
-        parts.append(f"final symmetry error {m['final_symmetry_error_fraction']:.2%} of the side")
+    ends = m.get("phase_symmetry") or {}
+    for phase, label in (("fold", "first fold"), ("regrasp_1", "re-grasp"), ("to_plane", "move to the plane")):
+        if isinstance((ends.get(phase) or {}).get("end_mean"), (int, float)):
+            parts.append(f"{label} ends {ends[phase]['end_mean']:.2%} of the side off")
+    quality, mirror = m.get("fold_quality") or {}, m.get("mirror_fold_quality") or {}
+    if isinstance(quality.get("quarter_error"), (int, float)):
+        parts.append(
+            f"quarter error {quality['quarter_error']:.1%}"
+            + (f" (mirror baseline {mirror['quarter_error']:.1%})" if "quarter_error" in mirror else "")
+        )
     if isinstance(m.get("max_stretch_ratio"), (int, float)):
         parts.append(f"largest stretch ratio {m['max_stretch_ratio']:.3f}")
     parts.append("fold succeeded" if m.get("success") else "**the fold did not succeed**")
@@ -66,10 +74,12 @@ def caption(metrics_file: Path | None) -> str:
 
 def write_snippet(note: str) -> None:
     lines = [
-        "![Storyboard of the fold, a shaded mesh in perspective: the autonomous side from black "
-        "(symmetric) to red (10 % of the side from the mirror image of its user-side node, or "
-        "more), the user side grey (its back darker), the plane of symmetry red, autonomous grippers blue, the "
-        "user's grey](generated/fold.png)",
+        "![Storyboard of the fold, a shaded mesh in perspective through one camera at one zoom: while the "
+        "robot holds the cloth, the autonomous side from black (symmetric) to red (10 % of the side from the "
+        "mirror image of its user-side node, or more), the user side grey (its back darker); after the robot "
+        "lets go, the whole cloth from black (on its four mates) to magenta (20 % of the side away); the end "
+        "enlarged across its layers and as a cut from above; the plane of symmetry red, autonomous grippers "
+        "blue, the user's grey](generated/fold.png)",
         "",
         "![Symmetry error over time through the phases of the fold](generated/symmetry.png)",
         "",
