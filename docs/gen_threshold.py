@@ -48,10 +48,8 @@ def _config(fields: dict[str, Any]) -> Any:
     import dr_qp
 
     fields = dict(fields)
-    controller = dict(fields.pop("controller", {}))
-    if controller.pop("preset", None) == "paper":
-        controller = {**dr_qp.ControllerConfig.paper().to_dict(), **controller}
-        return FoldConfig(gif=False, mirror_reference=False, controller=controller, **fields)
+    if fields.get("controller", {}).get("preset") == "paper":  # the paper's equations, exactly
+        fields["controller"] = dr_qp.ControllerConfig.paper().to_dict()
     return FoldConfig(gif=False, mirror_reference=False, **fields)
 
 
