@@ -142,6 +142,13 @@ class ControllerConfig:
             dropped point or a rejected outlier, short enough that the model's drift does not
             become a target: with 0.5 s the camera-occluded fold ended 67 % off).  The
             stretching pairs watch only points seen this tick.
+        unseen_hold: a task point unseen for longer than ``unseen_horizon`` keeps a row that
+            holds it still (desired velocity 0), weighted this many times the median of the
+            task's positive weights (:class:`dr_qp.unseen.UnseenRows`); 0 drops it from the
+            task.  Default 1: on the camera-occluded fold, a gripper whose grasp lay in the
+            hidden back layer answered only the far, seen points, at the speed limit, and left
+            the cloth 7 % of the side off symmetric in the re-grasp (docs' Sensing page,
+            "Occlusion").  Without unseen points it changes nothing.
         gain_estimation: measure the model's gain online (actual over predicted motion of the
             points, one scalar, :class:`dr_qp.estimates.GainEstimate`) and scale the Jacobian by
             it, so that the loop gain per tick is what the task asks for.  Default False: on the
@@ -226,6 +233,7 @@ class ControllerConfig:
     outlier_gate: float | None = 6.0
     sensing_latency: float = 0.0
     unseen_horizon: float = 0.05
+    unseen_hold: float = 1.0
     gain_estimation: bool = False
     stretch_filter_time: float = 0.05
     control_period: float = 0.01
@@ -263,6 +271,7 @@ class ControllerConfig:
         "qp_regularization",
         "adaptive_min_motion",
         "sensing_latency",
+        "unseen_hold",
     )
     _POSITIVE = (
         "max_speed",
@@ -365,6 +374,7 @@ class ControllerConfig:
             noise_estimation=False,
             outlier_gate=None,
             gain_estimation=False,
+            unseen_hold=0.0,
         )
         return preset.replace(**changes) if changes else preset
 

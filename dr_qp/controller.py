@@ -46,6 +46,7 @@ from .shapes import GripperShape, Obstacle
 from .terms import Term, add_terms
 from .tick import TickRecord
 from .tick_builder import TickBuilder, stretch_and_tracker
+from .unseen import UnseenRows
 
 __all__ = ["Controller", "MODES", "FORMULATIONS"]
 
@@ -136,6 +137,7 @@ class Controller:
         self._obstacles = ObstacleCache()
         grippers = GripperQueries(self.gripper_shapes)
         self._builder = TickBuilder(self.config, self._stretch, self.tracker, grippers)
+        self._unseen = UnseenRows(self.n_points, self.config.unseen_hold)
 
     # -- public helpers -------------------------------------------------------------------
     @property
@@ -177,6 +179,7 @@ class Controller:
         if self._stretch.filter is not None:
             self._stretch.filter.reset()
         self.tracker.reset()
+        self._unseen.reset()
         self._tracked = None
 
     def track(self, points: Any) -> FloatArray:
@@ -255,7 +258,7 @@ class Controller:
         record = TickRecord(deadline=None if limit is None else t_start + limit)
         record.limited = np.zeros(self.n_grippers, dtype=bool)
         x, poses, known = self._sensed(points, gripper_poses, applied_twists)  # validate
-        w, vel = check_task(weights, point_velocity, known)
+        w, vel = self._unseen.fill(*check_task(weights, point_velocity, known), x, self.tracker.carried)
         given = TickInput(x, poses, w, vel, self._obstacles.get(obstacles))
         tick = self._builder.build(given, self.model, self._formulation, record)  # tick
         tick = add_terms(tick, self.terms)  # terms

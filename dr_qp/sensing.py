@@ -245,6 +245,13 @@ class PointTracker:
             return None
         return self._motions[0]
 
+    @property
+    def carried(self) -> BoolArray:
+        """(N,) the points with an estimate that only the model carries (unseen past the horizon)."""
+        if self.frame is None or bool(self.known.all()):
+            return np.zeros(self.n, dtype=bool)
+        return ~self.known & ~np.isnan(self.frame[:, 0])
+
     def update(self, raw: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The estimate now from this tick's sensed points.
 

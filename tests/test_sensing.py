@@ -13,6 +13,7 @@ import pytest
 import dr_qp
 from dr_qp.sensing import NoiseEstimate, PointTracker, noise_floor, noise_from_differences
 from dr_qp.stretching import PairFilter
+from dr_qp.unseen import UnseenRows
 
 PAPER_NOISE = 0.00125
 
@@ -183,6 +184,44 @@ def test_unseen_points_leave_the_task_and_the_pairs() -> None:
     assert not any(int(i) in ends or int(j) in ends for i, j in a.tick.pairs[a.tick.stretched])
 
 
+def test_a_lost_task_point_keeps_a_row_that_holds_it_still() -> None:
+    rows = UnseenRows(5, hold=1.0)
+    w = np.array([0.0, 2.0, 4.0, 6.0, 0.0])
+    vel = np.ones((5, 3))
+    rows.fill(w, vel, np.zeros((5, 3)), np.zeros(5, dtype=bool))  # the task weights 1, 2 and 3
+    carried = np.array([True, False, False, True, False])  # 0 was never the task's, 3 was
+    w2, v2 = rows.fill(np.array([0.0, 2.0, 4.0, 0.0, 0.0]), vel, np.zeros((5, 3)), carried)
+    np.testing.assert_array_equal(w2, [0.0, 2.0, 4.0, 3.0, 0.0])  # the median of 2 and 4
+    np.testing.assert_array_equal(v2[3], 0.0)
+    np.testing.assert_array_equal(v2[1], 1.0)
+    rows.reset()
+    w3, _ = rows.fill(np.array([0.0, 2.0, 4.0, 0.0, 0.0]), vel, np.zeros((5, 3)), carried)
+    assert w3[3] == 0.0  # after a reset, 3 is no longer the task's
+
+
+def _near_gripper_lost(hold: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gripper 0's neighbourhood unseen for 10 ticks while the far points ask to move: the twists."""
+    rest, nodes, poses = _setup(9)
+    cfg = dr_qp.ControllerConfig(unseen_hold=hold)
+    ctrl = dr_qp.Controller(rest, nodes, config=cfg)
+    lost = np.linalg.norm(rest - rest[nodes[0][0]], axis=1) < 0.2
+    velocity = np.where(lost[:, None], 0.0, [0.0, 0.05, 0.0])
+    ctrl.step(rest, poses, np.zeros_like(rest))  # every point seen: all are the task's
+    sensed = np.where(lost[:, None], np.nan, rest)
+    for _ in range(10):  # past the 5-tick horizon
+        cmd = ctrl.step(sensed, poses, velocity)
+    return cmd.twists, lost
+
+
+def test_a_gripper_whose_points_are_lost_holds_still_instead_of_answering_far_points() -> None:
+    held, lost = _near_gripper_lost(1.0)
+    dropped, _ = _near_gripper_lost(0.0)
+    assert lost.sum() > 5
+    assert np.linalg.norm(held[0, :3]) < 0.5 * np.linalg.norm(dropped[0, :3])
+    # the other gripper, among the seen points, still does what they ask
+    assert held[1, 1] > 0.5 * dropped[1, 1] > 0
+
+
 def test_no_point_seen_gives_zero_twists_and_says_so() -> None:
     rest, nodes, poses = _setup(9)
     for mode, kw in (("pinv", {}), ("qp", {"solver": "daqp", "formulation": "constrained"})):
@@ -312,6 +351,7 @@ def test_the_pair_filter_continues_a_pair_back_soon_and_restarts_one_away_long()
         ("outlier_gate", 0.0, "None or a positive"),
         ("sensing_latency", -0.01, "a number >= 0"),
         ("unseen_horizon", 0.0, "a positive number"),
+        ("unseen_hold", -1.0, "a number >= 0"),
         ("noise_estimation", 1, "True or False"),
     ],
 )
@@ -323,6 +363,7 @@ def test_sensing_parameters_are_checked(name: str, value: object, expected: str)
 def test_the_paper_preset_has_no_sensing_treatment() -> None:
     p = dr_qp.ControllerConfig.paper()
     assert not p.noise_estimation and p.outlier_gate is None and not p.gain_estimation
+    assert p.unseen_hold == 0.0
 
 
 def test_a_tracker_alone_reports_what_it_did() -> None:
