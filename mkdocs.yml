@@ -79,6 +79,7 @@ nav:
       - Sensing noise: api/noise.md
       - Sensing: api/sensing.md
       - Noise and gain estimates: api/estimates.md
+      - Unseen points: api/unseen.md
       - Geometry: api/geometry.md
       - QP building and solving: api/qp.md
       - Errors: api/errors.md

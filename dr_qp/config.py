@@ -148,7 +148,7 @@ class ControllerConfig:
             task.  Default 1: on the camera-occluded fold, a gripper whose grasp lay in the
             hidden back layer answered only the far, seen points, at the speed limit, and left
             the cloth 7 % of the side off symmetric in the re-grasp (docs' Sensing page,
-            "Occlusion").  Without unseen points it changes nothing.
+            "Unseen points").  Without unseen points it changes nothing.
         gain_estimation: measure the model's gain online (actual over predicted motion of the
             points, one scalar, :class:`dr_qp.estimates.GainEstimate`) and scale the Jacobian by
             it, so that the loop gain per tick is what the task asks for.  Default False: on the

@@ -1,14 +1,13 @@
-"""Rows for the task's points that the camera lost: they move as their seen neighbours ask.
+"""Rows for the task's points that the camera lost: they hold those points still.
 
 A point unseen for longer than ``ControllerConfig.unseen_horizon`` has no target the controller
 can trust (its mate on the other side may be hidden too, and the model's estimate of it drifts).
 Dropping its row altogether leaves the grippers near it unwatched: on the camera-occluded fold
 a gripper whose grasp lies in the hidden back layer answered the far, seen points alone, which it
 barely moves, at the speed limit, and travelled 11 cm in a phase in which it should have held
-still (docs' Sensing page, "Occlusion").  So such a point keeps a row: the desired velocity of
-its nearest seen task points (by the model's estimate of where it is), with a weight of
-``unseen_hold`` times the median of the task's weights.  The row says "move with what you see
-around it", which is 0 where the seen cloth is still and the common motion where it travels.
+still (docs' Sensing page, "Unseen points").  So such a point keeps a row with desired velocity
+0 and a weight of ``unseen_hold`` times the median of the task's weights: what the controller
+cannot see, it does not disturb.  Its Jacobian row is taken at the model's carried estimate.
 """
 
 from __future__ import annotations
