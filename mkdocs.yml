@@ -67,6 +67,7 @@ nav:
       - Least squares: api/least_squares.md
       - Limits: api/limits.md
       - Terms: api/terms.md
+      - Objective: api/objective.md
       - Configuration: api/config.md
       - Jacobian: api/jacobian.md
       - Stretching: api/stretching.md

@@ -105,12 +105,8 @@ def assemble_command(
     twists: FloatArray,
     clamped: Any,
     record: TickRecord,
-    *,
     started: float,
-    mode: str,
-    formulation: str,
-    solver: str | None,
-    model: str,
+    labels: tuple[str, str, str | None, str],
     sensing: TrackerReport,
 ) -> Command:
     """The :class:`Command` of one tick: its twists (G, 6) and ``clamped`` (G,), and what ``record`` says the tick did.
@@ -122,12 +118,14 @@ def assemble_command(
         record: what the tick did; its timings get ``total`` (since ``started``) and zeros for
             the stages that did not run.
         started: ``time.perf_counter()`` when the tick started.
-        mode: the controller's mode.
-        formulation: its formulation (the command's is None in pinv mode).
-        solver: its solver (the command's is None outside QP mode).
-        model: the acting model's ``repr``.
+        labels: ``(mode, formulation, solver, model)``: the controller's mode, its formulation
+            (the command's is None in pinv mode), its solver (None outside QP mode) and the
+            acting model's ``repr``.
         sensing: the tracker's report.
     """
+    mode, formulation, solver, model = labels
+    if tick.queries is not None:  # the tick is over: what it did not compute stays uncomputed
+        tick.queries.seal()
     timings = record.timings
     timings["total"] = time.perf_counter() - started
     for key in ("build", "solve"):

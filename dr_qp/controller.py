@@ -40,6 +40,7 @@ from .inputs import (
 from .least_squares import LeastSquares
 from .limits import Limit
 from .models import Model
+from .objective import Stretching
 from .proximity_queries import GripperQueries, ObstacleSet
 from .sensing import as_sensed
 from .shapes import GripperShape, Obstacle
@@ -84,13 +85,15 @@ class Controller:
             :func:`dr_qp.arms.reference_arms`), or ``"bandit-kfmandb"`` (the same arms with
             the correlated :class:`dr_qp.KFMANDB`, which evaluates every arm every tick).  Any model works in every mode and
             formulation; a learning one learns from consecutive steps (see ``applied_twists``).
-        limits: the constrained formulation's limits (:mod:`dr_qp.limits`); default
-            ``[CollisionLimit(config), StretchLimit(config)]``.  The speed
+        limits: the constrained formulation's limits (:mod:`dr_qp.limits`); default the
+            collision rows (``CollisionLimit(config)``) and the stretching term's own rows
+            (:class:`dr_qp.objective.Stretching`, those of ``StretchLimit(config)``).  The speed
             bounds are always there.  Only with ``mode="qp", formulation="constrained"``, the
             formulation with rows (elsewhere an :class:`~dr_qp.InvalidInputError`); a limit
             appended to :attr:`limits` later applies from the next tick.
         terms: objective terms of your own (:mod:`dr_qp.terms`): each adds its
-            ``1/2 q^T H q - c^T q`` to every tick's least squares, in every mode.
+            ``1/2 q^T H q - c^T q`` to every tick's least squares, in every mode, after the
+            task's and the stretching term and before the rotation weight (:mod:`dr_qp.objective`).
         **params: overrides of single config parameters, e.g. ``k_trans=10.0``.
     """
 
@@ -130,13 +133,18 @@ class Controller:
         self._least_squares = LeastSquares(self.config, len(self.gripper_nodes))
         self._runner = QPRunner(self.solver, self.config) if self.mode == "qp" and self.solver else None
         has_rows = takes_limits(self.formulation if self._runner is not None else None)
-        self.limits: list[Limit] = check_limits(limits, self.config, has_rows, self.mode, self.formulation)
+        self._stretching = Stretching(self.config)  # the stretching term, and by default the constrained QP's rows
+        self.limits: list[Limit] = check_limits(
+            limits, self.config, has_rows, self.mode, self.formulation, self._stretching
+        )
         self.terms: list[Term] = check_terms(terms)
         self._formulation = make_formulation(self.formulation, self._least_squares, self._runner, self.limits)
         self._previous: tuple[FloatArray, FloatArray] | None = None  # last tick's points and twists
         self._obstacles = ObstacleCache()
         grippers = GripperQueries(self.gripper_shapes)
-        self._builder = TickBuilder(self.config, self._stretch, self.tracker, grippers)
+        self._builder = TickBuilder(
+            self.config, self._stretch, self.tracker, grippers, self._formulation, self._stretching
+        )
         self._unseen = UnseenRows(self.n_points, self.config.unseen_hold)
 
     # -- public helpers -------------------------------------------------------------------
@@ -254,14 +262,12 @@ class Controller:
             A :class:`Command` with the twists (G, 6) and what the tick did.
         """
         t_start = time.perf_counter()
-        limit = self.config.solver_time_limit
-        record = TickRecord(deadline=None if limit is None else t_start + limit)
-        record.limited = np.zeros(self.n_grippers, dtype=bool)
+        record = TickRecord.starting(t_start, self.config.solver_time_limit, self.n_grippers)
         x, poses, known = self._sensed(points, gripper_poses, applied_twists)  # validate
         w, vel = self._unseen.fill(*check_task(weights, point_velocity, known), x, self.tracker.carried)
         given = TickInput(x, poses, w, vel, self._obstacles.get(obstacles))
-        tick = self._builder.build(given, self.model, self._formulation, record)  # tick
-        tick = add_terms(tick, self.terms)  # terms
+        tick = self._builder.build(given, self.model, record)  # tick: the task's and the stretching terms
+        tick = add_terms(tick, self.terms, self._builder.rotation)  # terms: yours, then the rotation weight
         twists = np.zeros((self.n_grippers, 6))
         if self.tracker.report.unknown < self.n_points:  # solve (with no point known, nothing to do)
             twists.reshape(-1)[self._least_squares.columns] = self._formulation.solve(tick, record)
@@ -269,18 +275,8 @@ class Controller:
         self._previous = (tick.points, twists)
         # what the twists will do, as the model sees it: the tracker's prediction of the next frame
         self.tracker.sent(self.config.control_period * self.model.predict(tick.points, tick.origins, twists))
-        return assemble_command(  # command
-            tick,
-            twists,
-            clamped,
-            record,
-            started=t_start,
-            mode=self.mode,
-            formulation=self.formulation,
-            solver=self.solver,
-            model=repr(self.model),
-            sensing=self.tracker.report,
-        )
+        labels = (self.mode, self.formulation, self.solver, repr(self.model))
+        return assemble_command(tick, twists, clamped, record, t_start, labels, self.tracker.report)  # command
 
     def _sensed(self, points: Any, gripper_poses: Any, applied_twists: Any) -> tuple[FloatArray, FloatArray, Any]:
         """This tick's estimate (N, 3), the poses (G, 7) and what is known (N,); a learning model learns here.

@@ -134,16 +134,27 @@ def checked_model(model: Any, config: ControllerConfig, params: dict[str, Any]) 
 
 
 def check_limits(
-    limits: Sequence[Limit] | None, config: ControllerConfig, has_rows: bool, mode: str, formulation: str
+    limits: Sequence[Limit] | None,
+    config: ControllerConfig,
+    has_rows: bool,
+    mode: str,
+    formulation: str,
+    stretching: Limit | None = None,
 ) -> list[Limit]:
-    """The constrained formulation's limits (default collision and stretching), refused where no formulation has rows."""
+    """The constrained formulation's limits, refused where no formulation has rows.
+
+    Default: the collision rows and the stretching rows, those of ``stretching`` (the
+    controller's :class:`dr_qp.objective.Stretching`, which gives both its term and its rows),
+    else of a :class:`StretchLimit`.
+    """
     if limits is not None and not has_rows:
         raise InvalidInputError(
             "limits",
             "limits only with mode='qp', formulation='constrained' (the only formulation with rows)",
             f"mode={mode!r}, formulation={formulation!r}",
         )
-    out: list[Limit] = [CollisionLimit(config), StretchLimit(config)] if limits is None else list(limits)
+    default = [CollisionLimit(config), StretchLimit(config) if stretching is None else stretching]
+    out: list[Limit] = default if limits is None else list(limits)
     for limit in out:
         if not isinstance(limit, Limit):
             raise InvalidInputError("limits", "dr_qp.limits.Limit objects (with rows(tick))", type(limit).__name__)

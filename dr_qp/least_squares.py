@@ -22,6 +22,7 @@ __all__ = [
     "Conditioning",
     "SPEED_ITERATIONS",
     "rotation_weighted",
+    "rotation_diagonal",
     "tikhonov",
     "damped_solve",
     "SpeedNorm",
@@ -93,22 +94,30 @@ class SpeedNorm:
         return np.sqrt((self.metric * q * q).reshape(self.n_grippers, self.per).sum(axis=1))
 
 
-def rotation_weighted(hess: FloatArray, n_grippers: int, rotation_length: float) -> FloatArray:
-    """``hess`` (..., 6G, 6G) plus the rotation weight ``s_g l^2 |w_g|^2`` of every gripper.
+def rotation_diagonal(hess: FloatArray, n_grippers: int, rotation_length: float) -> FloatArray:
+    """(..., 6G) the rotation weight's diagonal: ``s_g l^2`` on gripper g's angular columns, 0 elsewhere.
 
-    ``s_g`` is the mean of gripper g's translation diagonal, ``l = rotation_length`` (m); the
-    controller's rule (:attr:`dr_qp.ControllerConfig.rotation_length`), batched over any leading
-    axes (the bandit's arms).  A copy; ``hess`` itself when ``l`` is 0.
+    ``s_g`` is the mean of ``hess``'s translation diagonal for gripper g and ``l`` the
+    ``rotation_length`` (m): the controller's rule (:attr:`dr_qp.ControllerConfig.rotation_length`,
+    :class:`dr_qp.objective.RotationWeight`), batched over any leading axes (the bandit's arms).
     """
-    if rotation_length <= 0:
-        return hess
     g = n_grippers
     diag = np.diagonal(hess, axis1=-2, axis2=-1).reshape(*hess.shape[:-2], g, 6)
     add = np.zeros(diag.shape)
     add[..., 3:] = (rotation_length**2 * diag[..., :3].mean(axis=-1))[..., None]
+    return add.reshape(*hess.shape[:-2], 6 * g)
+
+
+def rotation_weighted(hess: FloatArray, n_grippers: int, rotation_length: float) -> FloatArray:
+    """``hess`` (..., 6G, 6G) plus the rotation weight ``s_g l^2 |w_g|^2`` of every gripper (:func:`rotation_diagonal`).
+
+    A copy; ``hess`` itself when ``l`` is 0.
+    """
+    if rotation_length <= 0:
+        return hess
     out = hess.copy()
-    idx = np.arange(6 * g)
-    out[..., idx, idx] += add.reshape(*hess.shape[:-2], 6 * g)
+    idx = np.arange(hess.shape[-1])
+    out[..., idx, idx] += rotation_diagonal(hess, n_grippers, rotation_length)
     return out
 
 
@@ -183,21 +192,29 @@ class LeastSquares:
         self.speed_mu = None
 
     def matrices(self, hess: FloatArray, grad: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Hessian (with the rotation weight of ``rotation_length``) and gradient of the least squares.
+        """Hessian (with the rotation weight of ``rotation_length``) and gradient of a least squares.
 
-        Over all 6G columns, or over the 3G translation columns when ``rotation="none"``.
+        Over all 6G columns, or over the 3G translation columns when ``rotation="none"``: the
+        rules of :meth:`problem` for a Hessian without the rotation weight (a bandit's arm).
         """
         cfg = self.config
         if cfg.rotation != "none":  # + s_g l^2 |w_g|^2 per gripper
             hess = rotation_weighted(hess, self.n_grippers, cfg.rotation_length)
-        if cfg.rotation == "none":
-            hess = hess[np.ix_(self.translation, self.translation)]
-            grad = grad[self.translation]
+        return self.solved(hess, grad)
+
+    def solved(self, hess: FloatArray, grad: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``hess`` and ``grad`` over the solved columns (the translation ones when ``rotation="none"``)."""
+        if self.config.rotation == "none":
+            return hess[np.ix_(self.translation, self.translation)], grad[self.translation]
         return hess, grad
 
     def problem(self, tick: Tick) -> TickProblem:
-        """The tick's least squares: :meth:`matrices` of its ``J^T W J`` and ``J^T W b``, and their conditioning."""
-        hess, grad = self.matrices(tick.hessian, tick.gradient)
+        """The tick's least squares over the solved columns, and its conditioning.
+
+        ``tick.hessian`` and ``tick.gradient`` hold every term of the objective, the rotation
+        weight included (:mod:`dr_qp.objective`).
+        """
+        hess, grad = self.solved(tick.hessian, tick.gradient)
         return TickProblem(hess, grad, self.conditioning(hess))
 
     def closed_form(self, problem: TickProblem, record: TickRecord) -> ClosedForm:

@@ -51,18 +51,20 @@ def term_objective(term: Term, tick: Tick) -> tuple[FloatArray, FloatArray]:
     return hess, grad
 
 
-def add_terms(tick: Tick, terms: Sequence[Term]) -> Tick:
+def add_terms(tick: Tick, terms: Sequence[Term], last: Any = None) -> Tick:
     """The tick with the terms' objectives added to its ``hessian`` and ``gradient`` (``tick`` itself without terms).
 
-    Every term sees the tick as it came from the builder (:func:`term_objective`, checked).
+    Every term sees the tick as it came in (:func:`term_objective`, checked).  ``last``: the
+    library's rotation weight (:class:`dr_qp.objective.RotationWeight`) or None, which sees the
+    sum and is added last, in place.
     """
-    if not terms:
-        return tick
-    hessian, gradient = tick.hessian, tick.gradient
-    for own in terms:  # the terms of your own see the tick; their objectives add up
-        h, c = term_objective(own, tick)
-        hessian, gradient = hessian + h, gradient + c
-    return dataclasses.replace(tick, hessian=hessian, gradient=gradient)
+    if terms:
+        hessian, gradient = tick.hessian, tick.gradient
+        for own in terms:  # the terms of your own see the tick; their objectives add up
+            h, c = term_objective(own, tick)
+            hessian, gradient = hessian + h, gradient + c
+        tick = dataclasses.replace(tick, hessian=hessian, gradient=gradient)
+    return tick if last is None else last.add_to(tick)
 
 
 class TwistTarget:

@@ -1,7 +1,8 @@
 """One control tick's state.
 
-What the sensors and the model say (:class:`Tick`, frozen, computed once) and what the tick did
-(:class:`TickRecord`, filled by the formulation).
+What the sensors and the model say (:class:`Tick`, frozen, computed once; what is needed only by
+some consumers, the stretched pairs' rows, on first use: :class:`TickQueries`) and what the tick
+did (:class:`TickRecord`, filled by the formulation).
 """
 
 from __future__ import annotations
@@ -11,10 +12,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from ._validation import FloatArray, IntArray
 from .proximity_queries import Proximity
+from .stretching import pair_separation_rows
 
-__all__ = ["Tick", "TickRecord"]
+__all__ = ["Tick", "TickRecord", "TickQueries"]
 
 
 @dataclass(frozen=True)
@@ -35,19 +39,20 @@ class Tick:
         pair_length: (P,) their lengths, m.
         pair_ratio: (P,) length over rest length.
         stretched: (H,) indices of the pairs over ``stretching_threshold``.
-        separation: (H, 6G) ``u^T (J_j - J_i)`` of the stretched pairs (their rate of
-            lengthening per unit twist), or None when no part of the tick needs it.
         proximities: per gripper, the obstacles within the influence distance (nearest first;
             empty when ``collision_avoidance`` is off).
         nearest: per gripper, the nearest of them or None.
         distance: (G,) distance to the nearest obstacle (``inf`` when none), m; measured also
             when ``collision_avoidance`` is off.
         gamma: (G,) equation (2)'s blend factor.
-        hessian: (6G, 6G) ``J^T W J`` plus the stretching rates' rows (``stretching_form="rates"``),
-            with ``J`` scaled by the model's measured gain (``gain_estimation``).
+        hessian: (6G, 6G) the objective's Hessian (:mod:`dr_qp.objective`): ``J^T W J`` plus the
+            stretching rates' rows (``stretching_form="rates"``), with ``J`` scaled by the
+            model's measured gain (``gain_estimation``); in a :class:`dr_qp.Command`'s tick,
+            also the terms of your own and the rotation weight.
         gradient: (6G,) ``J^T W b`` plus theirs.
         pairs: (P, 2) the stretch pairs of this tick (they follow the sensing noise).
         rest_lengths: (P,) their rest lengths, m.
+        queries: the :class:`TickQueries` that compute :attr:`separation` on first use.
     """
 
     points: FloatArray
@@ -60,7 +65,6 @@ class Tick:
     pair_length: FloatArray
     pair_ratio: FloatArray
     stretched: IntArray
-    separation: FloatArray | None
     proximities: Sequence[Sequence[Proximity]]
     nearest: Sequence[Proximity | None]
     distance: FloatArray
@@ -69,11 +73,57 @@ class Tick:
     gradient: FloatArray
     pairs: IntArray | None = None
     rest_lengths: FloatArray | None = None
+    queries: TickQueries | None = field(default=None, repr=False, compare=False)
 
     @property
     def n_grippers(self) -> int:
         """Number of grippers G."""
         return len(self.origins)
+
+    @property
+    def separation(self) -> FloatArray | None:
+        """(H, 6G) ``u^T (J_j - J_i)`` of the stretched pairs: their rate of lengthening per unit twist.
+
+        Computed from the tick's model on first use (the stretching term in the rates form,
+        the constrained QP's stretching rows) and kept; None when no pair is stretched, or when
+        nothing asked for it before the tick ended (:meth:`TickQueries.seal`).
+        """
+        return None if self.queries is None else self.queries.separation(self)
+
+
+class TickQueries:
+    """What a tick computes on first use, from its model, and keeps for the rest of the tick.
+
+    Args:
+        model: the tick's model (:mod:`dr_qp.models`); a model that picks among arms has picked
+            this tick's arm by the time the rows are asked for (the task's term comes first).
+        gain: the model's measured gain (1 without ``gain_estimation``): J is scaled by it.
+    """
+
+    def __init__(self, model: Any, gain: float = 1.0) -> None:
+        self.model = model
+        self.gain = float(gain)
+        self._separation: FloatArray | None = None
+        self._asked = False
+        self._sealed = False
+
+    def separation(self, tick: Tick) -> FloatArray | None:
+        """The stretched pairs' separation rows (H, 6G) of ``tick`` (:attr:`Tick.separation`)."""
+        if self._asked or self._sealed:
+            return self._separation
+        self._asked = True
+        hit = tick.stretched
+        if not hit.size or tick.pairs is None:
+            return None
+        unit = tick.pair_vector[hit] / tick.pair_length[hit, None]
+        ends = np.concatenate([tick.pairs[hit, 0], tick.pairs[hit, 1]])
+        rows = pair_separation_rows(self.model.point_rows(tick.points, tick.origins, ends), unit)
+        self._separation = rows if self.gain == 1.0 else self.gain * rows
+        return self._separation
+
+    def seal(self) -> None:
+        """The tick is over: nothing more is computed (the model may have moved on to another arm)."""
+        self._sealed = True
 
 
 @dataclass
@@ -99,6 +149,13 @@ class TickRecord:
     relaxed: dict[str, float] = field(default_factory=dict)
     least_violation_only: bool = False
     limited: Any = None
+
+    @classmethod
+    def starting(cls, started: float, time_limit: float | None, n_grippers: int) -> TickRecord:
+        """A tick's record at ``time.perf_counter()`` = ``started``, its QPs due within ``time_limit`` s (None: no limit)."""
+        record = cls(deadline=None if time_limit is None else started + time_limit)
+        record.limited = np.zeros(n_grippers, dtype=bool)
+        return record
 
     def timed(self, stage: str) -> _Stage:
         """A ``with`` block whose seconds are added to ``timings[stage]``."""

@@ -2,9 +2,9 @@
 
 :meth:`dr_qp.Controller.step` checks its input (:mod:`dr_qp.inputs`) and hands it to its
 :class:`TickBuilder`, which computes the :class:`dr_qp.Tick` in three timed stages: the stretch
-pairs' geometry and the least squares' target (``stretching``), the model's normal equations
-with the stretching rows (``jacobian``), and the grippers' proximities and gamma
-(``collision``).  All of it is vectorised numpy on (N, G) arrays, with one FCL query per gripper
+pairs' geometry and the least squares' target (``stretching``), the grippers' proximities and
+gamma (``collision``), and the objective's first two terms, the task's rows and the stretching
+term (``jacobian``, :mod:`dr_qp.objective`).  All of it is vectorised numpy on (N, G) arrays, with one FCL query per gripper
 and nearby obstacle: no Python loop over nodes or pairs.
 """
 
@@ -22,10 +22,11 @@ from .formulations import Formulation
 from .geometry import row_norms
 from .inputs import TickInput
 from .models import Model, translation_response
+from .objective import PointTask, RotationWeight, Stretching
 from .proximity_queries import GripperQueries, ObstacleSet, Proximity
 from .sensing import PointTracker
-from .stretching import StretchPairs, add_pair_correction, filter_factor, pair_separation_rows
-from .tick import Tick, TickRecord
+from .stretching import StretchPairs, filter_factor
+from .tick import Tick, TickQueries, TickRecord
 
 __all__ = ["TickBuilder", "PairState", "stretch_and_tracker"]
 
@@ -75,34 +76,52 @@ class TickBuilder:
         config: the controller's configuration.
         stretch: its stretch pairs; tracker: its point tracker (:func:`stretch_and_tracker`).
         grippers: its grippers' queries (:class:`dr_qp.proximity_queries.GripperQueries`).
+        formulation: its formulation, which says whether it wants the stretching term.
+        stretching: its stretching term (:class:`dr_qp.objective.Stretching`).
+
+    Attributes:
+        task, stretching: the objective's first two terms, which :meth:`build` adds into the
+            tick's Hessian and gradient (:mod:`dr_qp.objective`).
+        rotation: the rotation weight, the objective's last term, or None when it is off
+            (``rotation="none"`` or ``rotation_length`` 0); the controller adds it.
     """
 
     def __init__(
-        self, config: ControllerConfig, stretch: StretchPairs, tracker: PointTracker, grippers: GripperQueries
+        self,
+        config: ControllerConfig,
+        stretch: StretchPairs,
+        tracker: PointTracker,
+        grippers: GripperQueries,
+        formulation: Formulation,
+        stretching: Stretching,
     ) -> None:
         self.config = config
         self.stretch = stretch
         self.tracker = tracker
         self.grippers = grippers
         self.influence = config.influence_distance()
+        self.task = PointTask()
+        stretching.in_objective = formulation.stretching_term(config) and config.stretching_gain > 0
+        self.stretching = stretching
+        on = config.rotation != "none" and config.rotation_length > 0
+        self.rotation = RotationWeight(config.rotation_length) if on else None
 
-    def build(self, given: TickInput, model: Model, formulation: Formulation, record: TickRecord) -> Tick:
-        """The tick for ``given``, the model and the formulation; the stages' seconds go into ``record``."""
+    def build(self, given: TickInput, model: Model, record: TickRecord) -> Tick:
+        """The tick for ``given`` and the model; the stages' seconds go into ``record``."""
         x, poses, w, vel = given.points, given.poses, given.weights, given.velocity
         origins = poses[:, :3]
         if self.config.task_scaling == "rigidity":  # far points ask for what the model can give them
             vel = vel * translation_response(model, x, origins)[:, None]
         t0 = time.perf_counter()  # the three stages timed inline: this runs every tick
-        pairs = self.pair_state(x, formulation)
-        target = self.target(vel, pairs)
-        t1 = time.perf_counter()
-        hessian, gradient, separation = self.normal_equations(model, formulation, x, origins, w, target, pairs)
-        t2 = time.perf_counter()
-        prox, nearest, dist, gamma = self.collision_state(poses, given.obstacles)
-        t3 = time.perf_counter()
-        record.timings.update(stretching=t1 - t0, jacobian=t2 - t1, collision=t3 - t2)
+        pairs = self.pair_state(x)
         sp = self.stretch
-        return Tick(
+        target = self.stretching.target(vel, pairs, sp.rest_lengths, sp.i, sp.j)
+        t1 = time.perf_counter()
+        prox, nearest, dist, gamma = self.collision_state(poses, given.obstacles)
+        t2 = time.perf_counter()
+        n = 6 * len(origins)
+        gain = self.tracker.gain.value if self.config.gain_estimation else 1.0
+        tick = Tick(
             points=x,
             poses=poses,
             origins=origins,
@@ -111,20 +130,30 @@ class TickBuilder:
             target=target,
             pair_vector=pairs.diff,
             pair_length=pairs.length,
-            pairs=sp.pairs,
-            rest_lengths=sp.rest_lengths,
             pair_ratio=pairs.ratio,
             stretched=pairs.hit,
-            separation=separation,
             proximities=prox,
             nearest=nearest,
             distance=dist,
             gamma=gamma,
-            hessian=hessian,
-            gradient=gradient,
+            hessian=np.zeros((n, n)),
+            gradient=np.zeros(n),
+            pairs=sp.pairs,
+            rest_lengths=sp.rest_lengths,
+            queries=TickQueries(model, gain),
         )
+        # the task first: a model that picks among arms picks here; the stretching term after it,
+        # only when it acts (its objective is zero otherwise)
+        terms = (self.task, self.stretching) if pairs.term else (self.task,)
+        for term in terms:
+            hess, grad = term.objective(tick)
+            np.add(tick.hessian, hess, out=tick.hessian)
+            np.add(tick.gradient, grad, out=tick.gradient)
+        t3 = time.perf_counter()
+        record.timings.update(stretching=t1 - t0, collision=t2 - t1, jacobian=t3 - t2)
+        return tick
 
-    def pair_state(self, x: FloatArray, formulation: Formulation) -> PairState:
+    def pair_state(self, x: FloatArray) -> PairState:
         """The stretch pairs' vectors (filtered under noise), lengths, ratios and the stretched ones."""
         cfg = self.config
         sp = self.stretch
@@ -142,54 +171,7 @@ class TickBuilder:
         # under noise a pair is judged only once its filter has settled (one time constant)
         on = cfg.stretching_avoidance and (sp.filter is None or sp.filter.settled)
         hit = np.flatnonzero(ratio > cfg.stretching_threshold) if on else np.zeros(0, np.intp)
-        term = on and cfg.stretching_gain > 0 and hit.size > 0
-        term = term and formulation.stretching_term(cfg)
-        return PairState(diff, length, ratio, hit, term)
-
-    def target(self, vel: FloatArray, pairs: PairState) -> FloatArray:
-        """The least squares' right-hand side: ``Pdot``, plus the paper's ``Pdot_s`` in its form."""
-        cfg, sp = self.config, self.stretch
-        if not (pairs.term and cfg.stretching_form == "paper"):
-            return vel
-        hit = pairs.hit
-        target = vel.copy()
-        excess = cfg.stretching_gain * (pairs.length[hit] - sp.rest_lengths[hit])
-        add_pair_correction(len(vel), pairs.diff[hit], excess, sp.i[hit], sp.j[hit], out=target)
-        return target
-
-    def normal_equations(
-        self,
-        model: Model,
-        formulation: Formulation,
-        x: FloatArray,
-        origins: FloatArray,
-        w: FloatArray,
-        target: FloatArray,
-        pairs: PairState,
-    ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
-        """``J^T W J`` and ``J^T W b`` with the stretching rates' rows, and the stretched pairs' rows."""
-        cfg, sp = self.config, self.stretch
-        hit, term = pairs.hit, pairs.term
-        # the normal equations first: a model that picks among arms picks this tick's arm here
-        hessian, gradient = model.normal_equations(x, origins, w, target)
-        gain = self.tracker.gain.value if cfg.gain_estimation else 1.0
-        if gain != 1.0:  # the model's measured gain: J scaled by it, so J^T W J by its square
-            hessian, gradient = (gain * gain) * hessian, gain * gradient
-        separation = None
-        if hit.size and ((term and cfg.stretching_form == "rates") or formulation.stretched_rows):
-            unit = pairs.diff[hit] / pairs.length[hit, None]
-            ends = np.concatenate([sp.i[hit], sp.j[hit]])
-            separation = pair_separation_rows(model.point_rows(x, origins, ends), unit)  # (H, 6G)
-            if gain != 1.0:
-                separation = gain * separation
-        if term and cfg.stretching_form == "rates" and separation is not None:
-            # each over-stretched pair's own row: u^T (J_j - J_i) q = -gain (r - threshold l)
-            rates = -cfg.stretching_gain * (pairs.length[hit] - cfg.stretching_threshold * sp.rest_lengths[hit])
-            total = float(w.sum())
-            weight = cfg.stretching_weight * (total if total > 0 else 1.0)
-            hessian = hessian + weight * (separation.T @ separation)
-            gradient = gradient + weight * (separation.T @ rates)
-        return hessian, gradient, separation
+        return PairState(diff, length, ratio, hit, self.stretching.acts(hit.size))
 
     def collision_state(
         self, poses: FloatArray, obstacle_set: ObstacleSet

@@ -84,7 +84,9 @@ def test_a_new_limit_is_a_new_class_and_nothing_else():
 def test_the_default_limits_are_collision_and_stretching():
     rest, nodes, *_ = _scene()
     ctrl = dr_qp.Controller(rest, nodes, mode="qp", solver="quadprog", formulation="constrained")
-    assert [type(limit).__name__ for limit in ctrl.limits] == ["CollisionLimit", "StretchLimit"]
+    # the stretching rows come from the stretching term itself (one object gives both)
+    assert [type(limit).__name__ for limit in ctrl.limits] == ["CollisionLimit", "Stretching"]
+    assert isinstance(ctrl.limits[1], dr_qp.terms.Term) and isinstance(ctrl.limits[1], dr_qp.limits.Limit)
 
 
 @pytest.mark.parametrize(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -74,3 +76,31 @@ def test_terms_must_be_terms():
     assert isinstance(TwistTarget(np.zeros((2, 6))), Term)
     with pytest.raises(dr_qp.InvalidInputError, match="terms"):
         dr_qp.Controller(rest, nodes, terms=[object()])
+
+
+def _stretched_step(**kw):
+    rest, nodes, poses, velocity = _scene()
+    pulled = rest * np.array([1.25, 1.0, 1.0])  # 25 % wider: every horizontal pair over the trigger
+    ctrl = dr_qp.Controller(rest, nodes, **kw)
+    return ctrl, ctrl.step(pulled, poses_at(pulled[[0, 35]]), velocity)
+
+
+def test_the_ticks_objective_is_the_sum_of_the_librarys_terms():
+    from dr_qp.objective import PointTask, RotationWeight, Stretching
+
+    ctrl, cmd = _stretched_step()
+    tick = cmd.tick
+    assert cmd.stretched_pairs > 0 and tick.separation is not None
+    parts = [PointTask().objective(tick), Stretching(ctrl.config).objective(tick)]
+    hess, grad = sum(p[0] for p in parts), sum(p[1] for p in parts)
+    assert np.abs(parts[1][0]).max() > 0  # the stretching term acted
+    rot, _ = RotationWeight(ctrl.config.rotation_length).objective(dataclasses.replace(tick, hessian=hess))
+    np.testing.assert_allclose(tick.hessian, hess + rot, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(tick.gradient, grad, rtol=1e-12, atol=0)
+
+
+def test_the_stretched_pairs_rows_are_computed_only_when_something_asks():
+    _, cmd = _stretched_step(stretching_form="paper")  # pinv, the paper's form: no rows needed
+    assert cmd.stretched_pairs > 0 and cmd.tick.separation is None
+    _, cmd = _stretched_step(stretching_form="paper", mode="qp", solver="daqp", formulation="constrained")
+    assert cmd.tick.separation is not None and cmd.tick.separation.shape == (cmd.stretched_pairs, 12)

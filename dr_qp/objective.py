@@ -1,0 +1,143 @@
+"""Equation (1)'s objective as terms: the task's rows, the stretching term and the rotation weight.
+
+A tick's least squares is ``min_q 1/2 q^T H q - c^T q`` over the stacked gripper twists ``q``
+(6G,), and ``(H, c)`` is the sum of the objectives of its terms (:class:`dr_qp.terms.Term`),
+in this order:
+
+1. :class:`PointTask`: the task's rows, ``J^T W J`` and ``J^T W b`` with ``b`` the tick's target;
+2. :class:`Stretching`: the stretching term in either form, one object that also gives the
+   constrained QP's stretching rows (:meth:`Stretching.rows`), as pink's ``Barrier`` gives both;
+3. the terms of your own (``Controller(terms=...)``), each seeing the tick with 1 and 2;
+4. :class:`RotationWeight`: ``s_g l^2 |w_g|^2`` per gripper, from the translation diagonal of
+   everything above.
+
+:class:`dr_qp.tick_builder.TickBuilder` adds 1 and 2 into ``Tick.hessian`` and ``Tick.gradient``;
+:meth:`dr_qp.Controller.step` adds 3 and 4 (:func:`dr_qp.terms.add_terms`).  Every formulation
+then solves the same problem: no formulation's name is tested outside :mod:`dr_qp.formulations`
+and :mod:`dr_qp.constrained`, which say only whether they want the stretching term.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ._validation import FloatArray, IntArray
+from .config import ControllerConfig
+from .errors import InvalidInputError
+from .least_squares import rotation_diagonal
+from .limits import Rows, StretchLimit
+from .stretching import add_pair_correction
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .tick import Tick
+    from .tick_builder import PairState
+
+__all__ = ["PointTask", "Stretching", "RotationWeight"]
+
+
+class PointTask:
+    """The task's rows: ``J^T W J`` and ``J^T W b`` of the tick's model (scaled by its measured gain).
+
+    ``b`` is ``Tick.target``: the desired point velocities (times each point's rigidity under
+    ``task_scaling="rigidity"``), plus the paper's ``Pdot_s`` in the paper's stretching form.
+    The model is the tick's (``Tick.queries.model``): a model that picks among arms picks this
+    tick's arm here, before the stretching rows are taken from it.
+    """
+
+    def objective(self, tick: Tick) -> tuple[FloatArray, FloatArray]:
+        """``(J^T W J, J^T W b)`` (6G, 6G) and (6G,), without forming J."""
+        queries = tick.queries
+        if queries is None:
+            raise InvalidInputError("tick", "a tick of a TickBuilder (it carries its model)", "a tick without queries")
+        hess, grad = queries.model.normal_equations(tick.points, tick.origins, tick.weights, tick.target)
+        gain = queries.gain
+        if gain != 1.0:  # the model's measured gain: J scaled by it, so J^T W J by its square
+            hess, grad = (gain * gain) * hess, gain * grad
+        return hess, grad
+
+
+class Stretching:
+    """The stretching term of equation (1), in the configured form, and the constrained QP's rows.
+
+    * ``"rates"``: each pair over the trigger gets a row of its own, ``u^T (J_j - J_i) q =
+      -gain (r - threshold l)``, weighted ``stretching_weight`` times the sum of the task's
+      weights: its objective is ``(w S^T S, w S^T r)`` over the separation rows ``S``.
+    * ``"paper"``: the paper's ``Pdot_s`` joins the task's right-hand side (:meth:`target`), so
+      its objective is the task's (this term adds nothing of its own).
+
+    Args:
+        config: the controller's configuration.
+        in_objective: whether the formulation wants the term (the constrained QP may leave it
+            out, ``constrained_stretching_term``); its rows are given either way.
+    """
+
+    def __init__(self, config: ControllerConfig, in_objective: bool = True) -> None:
+        self.config = config
+        self.in_objective = bool(in_objective) and config.stretching_gain > 0
+        self._rows = StretchLimit(config)
+
+    @property
+    def form(self) -> str:
+        """``"rates"`` or ``"paper"``."""
+        return self.config.stretching_form
+
+    def acts(self, stretched: int) -> bool:
+        """Whether the term is in the objective on a tick with this many stretched pairs."""
+        return self.in_objective and stretched > 0
+
+    def target(
+        self, velocity: FloatArray, pairs: PairState, rest_lengths: FloatArray, i: IntArray, j: IntArray
+    ) -> FloatArray:
+        """The task's right-hand side: ``velocity`` (N, 3), plus ``Pdot_s`` in the paper's form."""
+        if not (self.form == "paper" and self.acts(pairs.hit.size)):
+            return velocity
+        hit = pairs.hit
+        target = velocity.copy()
+        excess = self.config.stretching_gain * (pairs.length[hit] - rest_lengths[hit])
+        add_pair_correction(len(velocity), pairs.diff[hit], excess, i[hit], j[hit], out=target)
+        return target
+
+    def objective(self, tick: Tick) -> tuple[FloatArray, FloatArray]:
+        """``(w S^T S, w S^T r)`` in the rates form with pairs over the trigger; zeros otherwise."""
+        n = 6 * tick.n_grippers
+        hit = tick.stretched
+        sep = tick.separation if self.form == "rates" and self.acts(hit.size) else None
+        if sep is None or tick.rest_lengths is None:
+            return np.zeros((n, n)), np.zeros(n)
+        cfg = self.config
+        rates = -cfg.stretching_gain * (tick.pair_length[hit] - cfg.stretching_threshold * tick.rest_lengths[hit])
+        total = float(tick.weights.sum())
+        weight = cfg.stretching_weight * (total if total > 0 else 1.0)
+        return weight * (sep.T @ sep), weight * (sep.T @ rates)
+
+    def rows(self, tick: Tick) -> Rows:
+        """The constrained QP's stretching rows (:class:`dr_qp.limits.StretchLimit`)."""
+        return self._rows.rows(tick)
+
+
+class RotationWeight:
+    """``s_g l^2 |w_g|^2`` per gripper (``ControllerConfig.rotation_length``, docs' theory page).
+
+    A rotation of 1 rad/s costs as much as a translation error of ``l`` m/s at every tracked
+    point.  It reads the tick's Hessian so far, so it comes after every other term.
+
+    Args:
+        rotation_length: ``l``, m.
+    """
+
+    def __init__(self, rotation_length: float) -> None:
+        self.rotation_length = float(rotation_length)
+
+    def objective(self, tick: Tick) -> tuple[FloatArray, FloatArray]:
+        """``(diag(s_g l^2 on the angular columns), 0)``."""
+        add = rotation_diagonal(tick.hessian, tick.n_grippers, self.rotation_length)
+        return np.diag(add), np.zeros(len(add))
+
+    def add_to(self, tick: Tick) -> Tick:
+        """``tick`` with its objective added to ``tick.hessian`` in place (the controller's last step)."""
+        hess = tick.hessian
+        idx = np.arange(len(hess))
+        hess[idx, idx] += rotation_diagonal(hess, tick.n_grippers, self.rotation_length)
+        return tick
