@@ -75,13 +75,14 @@ def measure(then: Any, n: int, ticks: int, seed: int = 0) -> list[dict[str, Any]
     sc = scene(n, seed)
     rng = np.random.default_rng(seed + 1)
     cells = []
-    for mode, kw in (("pinv", {}), ("qp-constrained", {"solver": "daqp", "formulation": "constrained"})):
+    qp = {"solver": "daqp", "formulation": "constrained", "solver_time_limit": None}
+    for mode, kw in (("pinv", {}), ("qp-constrained", qp)):
         for label, noise, told_now in (
             ("none", 0.0, 0.0),
             ("1.25 mm", NOISE, NOISE),
             ("1.25 mm undeclared", NOISE, 0.0),
         ):
-            common = {"mode": "pinv" if mode == "pinv" else "qp", "solver_time_limit": None, **kw}
+            common = {"mode": "pinv" if mode == "pinv" else "qp", **kw}
             now = dr_qp.Controller(sc["rest"], sc["nodes"], sensing_noise=told_now, **common)
             before = then.Controller(sc["rest"], sc["nodes"], sensing_noise=noise, **common)
             times: dict[str, list[float]] = {"now": [], "then": []}

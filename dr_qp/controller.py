@@ -36,6 +36,7 @@ from .inputs import (
     checked_config,
     checked_model,
     sensed_points,
+    warn_unused,
 )
 from .least_squares import LeastSquares
 from .limits import Limit
@@ -94,7 +95,9 @@ class Controller:
         terms: objective terms of your own (:mod:`dr_qp.terms`): each adds its
             ``1/2 q^T H q - c^T q`` to every tick's least squares, in every mode, after the
             task's and the stretching term and before the rotation weight (:mod:`dr_qp.objective`).
-        **params: overrides of single config parameters, e.g. ``k_trans=10.0``.
+        **params: overrides of single config parameters, e.g. ``k_trans=10.0``; one that does
+            nothing here (a QP's in pinv mode, a row's outside the constrained formulation) is
+            warned about (:func:`dr_qp.inputs.unused_parameters`; a ``config`` is not checked).
     """
 
     def __init__(
@@ -129,6 +132,7 @@ class Controller:
         self._tracked: tuple[Any, FloatArray, Any] | None = None  # (input, estimate, known) of track()
         self.gripper_shapes = check_gripper_shapes(gripper_shapes, len(self.gripper_nodes))
         self.model: Model = checked_model(model, self.config, params)  # warns from here: names the caller
+        warn_unused(params, self.config, self.mode, self.formulation)  # so does this
         self.model.bind(self.distances)
         self._least_squares = LeastSquares(self.config, len(self.gripper_nodes))
         self._runner = QPRunner(self.solver, self.config) if self.mode == "qp" and self.solver else None

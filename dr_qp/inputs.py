@@ -43,10 +43,43 @@ __all__ = [
     "check_task",
     "sensed_points",
     "MODEL_PARAMETERS",
+    "QP_PARAMETERS",
+    "CONSTRAINED_PARAMETERS",
+    "unused_parameters",
+    "warn_unused",
 ]
 
 #: The parameters that configure only the models built by name (ignored for a model object).
 MODEL_PARAMETERS = frozenset({"k_trans", "k_rot", "model_seed", "adaptive_min_motion"})
+
+#: Parameters that act only in QP mode (pinv mode solves no QP).
+QP_PARAMETERS = frozenset({"solver_options", "fallback", "qp_regularization", "warm_start", "solver_time_limit"})
+
+#: Parameters that act only in the constrained formulation (the rows' parameters).
+CONSTRAINED_PARAMETERS = frozenset({"constrained_stretching_term", "stretch_limit", "collision_horizon"})
+
+
+def unused_parameters(params: dict[str, Any], config: ControllerConfig, mode: str, formulation: str) -> list[str]:
+    """The keyword parameters of ``params`` (and ``formulation``) that do nothing in this setup, each with where it acts."""
+    constrained = mode == "qp" and formulation == "constrained"
+    out = [] if mode == "qp" or formulation == "paper" else [f"formulation={formulation!r} (QP mode only)"]
+    for name in sorted(params):
+        if name in QP_PARAMETERS and mode != "qp":
+            out.append(f"{name} (QP mode only)")
+        elif name in CONSTRAINED_PARAMETERS and not constrained:
+            out.append(f"{name} (the constrained formulation only)")
+        elif name == "stretching_weight" and config.stretching_form != "rates":
+            out.append(f"{name} (the stretching term's rates form only)")
+        elif name == "noise_estimation" and config.sensing_noise > 0:
+            out.append(f"{name} (only without a declared sensing_noise)")
+    return out
+
+
+def warn_unused(params: dict[str, Any], config: ControllerConfig, mode: str, formulation: str) -> None:
+    """Warn once, naming the constructor's caller, about the parameters that do nothing here (:func:`unused_parameters`)."""
+    unused = unused_parameters(params, config, mode, formulation)
+    if unused:
+        warnings.warn(f"ignored in mode={mode!r}: {', '.join(unused)}", UserWarning, stacklevel=3)
 
 
 class TickInput(NamedTuple):

@@ -174,7 +174,7 @@ def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper], *, seed:
         "model_seed": cfg.seed if seed is None else seed,  # the bandit's draws follow the run's seed
     }
     overrides.update(cfg.controller)
-    return Controller(
+    return Controller(  # one configuration for every mode: what a mode does not use is not a mistake
         cloth.rest_points,
         [g.grasped_nodes for g in robot],
         mode=cfg.mode,
@@ -182,5 +182,5 @@ def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper], *, seed:
         solver=cfg.solver,
         model=cfg.model,
         gripper_shapes=dr_qp.GripperShape(tuple(robot[0].half_extents)),
-        **overrides,
+        config=dr_qp.ControllerConfig().replace(**overrides),
     )

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import re
+import warnings
 
 import numpy as np
 import pytest
@@ -179,3 +181,29 @@ def test_model_parameters_with_a_model_object_are_warned_about():
     rest, nodes, *_ = _scene()
     with pytest.warns(UserWarning, match="k_trans ignored"):
         dr_qp.Controller(rest, nodes, model=dr_qp.DiminishingRigidity(10.0, 10.0), k_trans=20.0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, said",
+    [
+        ({"fallback": "pinv"}, "fallback (QP mode only)"),
+        ({"formulation": "constrained"}, "formulation='constrained' (QP mode only)"),
+        ({"mode": "qp", "solver": "daqp", "stretch_limit": 1.2}, "stretch_limit (the constrained formulation only)"),
+        ({"stretching_form": "paper", "stretching_weight": 5.0}, "stretching_weight (the stretching term's rates form"),
+        ({"sensing_noise": 0.001, "noise_estimation": False}, "noise_estimation (only without a declared"),
+    ],
+)
+def test_a_parameter_that_does_nothing_in_the_setup_is_warned_about(kwargs, said):
+    rest, nodes, *_ = _scene()
+    with pytest.warns(UserWarning, match=re.escape(said)):
+        dr_qp.Controller(rest, nodes, **kwargs)
+
+
+def test_a_parameter_that_acts_is_not_warned_about():
+    rest, nodes, *_ = _scene()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        dr_qp.Controller(
+            rest, nodes, mode="qp", solver="daqp", formulation="constrained", stretch_limit=1.2, fallback="pinv"
+        )
+        dr_qp.Controller(rest, nodes, config=dr_qp.ControllerConfig(fallback="pinv"))  # a shared config: no warning

@@ -302,7 +302,7 @@ def test_a_failing_solver_falls_back_to_pinv_when_asked():
     assert cmd.fallback_used
     assert cmd.fallback_reason.startswith("least_violation:") and "osqp" in cmd.fallback_reason
     assert np.all(np.isfinite(cmd.twists))
-    pinv = dr_qp.Controller(ctrl.rest_points, ctrl.gripper_nodes, collision_horizon=1e-3, max_speed=1e-3)
+    pinv = dr_qp.Controller(ctrl.rest_points, ctrl.gripper_nodes, max_speed=1e-3)
     expected = pinv.step(points, poses, velocity, obstacles=[box])
     np.testing.assert_allclose(cmd.twists, expected.twists, atol=1e-15)
     assert cmd.twists[1, 2] > 0  # equation (2) pushes the sunk gripper up, out of the box

@@ -69,9 +69,9 @@ def make_tick(seed, obstacle, stretch, speed, zeroed, k):
 
 
 def _step(inst, **kwargs):
-    ctrl = dr_qp.Controller(inst.rest, inst.nodes, **kwargs)
-    with warnings.catch_warnings():
+    with warnings.catch_warnings():  # the same parameters in every mode: pinv ignores the QP's
         warnings.simplefilter("ignore")
+        ctrl = dr_qp.Controller(inst.rest, inst.nodes, **kwargs)
         cmd = ctrl.step(inst.points, inst.poses, inst.velocity, inst.weights, inst.obstacles)
     return ctrl, cmd
 

@@ -55,9 +55,10 @@ def test_dr_qps_own_tolerances_and_time_limits_are_valid_options(solver):
 
 
 def test_options_are_not_checked_in_pinv_mode():
-    """pinv mode calls no solver; its solver_options are never used."""
+    """pinv mode calls no solver; its solver_options are never used, and it says so once."""
     rest, nodes, points, poses, velocity = _tick()
-    ctrl = dr_qp.Controller(rest, nodes, mode="pinv", solver_options={"anything": 1})
+    with pytest.warns(UserWarning, match=r"solver_options \(QP mode only\)"):
+        ctrl = dr_qp.Controller(rest, nodes, mode="pinv", solver_options={"anything": 1})
     assert np.all(np.isfinite(ctrl.step(points, poses, velocity).twists))
 
 
