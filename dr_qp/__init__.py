@@ -37,7 +37,7 @@ from .geometry import (
     rest_distances,
 )
 from .jacobian import diminishing_rigidity_jacobian, point_jacobian, skew
-from .limits import CollisionLimit, Limit, Rows, SpeedLimit, StretchLimit
+from .limits import CollisionLimit, Limit, Rows, SpeedLimit, StretchingCone, StretchLimit
 from .models import AdaptiveJacobian, DiminishingRigidity, LeastSquaresWindow, Model
 from .named_models import MODEL_NAMES
 from .noise import PAPER_NOISE_FRACTION, add_sensing_noise, box_muller
@@ -83,6 +83,7 @@ __all__ = [
     "SpeedLimit",
     "CollisionLimit",
     "StretchLimit",
+    "StretchingCone",
     "Pinv",
     "PaperQP",
     "ConstrainedQP",

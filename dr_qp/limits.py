@@ -7,7 +7,9 @@ row; :class:`dr_qp.constrained.ConstrainedQP` assembles whatever limits it is gi
 * :class:`SpeedLimit`: the box ``|v_k| <= max_speed``, ``|w_k| <= max_speed / rotation_speed_weight``
   (bounds, ``speed[g].vx`` ...);
 * :class:`CollisionLimit`: a velocity damper per gripper and nearby obstacle (``collision[g,k]``);
-* :class:`StretchLimit`: a velocity damper per over-stretched pair (``stretch[i,j]``).
+* :class:`StretchLimit`: a velocity damper per over-stretched pair (``stretch[i,j]``);
+* :class:`StretchingCone`: smmap's stretching constraint, the grasp of each gripper moving within a
+  cone about its stretching vector while the object is over-stretched (``cone[g,k]``).
 """
 
 from __future__ import annotations
@@ -17,11 +19,12 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ._validation import FloatArray, IntArray
+from ._validation import FloatArray, IntArray, as_index_sets, as_scalar
 from .config import ControllerConfig
+from .errors import InvalidInputError
 from .tick import Tick
 
-__all__ = ["Rows", "Limit", "SpeedLimit", "CollisionLimit", "StretchLimit", "assemble"]
+__all__ = ["Rows", "Limit", "SpeedLimit", "CollisionLimit", "StretchLimit", "StretchingCone", "assemble"]
 
 BOUND_NAMES = ("vx", "vy", "vz", "wx", "wy", "wz")
 
@@ -133,6 +136,81 @@ class StretchLimit:
         i, j = tick.pairs[hit, 0], tick.pairs[hit, 1]
         labels = tuple(f"stretch[{a},{b}]" for a, b in zip(i.tolist(), j.tolist()))
         return Rows(tick.separation, rhs, labels)
+
+
+class StretchingCone:
+    """smmap's stretching constraint: while over-stretched, each grasp moves within a cone into the object.
+
+    The reference (UM-ARM-Lab's smmap, ``LeastSquaresControllerWithStretchingConstraint``) asks,
+    once any node pair is longer than ``factor`` times its rest length, that the motion of each
+    gripper's grasp point stay within a cone of half-angle ``arccos(cos_threshold)`` about the
+    gripper's *stretching vector*, the direction from its grasp into the object, written as the
+    four faces of a pyramid: ``n_k^T (v_g + w_g x (r_g - o_g)) <= 0``.  Here the pairs are the
+    tick's stretch pairs (:attr:`dr_qp.Tick.pairs`), the grasp point ``r_g`` is the mean of the
+    gripper's nodes, and its stretching vector the mean of ``x_j - x_i`` over the pairs from a
+    grasped node ``i`` to a node ``j`` outside the grasp (the reference weighs chosen node pairs
+    by hand).  The faces are tangent to the cone: ``n_k = cos(theta) e_k - sin(theta) d`` for the
+    unit stretching vector ``d`` and ``e_k`` in ``{+-p1, +-p2}``, orthonormal to it.
+
+    Args:
+        gripper_nodes: G sequences of the nodes each gripper holds (as given to the controller).
+        cos_threshold: cosine of the cone's half-angle (reference: 0.55 for the rope around a
+            cylinder, 0.75 for the cloth on the table).
+        factor: a pair longer than this times its rest length makes the object over-stretched
+            (reference: 1.2 rope, 1.167 cloth).
+    """
+
+    def __init__(self, gripper_nodes: object, cos_threshold: float = 0.75, factor: float = 1.167) -> None:
+        self._grasped = as_index_sets("gripper_nodes", gripper_nodes, int(np.iinfo(np.intp).max))
+        self.cos_threshold = as_scalar("cos_threshold", cos_threshold, minimum=0.0)
+        if self.cos_threshold >= 1.0:
+            raise InvalidInputError("cos_threshold", "a cosine in [0, 1)", repr(cos_threshold))
+        self.factor = as_scalar("factor", factor, minimum=1.0)
+
+    def rows(self, tick: Tick) -> Rows:
+        """Four rows per gripper while a pair is over ``factor``; none otherwise."""
+        ncols = 6 * tick.n_grippers
+        ratio = tick.pair_ratio
+        if tick.pairs is None or not ratio.size or not bool(np.nanmax(ratio) > self.factor):
+            return Rows.empty(ncols)
+        sin_t = float(np.sqrt(max(0.0, 1.0 - self.cos_threshold**2)))
+        rows, labels = [], []
+        if len(self._grasped) != tick.n_grippers or max(int(g.max()) for g in self._grasped) >= len(tick.points):
+            raise InvalidInputError(
+                "StretchingCone.gripper_nodes",
+                f"{tick.n_grippers} grasps of nodes below {len(tick.points)}",
+                f"{len(self._grasped)} grasps up to node {max(int(g.max()) for g in self._grasped)}",
+            )
+        for g, grasped in enumerate(self._grasped):  # one gripper at a time, not per node
+            d = self._direction(tick, grasped)
+            if d is None:
+                continue
+            p1 = np.cross(d, np.eye(3)[int(np.argmin(np.abs(d)))])
+            p1 /= np.linalg.norm(p1)
+            p2 = np.cross(d, p1)
+            arm = tick.points[grasped].mean(axis=0) - tick.origins[g]  # the grasp point from the origin
+            for k, e in enumerate((p1, -p1, p2, -p2)):
+                n = self.cos_threshold * e - sin_t * d
+                row = np.zeros(ncols)
+                row[6 * g : 6 * g + 3] = n
+                row[6 * g + 3 : 6 * g + 6] = np.cross(arm, n)  # n . (w x r) = w . (r x n)
+                rows.append(row)
+                labels.append(f"cone[{g},{k}]")
+        if not rows:
+            return Rows.empty(ncols)
+        return Rows(np.array(rows), np.zeros(len(rows)), tuple(labels))
+
+    @staticmethod
+    def _direction(tick: Tick, grasped: IntArray) -> FloatArray | None:
+        """The unit stretching vector (3,) of a grasp: from its nodes into the object; None without pairs leaving it."""
+        assert tick.pairs is not None
+        inside = np.zeros(len(tick.points), dtype=bool)
+        inside[grasped] = True
+        a, b = inside[tick.pairs[:, 0]], inside[tick.pairs[:, 1]]
+        vec = tick.pair_vector  # x_j - x_i
+        total = vec[a & ~b].sum(axis=0) - vec[b & ~a].sum(axis=0)
+        norm = float(np.linalg.norm(total))
+        return None if norm < 1e-12 else total / norm
 
 
 def assemble(

@@ -59,3 +59,47 @@ def test_assembled_rows_are_unit_and_ask_for_at_most_the_speed_limit():
     assert h.min() == -0.2  # the sunk gripper's row asks for the fastest retreat the bounds allow
     empty = assemble([], tick, np.arange(12), 0.2)
     assert empty[0].shape == (0, 12) and empty[2] == []
+
+
+def _pulled_cloth(factor=1.3):
+    """A 6 x 6 cloth pulled 30 % wider, its two top corners held: every horizontal pair over 1.167."""
+    rest = make_grid(6, 6)
+    nodes = [[30], [35]]
+    x = rest * np.array([factor, 1.0, 1.0])
+    return rest, nodes, x, poses_at(x[[30, 35]])
+
+
+def test_the_stretching_cone_has_no_rows_until_the_object_is_over_stretched():
+    rest, nodes, _, _ = _pulled_cloth()
+    ctrl = dr_qp.Controller(rest, nodes, mode="qp", solver="daqp", formulation="constrained")
+    cmd = ctrl.step(rest, poses_at(rest[[30, 35]]), np.zeros_like(rest))
+    assert len(dr_qp.StretchingCone(nodes).rows(cmd.tick).rhs) == 0
+
+
+def test_the_stretching_cone_keeps_each_grasp_moving_into_the_object():
+    rest, nodes, x, poses = _pulled_cloth()
+    outward = np.zeros_like(rest)
+    outward[:, 0] = np.sign(x[:, 0] - x[:, 0].mean()) * 0.1  # pull the sides further apart
+    outward[:, 2] = 0.05  # and lift: a wish the cones leave room for
+    cone = dr_qp.StretchingCone(nodes, cos_threshold=0.75, factor=1.167)
+    kw = {"mode": "qp", "solver": "daqp", "formulation": "constrained", "stretching_avoidance": False}
+    free = dr_qp.Controller(rest, nodes, limits=[], **kw).step(x, poses, outward)
+    held = dr_qp.Controller(rest, nodes, limits=[cone], **kw).step(x, poses, outward)
+    rows = cone.rows(held.tick)
+    assert rows.labels[:4] == ("cone[0,0]", "cone[0,1]", "cone[0,2]", "cone[0,3]") and len(rows.rhs) == 8
+    q = held.twists.reshape(-1)
+    assert np.max(rows.matrix @ free.twists.reshape(-1)) > 1e-3  # the free answer leaves the cones
+    assert np.all(rows.matrix @ q <= 1e-7)  # the held one stays inside every face
+    # the left grasp (node 30, at x = 0) may move only towards +x, into the cloth
+    assert held.twists[0, 0] >= -1e-7 and free.twists[0, 0] < -1e-3
+    assert held.twists[:, 2].min() > 1e-3  # still lifting
+
+
+def test_the_stretching_cone_checks_its_arguments_and_the_grasps():
+    with pytest.raises(dr_qp.InvalidInputError, match="cos_threshold"):
+        dr_qp.StretchingCone([[0]], cos_threshold=1.0)
+    rest, nodes, x, poses = _pulled_cloth()
+    ctrl = dr_qp.Controller(rest, nodes, mode="qp", solver="daqp", formulation="constrained")
+    tick = ctrl.step(x, poses, np.zeros_like(rest)).tick
+    with pytest.raises(dr_qp.InvalidInputError, match="gripper_nodes"):
+        dr_qp.StretchingCone([[0]]).rows(tick)
