@@ -84,6 +84,7 @@ nav:
       - Geometry: api/geometry.md
       - QP building and solving: api/qp.md
       - Errors: api/errors.md
+      - Lazy imports: api/lazy.md
       - The harness (dr_qp_sim):
           - api/harness/index.md
           - Experiment: api/harness/experiment.md

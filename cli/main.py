@@ -424,6 +424,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if extra:  # said by the subcommand's own parser, which points to its own --help
             sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
             sub.choices[args.command].error("unrecognized arguments: " + " ".join(extra))
+        _mute_pybullet()
         return int(args.func(args) or 0)
     except UsageError as exc:
         print(f"dr-qp {args.command}: error: {exc}", file=sys.stderr)
@@ -446,17 +447,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _missing_sim() -> str | None:
     """One line naming the extra to install when the harness cannot be imported (pybullet missing), else None.
 
-    pybullet is imported here, muted (:func:`dr_qp_sim._quiet.import_pybullet_muted`): the parser
-    reads the runs' defaults, and every subcommand but ``bench`` runs the simulator.
+    Only looked up (``importlib.util.find_spec``), not imported: ``--help`` stays fast.
+    """
+    import importlib.util
+
+    if importlib.util.find_spec("pybullet") is None:
+        return 'dr-qp: the simulator (pybullet) is not installed: pip install -e ".[sim]" (the sim extra)'
+    return None
+
+
+def _mute_pybullet() -> None:
+    """Import pybullet muted before a command runs (:func:`dr_qp_sim._quiet.import_pybullet_muted`).
+
+    Every subcommand but ``bench`` runs the simulator, whose C library prints a banner when first
+    imported; a progress bar or an error line should not come after it.
     """
     from dr_qp_sim._quiet import import_pybullet_muted
 
     import_pybullet_muted()
-    try:
-        import pybullet  # noqa: F401
-    except ImportError:
-        return 'dr-qp: the simulator (pybullet) is not installed: pip install -e ".[sim]" (the sim extra)'
-    return None
 
 
 def _interrupt(signum: int, frame: Any) -> None:

@@ -8,8 +8,6 @@ into the speed ball along a path on which every row still holds.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from . import qp as qpmod
 from ._validation import FloatArray, IntArray
@@ -194,6 +192,9 @@ class ConstrainedQP:
         root = np.sqrt(np.maximum(ab * ab - bb * (aa - vmax * vmax), 0.0))
         t = np.clip(np.where(bb > 0, (-ab + root) / np.where(bb > 0, bb, 1.0), 1.0), 0.0, 1.0)
         support = (np.abs(rows).reshape(len(rows), n_grippers, per).max(axis=2) > 0).astype(float)
+        import scipy.sparse as sp  # lazily: scipy is slow to import, and a tick rarely gets here
+        from scipy.sparse.csgraph import connected_components
+
         _, group = connected_components(sp.csr_matrix(support.T @ support), directed=False)
         t = _group_min(t, group)
         step = np.repeat(t * (1.0 - 1e-12), per)

@@ -21,7 +21,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ._validation import FloatArray, IntArray, as_points, as_scalar
 from .sensing import as_sensed
@@ -62,6 +61,8 @@ class CoverageTask:
         if seen.size == 0:
             c = len(self.cover_points)
             return np.full(c, np.inf), np.full(c, -1, dtype=np.intp)
+        from scipy.spatial import cKDTree  # lazily: scipy is slow to import
+
         dist, k = cKDTree(x[seen]).query(self.cover_points)
         return np.asarray(dist, dtype=np.float64), seen[np.asarray(k, dtype=np.intp)]
 

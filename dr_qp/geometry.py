@@ -10,9 +10,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import cKDTree
 
 from ._validation import FloatArray, IntArray, as_index_sets, as_pairs, as_points, as_scalar
 from .errors import InvalidInputError
@@ -58,6 +55,10 @@ def rest_distances(rest_points: Any, gripper_nodes: Sequence[Any], edges: Any = 
     Returns:
         (N, G) distances, m.
     """
+    from scipy.sparse import coo_matrix  # lazily: scipy is slow to import
+    from scipy.sparse.csgraph import dijkstra
+    from scipy.spatial import cKDTree
+
     x = as_points("rest_points", rest_points)
     nodes = as_index_sets("gripper_nodes", gripper_nodes, len(x))
     if edges is None:
@@ -122,6 +123,8 @@ def k_ring_pairs(edges: Any, k: int, n_nodes: int | None = None) -> IntArray:
         k: ring size (1 gives the edges themselves).
         n_nodes: number of nodes (default: one more than the largest index).
     """
+    from scipy.sparse import coo_matrix  # lazily: scipy is slow to import
+
     e = np.asarray(edges)
     n = int(e.max()) + 1 if n_nodes is None else int(n_nodes)
     e = as_pairs("edges", e, n)
@@ -167,6 +170,8 @@ def neighbour_pairs(rest_points: Any, factor: float = 1.2) -> IntArray:
     Returns:
         (P, 2) pairs, smaller index first, sorted.
     """
+    from scipy.spatial import cKDTree  # lazily: scipy is slow to import
+
     x = as_points("rest_points", rest_points)
     factor = as_scalar("factor", factor, minimum=1.0, strict=True)
     if len(x) < 2:

@@ -18,14 +18,18 @@ from __future__ import annotations
 
 import time
 import warnings
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import qpsolvers
-import scipy.sparse as sp
 
 from ._validation import FloatArray
 from .errors import InvalidInputError, NoSolutionFound, SolverNotAvailableError
+from .lazy import lazy_module
+
+if TYPE_CHECKING:  # pragma: no cover
+    import qpsolvers
+else:  # imported on first use (dr_qp.lazy): pinv mode never needs it
+    qpsolvers = lazy_module("qpsolvers")
 
 __all__ = [
     "SOLVER_TOLERANCES",
@@ -89,8 +93,8 @@ def time_limit_options(solver: str, seconds: float | None) -> dict[str, Any]:
     return {}
 
 
-# a 1-variable QP with a box: every solver takes it in microseconds
-_TRIAL = qpsolvers.Problem(np.eye(1), np.ones(1), lb=-np.ones(1), ub=np.ones(1))
+# a 1-variable QP with a box: every solver takes it in microseconds (built on first use)
+_TRIAL: list[qpsolvers.Problem] = []
 _CHECKED: set[tuple[str, str, str]] = set()
 
 
@@ -123,7 +127,9 @@ def check_solver_options(solver: str, options: dict[str, Any] | None) -> None:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                qpsolvers.solve_problem(_TRIAL, solver=solver, **{key: value})
+                if not _TRIAL:
+                    _TRIAL.append(qpsolvers.Problem(np.eye(1), np.ones(1), lb=-np.ones(1), ub=np.ones(1)))
+                qpsolvers.solve_problem(_TRIAL[0], solver=solver, **{key: value})
         except Exception as exc:  # noqa: BLE001 - whatever the solver says, it rejects the option
             raise InvalidInputError(
                 "solver_options",
@@ -133,11 +139,11 @@ def check_solver_options(solver: str, options: dict[str, Any] | None) -> None:
         _CHECKED.add(signature)
 
 
-#: Exceptions a solver raises when it fails on a problem (qpsolvers' own, numerical errors,
-#: quadprog's ValueError on an infeasible or non-convex problem).  Anything else (a TypeError
-#: from a misspelt option, an AttributeError) is a programming error and propagates.
+#: Exceptions a solver raises when it fails on a problem, besides qpsolvers' own ``QPError``
+#: (numerical errors, quadprog's ValueError on an infeasible or non-convex problem).  Anything
+#: else (a TypeError from a misspelt option, an AttributeError) is a programming error and
+#: propagates.
 SOLVER_FAILURES: tuple[type[BaseException], ...] = (
-    qpsolvers.QPError,
     ValueError,
     ArithmeticError,
     RuntimeError,
@@ -189,6 +195,8 @@ def _matrix(m: FloatArray | None, solver: str) -> Any:
     if m is None:
         return None
     if solver in qpsolvers.sparse_solvers and solver not in qpsolvers.dense_solvers:
+        import scipy.sparse as sp  # lazily, as qpsolvers
+
         return sp.csc_matrix(m)
     return m
 
@@ -360,7 +368,7 @@ def solve(
 
     Raises:
         InvalidInputError: an option the solver does not take.
-        NoSolutionFound: the solver failed (one of :data:`SOLVER_FAILURES`), returned no ``x``
+        NoSolutionFound: the solver failed (``qpsolvers.QPError`` or one of :data:`SOLVER_FAILURES`), returned no ``x``
             or a non-finite one, or took longer than ``time_limit``; the exception carries the
             problem, the solver's status and its ``solution``, and ``info["time_limit"]`` is True
             when the time ran out.
@@ -369,9 +377,10 @@ def solve(
         check_solver_options(solver, options)
     opts = solver_options(solver, {**time_limit_options(solver, time_limit), **(options or {})})
     start = time.perf_counter()
+    failures: tuple[type[BaseException], ...] = (qpsolvers.QPError, *SOLVER_FAILURES)
     try:
         solution = qpsolvers.solve_problem(problem, solver=solver, initvals=initvals, **opts)
-    except SOLVER_FAILURES as exc:  # the solver's own failure; keep the problem for debugging
+    except failures as exc:  # the solver's own failure; keep the problem for debugging
         raise NoSolutionFound(solver, problem, label, {"error": f"{type(exc).__name__}: {exc}"}) from exc
     elapsed = time.perf_counter() - start
     if time_limit is not None and elapsed > time_limit:

@@ -10,15 +10,18 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
-import qpsolvers
 
 from . import qp as qpmod
 from ._validation import FloatArray
 from .config import ControllerConfig
 from .errors import NoSolutionFound
 from .tick import TickRecord
+
+if TYPE_CHECKING:  # pragma: no cover
+    import qpsolvers
 
 __all__ = ["QPRunner", "Fallback"]
 

@@ -17,7 +17,6 @@ from typing import Any
 
 import fcl
 import numpy as np
-from scipy.spatial import ConvexHull
 
 from ._validation import FloatArray, as_array, as_points, as_quaternion, as_scalar
 from .errors import InvalidInputError
@@ -179,6 +178,8 @@ class ConvexMesh(Obstacle):
         if len(v) < 4:
             raise InvalidInputError("vertices", "at least 4 points spanning a volume", describe_len(v))
         try:
+            from scipy.spatial import ConvexHull  # lazily: scipy is slow to import
+
             hull = ConvexHull(v)
         except Exception as exc:  # scipy raises QhullError for flat point sets
             raise InvalidInputError("vertices", "points spanning a volume", f"a degenerate set ({exc})") from None
@@ -200,7 +201,7 @@ def describe_len(v: FloatArray) -> str:
     return f"{len(v)} points"
 
 
-def _outward_faces(vertices: FloatArray, hull: ConvexHull) -> np.ndarray:
+def _outward_faces(vertices: FloatArray, hull: Any) -> np.ndarray:
     """Hull triangles ordered counter-clockwise seen from outside (as FCL's Convex expects)."""
     faces = hull.simplices.copy()
     centre = vertices[hull.vertices].mean(axis=0)

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ._validation import FloatArray, IntArray, as_array, as_points, as_scalar, check_choice
 from .errors import InvalidInputError
@@ -116,6 +115,8 @@ class SymmetryTask:
                 "points on both sides of the plane",
                 f"{robot.size} autonomous-side, {user.size} user-side",
             )
+        from scipy.spatial import cKDTree  # lazily: scipy is slow to import
+
         _, k = cKDTree(x[user]).query(plane.reflect(x[robot]))
         self.robot_nodes: IntArray = robot
         self.user_nodes: IntArray = user[k]

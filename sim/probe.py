@@ -24,14 +24,16 @@ import json
 import sys
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dr_qp import Controller
+from .config import FoldConfig
 
-from .experiment import FoldConfig, StopRun, run_fold
-from .grippers import Gripper
+if TYPE_CHECKING:  # pragma: no cover
+    from dr_qp import Controller
+
+    from .grippers import Gripper
 
 __all__ = ["ProbeResult", "probe_model", "AXES", "add_parser"]
 
@@ -90,6 +92,8 @@ def _replay(
     Returns the final positions, the twists applied in the window (baseline: the controller's)
     and the state at ``start`` (sensed points, poses, the grasped nodes, the controller).
     """
+    from .experiment import StopRun, run_fold  # the simulator, once a probe runs (not for --help)
+
     record: dict[float, np.ndarray] = {}
     at_start: dict[str, Any] = {}
     end = start + duration - 1e-9

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib.metadata
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -56,3 +58,22 @@ def test_the_readme_names_only_extras_that_exist():
     extras = _extras()
     for group in named:
         assert set(group.split(",")) <= set(extras), group
+
+
+def test_import_dr_qp_leaves_scipy_and_the_solvers_for_later():
+    """scipy and qpsolvers took most of ``import dr_qp``'s time; they are imported on first use (dr_qp.lazy)."""
+    code = (
+        "import sys, dr_qp; "
+        "print(sorted(m for m in ('scipy.sparse', 'scipy.spatial', 'osqp', 'qpsolvers.solvers') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+    # and a QP controller still gets them when it needs them
+    code = (
+        "import numpy as np, dr_qp; s = np.linspace(0, 0.2, 3); "
+        "rest = np.stack([np.tile(s, 3), np.zeros(9), np.repeat(s, 3)], 1); "
+        "c = dr_qp.Controller(rest, [[6], [8]], mode='qp', solver='osqp'); "
+        "print(c.step(rest, np.array([[*rest[6], 0, 0, 0, 1], [*rest[8], 0, 0, 0, 1]]), np.ones_like(rest) * 0.01).twists.shape)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "(2, 6)"
