@@ -277,7 +277,7 @@ class PointTracker:
         # a stale frame: the first rows decide at once in the common case of a new one
         stale = (
             last is not None
-            and np.array_equal(raw[:4], last[:4], equal_nan=True)
+            and raw[:4].tobytes() == last[:4].tobytes()  # a repeated frame repeats its bytes
             and np.array_equal(raw, last, equal_nan=True)
         )
         motion = self._frame_motion()
@@ -410,8 +410,10 @@ class PointTracker:
             self.noise_estimate.update(raw, believed)
         # a point's motion over the tick: believed now and in the last frame (the step from an
         # outlier back to the cloth is no motion; a 10 cm one in the sum swamps every real one)
+        if not (self.estimate_gain and motion is not None and self.last_raw is not None):
+            return
         ok = believed & comparable & self.believed
-        if self.estimate_gain and motion is not None and self.last_raw is not None and ok.any():
+        if ok.any():
             step = raw - self.last_raw
             use = ok & ~np.isnan(step[:, 0])
             self.gain.update(step[use], motion[use])
