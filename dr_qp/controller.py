@@ -87,8 +87,8 @@ class Controller:
             the correlated :class:`dr_qp.KFMANDB`, which evaluates every arm every tick).  Any model works in every mode and
             formulation; a learning one learns from consecutive steps (see ``applied_twists``).
         limits: the constrained formulation's limits (:mod:`dr_qp.limits`); default the
-            collision rows (``CollisionLimit(config)``) and the stretching term's own rows
-            (:class:`dr_qp.objective.Stretching`, those of ``StretchLimit(config)``).  The speed
+            collision rows (``CollisionLimit.from_config(config)``) and the stretching term's own
+            rows (:class:`dr_qp.objective.Stretching`, those of ``StretchLimit.from_config``).  The speed
             bounds are always there.  Only with ``mode="qp", formulation="constrained"``, the
             formulation with rows (elsewhere an :class:`~dr_qp.InvalidInputError`); a limit
             appended to :attr:`limits` later applies from the next tick.

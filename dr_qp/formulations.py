@@ -138,4 +138,4 @@ def make_formulation(
         return Pinv(least_squares)
     if formulation == "paper":
         return PaperQP(least_squares, runner)
-    return ConstrainedQP(least_squares, runner, limits, SpeedLimit(least_squares.config))
+    return ConstrainedQP(least_squares, runner, limits, SpeedLimit.from_config(least_squares.config))

@@ -186,7 +186,10 @@ def check_limits(
             "limits only with mode='qp', formulation='constrained' (the only formulation with rows)",
             f"mode={mode!r}, formulation={formulation!r}",
         )
-    default = [CollisionLimit(config), StretchLimit(config) if stretching is None else stretching]
+    default = [
+        CollisionLimit.from_config(config),
+        StretchLimit.from_config(config) if stretching is None else stretching,
+    ]
     out: list[Limit] = default if limits is None else list(limits)
     for limit in out:
         if not isinstance(limit, Limit):

@@ -62,11 +62,20 @@ class SpeedLimit:
 
     It contains each gripper's speed ball ``|[v, rotation_speed_weight w]| <= max_speed``, which
     the formulation holds after the QP (see :class:`dr_qp.constrained.ConstrainedQP`).
+
+    Args:
+        max_speed: m/s (``ControllerConfig.max_speed``, reference 0.2).
+        rotation_speed_weight: m/rad (``ControllerConfig.rotation_speed_weight``, reference 1/20).
     """
 
-    def __init__(self, config: ControllerConfig) -> None:
-        self.max_speed = config.max_speed
-        self.rotation_speed_weight = config.rotation_speed_weight
+    def __init__(self, max_speed: float = 0.2, rotation_speed_weight: float = 1.0 / 20.0) -> None:
+        self.max_speed = as_scalar("max_speed", max_speed, minimum=0.0, strict=True)
+        self.rotation_speed_weight = as_scalar("rotation_speed_weight", rotation_speed_weight, minimum=0.0, strict=True)
+
+    @classmethod
+    def from_config(cls, config: ControllerConfig) -> SpeedLimit:
+        """The speed box of a controller's configuration."""
+        return cls(config.max_speed, config.rotation_speed_weight)
 
     def bounds(self, n_grippers: int, columns: IntArray) -> tuple[FloatArray, FloatArray, list[str]]:
         """``(lb, ub, labels)`` over the solved ``columns``."""
@@ -83,11 +92,20 @@ class CollisionLimit:
     brings it to ``min_distance`` over ``collision_horizon`` T; below ``d_min`` the gripper must
     leave.  ``J_p = [I3 | -[r]x]`` is the rigid Jacobian of the gripper's nearest point
     (``r = p - o``), so a row is ``[-n, n x r]`` in the gripper's six columns.
+
+    Args:
+        min_distance: ``d_min``, m (``ControllerConfig.min_distance``, reference 5 mm).
+        horizon: ``T``, s (``ControllerConfig.collision_horizon``).
     """
 
-    def __init__(self, config: ControllerConfig) -> None:
-        self.min_distance = config.min_distance
-        self.horizon = config.collision_horizon
+    def __init__(self, min_distance: float = 0.005, horizon: float = 0.1) -> None:
+        self.min_distance = as_scalar("min_distance", min_distance, minimum=0.0)
+        self.horizon = as_scalar("horizon", horizon, minimum=0.0, strict=True)
+
+    @classmethod
+    def from_config(cls, config: ControllerConfig) -> CollisionLimit:
+        """The collision rows of a controller's configuration."""
+        return cls(config.min_distance, config.collision_horizon)
 
     def rows(self, tick: Tick) -> Rows:
         """One row per gripper and obstacle of ``tick.proximities``."""
@@ -119,12 +137,18 @@ class StretchLimit:
     sensing noise).
 
     Args:
-        config: the controller's configuration.
+        gain: 1/s (``ControllerConfig.stretching_gain``).
+        limit: the stretch a pair must come back under (``ControllerConfig.stretch_limit``).
     """
 
-    def __init__(self, config: ControllerConfig) -> None:
-        self.gain = config.stretching_gain
-        self.limit = config.stretch_limit
+    def __init__(self, gain: float = 100.0, limit: float = 1.15) -> None:
+        self.gain = as_scalar("gain", gain, minimum=0.0)
+        self.limit = as_scalar("limit", limit, minimum=1.0)
+
+    @classmethod
+    def from_config(cls, config: ControllerConfig) -> StretchLimit:
+        """The stretching rows of a controller's configuration."""
+        return cls(config.stretching_gain, config.stretch_limit)
 
     def rows(self, tick: Tick) -> Rows:
         """One row per pair of ``tick.stretched``."""

@@ -76,7 +76,7 @@ class Stretching:
     def __init__(self, config: ControllerConfig, in_objective: bool = True) -> None:
         self.config = config
         self.in_objective = bool(in_objective) and config.stretching_gain > 0
-        self._rows = StretchLimit(config)
+        self._rows = StretchLimit.from_config(config)
 
     @property
     def form(self) -> str:

@@ -24,7 +24,7 @@ def _tick(obstacles=(), stretch=1.0, **params):
 def test_a_collision_row_is_minus_n_transpose_the_point_jacobian():
     box = dr_qp.Box(position=[0.2, 0.2, -0.003 - 0.05], half_extents=[0.05, 0.05, 0.05])  # 3 mm under gripper 1
     ctrl, tick = _tick([box])
-    rows = dr_qp.CollisionLimit(ctrl.config).rows(tick)
+    rows = dr_qp.CollisionLimit.from_config(ctrl.config).rows(tick)
     assert rows.labels == ("collision[1,0]",)
     p = tick.nearest[1]
     jp = dr_qp.point_jacobian(p.point_on_gripper, tick.origins[1])
@@ -35,7 +35,7 @@ def test_a_collision_row_is_minus_n_transpose_the_point_jacobian():
 
 def test_a_stretching_row_is_the_pairs_separation_rate():
     ctrl, tick = _tick(stretch=1.2)
-    rows = dr_qp.StretchLimit(ctrl.config).rows(tick)
+    rows = dr_qp.StretchLimit.from_config(ctrl.config).rows(tick)
     hit = tick.stretched
     assert len(rows.labels) == hit.size == 20  # the x edges of a 5 x 5 grid
     np.testing.assert_array_equal(rows.matrix, tick.separation)
@@ -43,7 +43,7 @@ def test_a_stretching_row_is_the_pairs_separation_rate():
 
 
 def test_the_speed_box_and_its_labels():
-    lb, ub, labels = dr_qp.SpeedLimit(dr_qp.ControllerConfig()).bounds(2, np.arange(12))
+    lb, ub, labels = dr_qp.SpeedLimit.from_config(dr_qp.ControllerConfig()).bounds(2, np.arange(12))
     np.testing.assert_array_equal(ub, np.tile([0.2, 0.2, 0.2, 4.0, 4.0, 4.0], 2))
     np.testing.assert_array_equal(lb, -ub)
     assert labels[0] == "speed[0].vx" and labels[-1] == "speed[1].wz"
@@ -52,7 +52,7 @@ def test_the_speed_box_and_its_labels():
 def test_assembled_rows_are_unit_and_ask_for_at_most_the_speed_limit():
     box = dr_qp.Box(position=[0.2, 0.2, -0.005 + 0.02 - 0.05], half_extents=[0.05, 0.05, 0.05])  # gripper 1 sunk 20 mm
     ctrl, tick = _tick([box], stretch=1.2)
-    limits = [dr_qp.CollisionLimit(ctrl.config), dr_qp.StretchLimit(ctrl.config)]
+    limits = [dr_qp.CollisionLimit.from_config(ctrl.config), dr_qp.StretchLimit.from_config(ctrl.config)]
     G, h, labels = assemble(limits, tick, np.arange(12), max_speed=0.2)
     assert labels[0] == "collision[1,0]" and labels[1].startswith("stretch[") and len(labels) == 21
     np.testing.assert_allclose(np.linalg.norm(G, axis=1), 1.0)
