@@ -69,6 +69,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         default=1,
         help="OpenBLAS threads during the run (default 1: stable numbers on a shared machine; 0 keeps what is set)",
     )
+    p.add_argument(
+        "--floor",
+        action="store_true",
+        help="instead: every tick against its arithmetic floor, with the targets (dr_qp_bench.floor; --sizes: one size)",
+    )
     p.add_argument("--no-sim", action="store_true", help="skip the pybullet step")
     p.add_argument("--no-memory", action="store_true", help="skip the peak-memory subprocess")
     p.add_argument(
@@ -84,6 +89,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Run ``dr-qp bench`` from parsed arguments; 0 when it ran (whatever the targets say)."""
     quick = bool(args.quick)
+    if args.floor:
+        from .floor import main as floor_main
+
+        floor_argv = ["--quick"] if quick else []
+        if args.sizes:
+            floor_argv += ["--nodes", str(args.sizes[0])]
+        if args.ticks is not None:
+            floor_argv += ["--ticks", str(args.ticks)]
+        floor_main(floor_argv)
+        return 0
     sizes = list(args.sizes) if args.sizes else list(QUICK_SIZES if quick else DEFAULT_SIZES)
     ticks = args.ticks if args.ticks is not None else (10 if quick else 400)
     warmup = args.warmup if args.warmup is not None else (2 if quick else max(5, ticks // 10))

@@ -105,3 +105,19 @@ def test_against_runs_both_controllers_on_the_same_ticks(tmp_path):
     assert len(cells) == 6 and all(c["now_ms"] > 0 and c["then_ms"] > 0 for c in cells)
     with pytest.raises(dr_qp.InvalidInputError, match="rev"):
         against.load_commit("no-such-commit", tmp_path / "x")
+
+
+def test_the_floor_table_has_every_row_with_its_verdict(capsys):
+    from dr_qp_bench.floor import TARGETS, scene
+
+    assert main(["bench", "--floor", "--quick"]) == 0
+    out = capsys.readouterr().out
+    for label, _, _ in TARGETS:
+        row = next(line for line in out.splitlines() if line.startswith(f"| {label} |"))
+        assert row.rstrip().endswith(("PASS |", "FAIL |")), row
+    # the stretched scene makes the rows the labels promise: pairs over the trigger, rows that give way
+    sc = scene(9)
+    ctrl = dr_qp.Controller(sc["rest"], sc["nodes"], mode="qp", solver="daqp", formulation="constrained")
+    for _ in range(3):
+        cmd = ctrl.step(sc["stretched"], sc["poses"], sc["apart"], sc["weights"])
+    assert cmd.stretched_pairs > 0 and cmd.relaxed_rows

@@ -1,0 +1,189 @@
+"""Every tick against its arithmetic floor, in one run: the ratios and targets of the performance work.
+
+    python -m dr_qp_bench.floor                 # 45 x 45, 200 ticks per cell
+    python -m dr_qp_bench.floor --nodes 15 --ticks 20
+
+The floor is the kernel every tick must do: the dense ``J^T W J`` and ``J^T W b`` products of
+the diminishing-rigidity Jacobian (3N x 12) and the 12 x 12 solve.  Each other cell is a full
+``Controller.step`` on the same cloth (a square in the x-z plane, two grippers holding two top
+nodes each, a random desired velocity on the autonomous half), at rest (no pair over the
+trigger) or stretched (the cloth's bottom row of nodes 25 % wider, so that its pairs are over the
+1.1 trigger and, in the constrained QP, over the 1.15 limit while the task pulls them further
+apart: rows that must be relaxed).  The cells of a run are measured in interleaved rounds, so
+that a slow spell of a shared machine hits them alike, and each figure is a median ratio to the
+floor measured in the same rounds.  The bandit's tick is compared with one model's (pinv, the
+defaults), the evaluation of the 60 reference arms (:func:`dr_qp.arms.arm_answers`) with the
+floor.  ``import dr_qp`` and ``dr-qp --help`` are timed as processes (median of 5).
+
+Each row prints its target and PASS or FAIL.  No test asserts a timing; ``tests/test_bench.py``
+runs this with ``--quick`` to check that it runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+import dr_qp
+
+#: (label, what it is, target ratio, what the ratio is against)
+TARGETS: tuple[tuple[str, float, str], ...] = (
+    ("pinv, defaults, at rest", 1.0, "floor"),
+    ("pinv, defaults, stretched pairs", 1.3, "floor"),
+    ("pinv, paper preset", 1.0, "floor"),
+    ("paper QP, daqp", 2.0, "floor"),
+    ("constrained QP, daqp, rows that hold", 2.0, "floor"),
+    ("constrained QP, daqp, rows relaxed", 4.0, "floor"),
+    ("bandit (60 arms, KF-MANB)", 2.0, "one model's tick"),
+    ("60 arms evaluated", 10.0, "floor"),
+)
+IMPORT_LIMIT_S = 0.25
+HELP_LIMIT_S = 0.5
+
+
+def scene(n: int, seed: int = 0) -> dict[str, Any]:
+    """The cloth at rest and stretched, its grippers, the desired velocity and weights (module docstring)."""
+    s = np.linspace(0.0, 0.5, n)
+    rest = np.stack([np.tile(s, n), np.zeros(n * n), np.repeat(s, n) + 0.5], axis=1)
+    nodes = [[n * (n - 1), n * (n - 1) + 1], [n * n - 2, n * n - 1]]
+    poses = np.array([[*rest[k[0]], 0, 0, 0, 1] for k in nodes])
+    rng = np.random.default_rng(seed)
+    half = rest[:, 0] > 0.25
+    velocity = np.zeros_like(rest)
+    velocity[half] = rng.normal(0.0, 0.05, (int(half.sum()), 3))
+    stretched = rest.copy()
+    low = rest[:, 2] < 0.5 + 0.5 / (n - 1)  # the bottom row of nodes
+    stretched[low, 0] = 0.25 + 1.25 * (rest[low, 0] - 0.25)  # 25 % wider: its pairs over the 1.15 limit
+    apart = np.zeros_like(rest)
+    apart[:, 0] = np.sign(rest[:, 0] - 0.25) * 0.05  # and pulled further apart
+    return {
+        "rest": rest,
+        "stretched": stretched,
+        "nodes": nodes,
+        "poses": poses,
+        "velocity": velocity,
+        "apart": apart + velocity,
+        "weights": half.astype(float) + 0.1,
+    }
+
+
+def floor_kernel(ctrl: dr_qp.Controller, x: np.ndarray, poses: np.ndarray, w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The floor: dense ``J^T W J``, ``J^T W b`` and the 12 x 12 solve."""
+    jac = ctrl.jacobian(x, poses)
+    w3 = np.repeat(w, 3)
+    jw = jac.T * w3
+    return np.linalg.solve(jw @ jac + 1e-9 * np.eye(jac.shape[1]), jw @ v.reshape(-1))
+
+
+def _cells(sc: dict[str, Any]) -> dict[str, Callable[[], Any]]:
+    """label -> a callable that does one tick of that cell."""
+    rest, nodes, poses, w = sc["rest"], sc["nodes"], sc["poses"], sc["weights"]
+    qp = {"mode": "qp", "solver": "daqp", "solver_time_limit": None}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ctrl = {
+            "pinv": dr_qp.Controller(rest, nodes),
+            "pinv-stretched": dr_qp.Controller(rest, nodes),
+            "paper-preset": dr_qp.Controller(rest, nodes, config=dr_qp.ControllerConfig.paper()),
+            "paper-qp": dr_qp.Controller(rest, nodes, formulation="paper", **qp),
+            "constrained": dr_qp.Controller(rest, nodes, formulation="constrained", **qp),
+            "constrained-relaxed": dr_qp.Controller(rest, nodes, formulation="constrained", **qp),
+            "bandit": dr_qp.Controller(rest, nodes, model="bandit"),
+        }
+    arms = dr_qp.reference_arms()
+    for arm in arms:
+        arm.bind(ctrl["pinv"].distances)
+    from dr_qp.arms import arm_answers
+
+    x, xs = rest, sc["stretched"]
+    v, apart = sc["velocity"], sc["apart"]
+    floor_ctrl = ctrl["pinv"]
+    return {
+        "floor": lambda: floor_kernel(floor_ctrl, x, poses, w, v),
+        "pinv, defaults, at rest": lambda: ctrl["pinv"].step(x, poses, v, w),
+        "pinv, defaults, stretched pairs": lambda: ctrl["pinv-stretched"].step(xs, poses, v, w),
+        "pinv, paper preset": lambda: ctrl["paper-preset"].step(x, poses, v, w),
+        "paper QP, daqp": lambda: ctrl["paper-qp"].step(x, poses, v, w),
+        "constrained QP, daqp, rows that hold": lambda: ctrl["constrained"].step(x, poses, v, w),
+        "constrained QP, daqp, rows relaxed": lambda: ctrl["constrained-relaxed"].step(xs, poses, apart, w),
+        "bandit (60 arms, KF-MANB)": lambda: ctrl["bandit"].step(x, poses, v, w),
+        "60 arms evaluated": lambda: arm_answers(arms, x, poses[:, :3], w, v, ctrl["pinv"].config),
+    }
+
+
+def measure(n: int, ticks: int, warmup: int) -> dict[str, float]:
+    """Median seconds per cell, the cells interleaved tick by tick (in a rotating order)."""
+    from dr_qp_sim.blas import set_blas_threads
+
+    set_blas_threads(1)
+    cells = _cells(scene(n))
+    names = list(cells)
+    times: dict[str, list[float]] = {k: [] for k in names}
+    for k in range(warmup + ticks):
+        shift = k % len(names)
+        for name in names[shift:] + names[:shift]:
+            t0 = time.perf_counter()
+            cells[name]()
+            if k >= warmup:
+                times[name].append(time.perf_counter() - t0)
+    return {k: float(np.median(v)) for k, v in times.items()}
+
+
+def process_seconds(argv: list[str], repeats: int = 5) -> float:
+    """Median wall time of a fresh process running ``argv``, s."""
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run(argv, capture_output=True, check=True)
+        out.append(time.perf_counter() - t0)
+    return float(np.median(out))
+
+
+def table(med: dict[str, float], import_s: float | None, help_s: float | None) -> str:
+    """The markdown table: each cell's median, its ratio, the target and PASS or FAIL."""
+    floor = med["floor"]
+    one = med["pinv, defaults, at rest"]
+    lines = [
+        "| tick | ms | ratio | target | |",
+        "|---|---|---|---|---|",
+        f"| floor: dense J^T W J, J^T W b and the 12 x 12 solve | {1e3 * floor:.3f} | 1.00 | | |",
+    ]
+    for label, target, against in TARGETS:
+        ratio = med[label] / (one if against == "one model's tick" else floor)
+        verdict = "PASS" if ratio <= target else "FAIL"
+        lines.append(f"| {label} | {1e3 * med[label]:.3f} | {ratio:.2f} | <= {target:g}x {against} | {verdict} |")
+    for label, value, limit in (("import dr_qp", import_s, IMPORT_LIMIT_S), ("dr-qp --help", help_s, HELP_LIMIT_S)):
+        if value is not None:
+            verdict = "PASS" if value <= limit else "FAIL"
+            lines.append(f"| {label} (process) | {1e3 * value:.0f} | | <= {1e3 * limit:.0f} ms | {verdict} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> str:
+    """Measure, print and return the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--nodes", type=int, default=45)
+    parser.add_argument("--ticks", type=int, default=200)
+    parser.add_argument("--quick", action="store_true", help="9 x 9, 5 ticks, no process timings (a smoke test)")
+    args = parser.parse_args(argv)
+    n, ticks = (9, 5) if args.quick else (args.nodes, args.ticks)
+    med = measure(n, ticks, warmup=2 if args.quick else 20)
+    import_s = help_s = None
+    if not args.quick:
+        import_s = process_seconds([sys.executable, "-c", "import dr_qp"])
+        help_s = process_seconds([sys.executable, "-m", "dr_qp_cli", "--help"])
+    out = table(med, import_s, help_s)
+    print(f"tick at {n} x {n}, medians of {ticks} interleaved rounds\n")
+    print(out)
+    return out
+
+
+if __name__ == "__main__":
+    main()
