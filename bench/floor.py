@@ -172,6 +172,7 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--nodes", type=int, default=45)
     parser.add_argument("--ticks", type=int, default=200)
     parser.add_argument("--quick", action="store_true", help="9 x 9, 5 ticks, no process timings (a smoke test)")
+    parser.add_argument("--out", help="also write the table, under a line saying where it was measured, to this file")
     args = parser.parse_args(argv)
     n, ticks = (9, 5) if args.quick else (args.nodes, args.ticks)
     med = measure(n, ticks, warmup=2 if args.quick else 20)
@@ -180,9 +181,23 @@ def main(argv: list[str] | None = None) -> str:
         import_s = process_seconds([sys.executable, "-c", "import dr_qp"])
         help_s = process_seconds([sys.executable, "-m", "dr_qp_cli", "--help"])
     out = table(med, import_s, help_s)
-    print(f"tick at {n} x {n}, medians of {ticks} interleaved rounds\n")
+    head = f"Tick at {n} x {n}, medians of {ticks} interleaved rounds, {_machine()}.\n"
+    print(head)
     print(out)
+    if args.out:
+        with open(args.out, "w", encoding="utf-8") as f:
+            f.write(head + "\n" + out)
     return out
+
+
+def _machine() -> str:
+    """Where it ran: the processor count, Python and numpy, and the commit when there is one."""
+    import os
+    import platform
+
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False)
+    at = f", commit {commit.stdout.strip()}" if commit.returncode == 0 and commit.stdout.strip() else ""
+    return f"{os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}{at}"
 
 
 if __name__ == "__main__":
