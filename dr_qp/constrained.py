@@ -237,6 +237,11 @@ class ConstrainedQP:
             v = self._speeds(x0)
             if np.all(v <= vmax * (1.0 + 1e-6)):
                 break
+            # x0 minimises sum c_g v_g^2, so the minimax speed is at least its c-weighted mean:
+            # when that is over the limit (with 2 % for the solver's accuracy), no twist holds
+            # the rows within it, and the caller's answer is the clamp's whatever comes next
+            if float(c @ (v * v)) / float(c.sum()) > 1.02 * (vmax * (1.0 + 1e-6)) ** 2:
+                break
             c = c * np.maximum(v / v.max(), 1e-6)  # Lawson's update for the minimax answer
             c = c / c.max()
         return x0

@@ -57,3 +57,24 @@ def test_the_battery_table_lists_every_case_and_solver():
     rows = hard_ticks.run(["quadprog"])
     table = hard_ticks.markdown(rows)
     assert all(f"| {name} | quadprog |" in table for name in hard_ticks.CASES)
+
+
+def test_the_slowest_twist_stops_once_the_rows_provably_need_more_than_the_limit(monkeypatch):
+    """A weighted QP's c-weighted mean speed bounds the minimax speed from below: one QP decides."""
+    from dr_qp_bench.floor import scene
+
+    from dr_qp.qp_runner import QPRunner
+
+    sc = scene(9)
+    labels: list[str] = []
+    solve = QPRunner.solve
+
+    def counting(self, problem, label, record, fallback):
+        labels.append(label)
+        return solve(self, problem, label, record, fallback)
+
+    monkeypatch.setattr(QPRunner, "solve", counting)
+    ctrl = dr_qp.Controller(sc["rest"], sc["nodes"], mode="qp", solver="daqp", formulation="constrained")
+    cmd = ctrl.step(sc["stretched"], sc["poses"], sc["apart"], sc["weights"])
+    assert cmd.relaxed_rows  # the rows and the speed limit contradict each other
+    assert labels.count("slowest") == 1  # was 30 (every Lawson iteration)
