@@ -124,18 +124,22 @@ class ConstrainedQP:
             The answer (n,) and the right-hand sides (m,) it was solved with.
         """
         runner, solver = self.runner, self.runner.solver
-        with record.timed("build"):
-            problem = qpmod.build_constrained_problem(hess, reference, rows, rhs, lb, ub, solver)
-        if len(rhs) == 0:
-            return runner.solve(problem, "constrained", record, fallback), rhs
-        try:
-            return runner.solve(problem, "constrained", record, None), rhs
-        except NoSolutionFound as exc:  # infeasible rows: let each give way as little as it must
-            if exc.info.get("time_limit"):  # out of time, not out of room: no relaxation
-                if self.ls.config.fallback != "pinv":
-                    raise
-                record.fallback_reason = f"constrained: {exc}"
-                return fallback(), rhs
+        if len(rhs) == 0 or not runner.relaxing:  # the last tick's rows held: try them as they are
+            with record.timed("build"):
+                problem = qpmod.build_constrained_problem(hess, reference, rows, rhs, lb, ub, solver)
+            if len(rhs) == 0:
+                runner.relaxing = False
+                return runner.solve(problem, "constrained", record, fallback), rhs
+            try:
+                return runner.solve(problem, "constrained", record, None), rhs
+            except NoSolutionFound as exc:  # infeasible rows: let each give way as little as it must
+                if exc.info.get("time_limit"):  # out of time, not out of room: no relaxation
+                    if self.ls.config.fallback != "pinv":
+                        raise
+                    record.fallback_reason = f"constrained: {exc}"
+                    return fallback(), rhs
+        # relaxed (and, until they can hold again, from the next tick on: the QP that fails is skipped;
+        # when they can, the relaxation is RELAXATION_MARGIN, within the solvers' tolerance)
         with record.timed("build"):
             least = qpmod.build_least_violation_problem(rows, rhs, lb, ub, solver, hess, reference)
         n = len(reference)
@@ -147,7 +151,9 @@ class ConstrainedQP:
                 return fallback(), rhs
             x1 = _least_violating(exc, rows, rhs, lb, ub)
         # each row gives way by what it violates at x1 (x1 holds the relaxed rows by construction)
-        relaxed = np.maximum(rhs, rows @ x1) + RELAXATION_MARGIN * (1.0 + np.abs(rhs))
+        at_x1 = rows @ x1
+        runner.relaxing = bool(np.max(at_x1 - rhs) > RELAXED_REPORT)
+        relaxed = np.maximum(rhs, at_x1) + RELAXATION_MARGIN * (1.0 + np.abs(rhs))
         with record.timed("build"):
             problem = qpmod.build_constrained_problem(hess, reference, rows, relaxed, lb, ub, solver)
         try:

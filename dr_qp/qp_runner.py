@@ -43,10 +43,13 @@ class QPRunner:
         self.solver = solver
         self.config = config
         self.warm: dict[str, FloatArray] = {}
+        #: the last tick's rows could not all hold: the constrained QP starts from their relaxation
+        self.relaxing = False
 
     def reset(self) -> None:
         """Forget the warm starts."""
         self.warm.clear()
+        self.relaxing = False
 
     def solve(
         self, problem: qpsolvers.Problem, label: str, record: TickRecord, fallback: Fallback | None

@@ -78,3 +78,31 @@ def test_the_slowest_twist_stops_once_the_rows_provably_need_more_than_the_limit
     cmd = ctrl.step(sc["stretched"], sc["poses"], sc["apart"], sc["weights"])
     assert cmd.relaxed_rows  # the rows and the speed limit contradict each other
     assert labels.count("slowest") == 1  # was 30 (every Lawson iteration)
+
+
+def test_rows_that_could_not_hold_last_tick_start_from_their_relaxation(monkeypatch):
+    """The QP with the hard rows, infeasible again, is not solved again until the rows can hold."""
+    from dr_qp_bench.floor import scene
+
+    from dr_qp.qp_runner import QPRunner
+
+    sc = scene(9)
+    labels: list[str] = []
+    solve = QPRunner.solve
+
+    def counting(self, problem, label, record, fallback):
+        labels.append(label)
+        return solve(self, problem, label, record, fallback)
+
+    monkeypatch.setattr(QPRunner, "solve", counting)
+    ctrl = dr_qp.Controller(sc["rest"], sc["nodes"], mode="qp", solver="daqp", formulation="constrained")
+    ticks = [("stretched", "apart")] * 2 + [("rest", "velocity"), ("stretched", "apart")]
+    seen = []
+    for x, v in ticks:
+        labels.clear()
+        cmd = ctrl.step(sc[x], sc["poses"], sc[v], sc["weights"])
+        seen.append((list(labels), bool(cmd.relaxed_rows)))
+    assert seen[0][0][:3] == ["constrained", "least_violation", "constrained_relaxed"] and seen[0][1]
+    assert "constrained" not in seen[1][0] and seen[1][1]  # straight to the relaxation
+    assert seen[2][0] == ["constrained"] and not seen[2][1]  # no rows at rest: forgotten
+    assert seen[3][0][:2] == ["constrained", "least_violation"]  # so the hard rows are tried first again
