@@ -157,5 +157,4 @@ def assemble_command(
 
 def _nanmax(values: FloatArray) -> float:
     """The largest non-NaN value, or NaN when there is none."""
-    finite = values[~np.isnan(values)]
-    return float(finite.max()) if finite.size else float("nan")
+    return float(np.fmax.reduce(values)) if values.size else float("nan")  # fmax skips NaN

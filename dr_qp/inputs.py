@@ -276,10 +276,12 @@ class ObstacleCache:
 
     def get(self, obstacles: Any) -> ObstacleSet:
         """The set for ``obstacles`` (an ObstacleSet, a sequence of obstacles, one obstacle or None)."""
+        if obstacles is None or (type(obstacles) is tuple and not obstacles):  # the common case, cheaply
+            if self.key:
+                self.obstacle_set, self.key = ObstacleSet(()), ()
+            return self.obstacle_set
         if isinstance(obstacles, ObstacleSet):
             return obstacles
-        if obstacles is None:
-            obstacles = ()
         if not isinstance(obstacles, Sequence) or isinstance(obstacles, (str, bytes)):
             if isinstance(obstacles, Obstacle):
                 obstacles = (obstacles,)

@@ -138,6 +138,6 @@ class RotationWeight:
     def add_to(self, tick: Tick) -> Tick:
         """``tick`` with its objective added to ``tick.hessian`` in place (the controller's last step)."""
         hess = tick.hessian
-        idx = np.arange(len(hess))
-        hess[idx, idx] += rotation_diagonal(hess, tick.n_grippers, self.rotation_length)
+        diagonal = hess.reshape(-1)[:: len(hess) + 1]  # a view: written in place
+        diagonal += rotation_diagonal(hess, tick.n_grippers, self.rotation_length)
         return tick
