@@ -104,7 +104,9 @@ def rotation_diagonal(hess: FloatArray, n_grippers: int, rotation_length: float)
     g = n_grippers
     diag = np.diagonal(hess, axis1=-2, axis2=-1).reshape(*hess.shape[:-2], g, 6)
     add = np.zeros(diag.shape)
-    add[..., 3:] = (rotation_length**2 * diag[..., :3].mean(axis=-1))[..., None]
+    # the mean of the three translation entries, summed in order as mean() does (bit for bit)
+    mean = (diag[..., 0] + diag[..., 1] + diag[..., 2]) / 3.0
+    add[..., 3:] = (rotation_length**2 * mean)[..., None]
     return add.reshape(*hess.shape[:-2], 6 * g)
 
 
