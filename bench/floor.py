@@ -49,29 +49,21 @@ HELP_LIMIT_S = 0.5
 
 
 def scene(n: int, seed: int = 0) -> dict[str, Any]:
-    """The cloth at rest and stretched, its grippers, the desired velocity and weights (module docstring)."""
-    s = np.linspace(0.0, 0.5, n)
-    rest = np.stack([np.tile(s, n), np.zeros(n * n), np.repeat(s, n) + 0.5], axis=1)
-    nodes = [[n * (n - 1), n * (n - 1) + 1], [n * n - 2, n * n - 1]]
-    poses = np.array([[*rest[k[0]], 0, 0, 0, 1] for k in nodes])
-    rng = np.random.default_rng(seed)
-    half = rest[:, 0] > 0.25
-    velocity = np.zeros_like(rest)
-    velocity[half] = rng.normal(0.0, 0.05, (int(half.sum()), 3))
+    """The cloth at rest and stretched, its grippers, the desired velocity and weights (module docstring).
+
+    :func:`dr_qp_bench.against.scene`'s cloth, grippers and desired velocity, with the stretched
+    cloth, the velocity pulling it apart, and a weight of 0.1 on the user's half too.
+    """
+    from .against import scene as hanging
+
+    sc = hanging(n, seed)
+    rest, velocity = sc["rest"], sc["velocity"]
     stretched = rest.copy()
     low = rest[:, 2] < 0.5 + 0.5 / (n - 1)  # the bottom row of nodes
     stretched[low, 0] = 0.25 + 1.25 * (rest[low, 0] - 0.25)  # 25 % wider: its pairs over the 1.15 limit
     apart = np.zeros_like(rest)
     apart[:, 0] = np.sign(rest[:, 0] - 0.25) * 0.05  # and pulled further apart
-    return {
-        "rest": rest,
-        "stretched": stretched,
-        "nodes": nodes,
-        "poses": poses,
-        "velocity": velocity,
-        "apart": apart + velocity,
-        "weights": half.astype(float) + 0.1,
-    }
+    return {**sc, "stretched": stretched, "apart": apart + velocity, "weights": sc["weights"] + 0.1}
 
 
 def floor_kernel(ctrl: dr_qp.Controller, x: np.ndarray, poses: np.ndarray, w: np.ndarray, v: np.ndarray) -> np.ndarray:

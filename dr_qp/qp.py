@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -93,8 +94,12 @@ def time_limit_options(solver: str, seconds: float | None) -> dict[str, Any]:
     return {}
 
 
-# a 1-variable QP with a box: every solver takes it in microseconds (built on first use)
-_TRIAL: list[qpsolvers.Problem] = []
+@lru_cache(maxsize=1)
+def _trial() -> qpsolvers.Problem:
+    """A 1-variable QP with a box: every solver takes it in microseconds (built on first use)."""
+    return qpsolvers.Problem(np.eye(1), np.ones(1), lb=-np.ones(1), ub=np.ones(1))
+
+
 _CHECKED: set[tuple[str, str, str]] = set()
 
 
@@ -127,9 +132,7 @@ def check_solver_options(solver: str, options: dict[str, Any] | None) -> None:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                if not _TRIAL:
-                    _TRIAL.append(qpsolvers.Problem(np.eye(1), np.ones(1), lb=-np.ones(1), ub=np.ones(1)))
-                qpsolvers.solve_problem(_TRIAL[0], solver=solver, **{key: value})
+                qpsolvers.solve_problem(_trial(), solver=solver, **{key: value})
         except Exception as exc:  # noqa: BLE001 - whatever the solver says, it rejects the option
             raise InvalidInputError(
                 "solver_options",

@@ -59,13 +59,11 @@ def test_the_battery_table_lists_every_case_and_solver():
     assert all(f"| {name} | quadprog |" in table for name in hard_ticks.CASES)
 
 
-def test_the_slowest_twist_stops_once_the_rows_provably_need_more_than_the_limit(monkeypatch):
-    """A weighted QP's c-weighted mean speed bounds the minimax speed from below: one QP decides."""
-    from dr_qp_bench.floor import scene
-
+@pytest.fixture
+def solve_labels(monkeypatch):
+    """The labels of the QPs solved (QPRunner.solve), in order; clear it between ticks."""
     from dr_qp.qp_runner import QPRunner
 
-    sc = scene(9)
     labels: list[str] = []
     solve = QPRunner.solve
 
@@ -74,27 +72,27 @@ def test_the_slowest_twist_stops_once_the_rows_provably_need_more_than_the_limit
         return solve(self, problem, label, record, fallback)
 
     monkeypatch.setattr(QPRunner, "solve", counting)
+    return labels
+
+
+def test_the_slowest_twist_stops_once_the_rows_provably_need_more_than_the_limit(solve_labels):
+    """A weighted QP's c-weighted mean speed bounds the minimax speed from below: one QP decides."""
+    from dr_qp_bench.floor import scene
+
+    sc = scene(9)
+    labels = solve_labels
     ctrl = dr_qp.Controller(sc["rest"], sc["nodes"], mode="qp", solver="daqp", formulation="constrained")
     cmd = ctrl.step(sc["stretched"], sc["poses"], sc["apart"], sc["weights"])
     assert cmd.relaxed_rows  # the rows and the speed limit contradict each other
     assert labels.count("slowest") == 1  # was 30 (every Lawson iteration)
 
 
-def test_rows_that_could_not_hold_last_tick_start_from_their_relaxation(monkeypatch):
+def test_rows_that_could_not_hold_last_tick_start_from_their_relaxation(solve_labels):
     """The QP with the hard rows, infeasible again, is not solved again until the rows can hold."""
     from dr_qp_bench.floor import scene
 
-    from dr_qp.qp_runner import QPRunner
-
     sc = scene(9)
-    labels: list[str] = []
-    solve = QPRunner.solve
-
-    def counting(self, problem, label, record, fallback):
-        labels.append(label)
-        return solve(self, problem, label, record, fallback)
-
-    monkeypatch.setattr(QPRunner, "solve", counting)
+    labels = solve_labels
     ctrl = dr_qp.Controller(sc["rest"], sc["nodes"], mode="qp", solver="daqp", formulation="constrained")
     ticks = [("stretched", "apart")] * 2 + [("rest", "velocity"), ("stretched", "apart")]
     seen = []
