@@ -11,14 +11,19 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import fcl
 import numpy as np
 
 from ._validation import FloatArray
 from .errors import InvalidInputError
+from .lazy import lazy_module
 from .shapes import GripperShape, Obstacle, fcl_transform
+
+if TYPE_CHECKING:  # pragma: no cover
+    import fcl
+else:  # imported on first use (dr_qp.lazy): 11 ms of ``import dr_qp``, needed once a shape is built
+    fcl = lazy_module("fcl")
 
 __all__ = ["Proximity", "proximity", "ObstacleSet", "GripperQueries"]
 

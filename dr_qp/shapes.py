@@ -13,13 +13,18 @@ conversions happen in :func:`fcl_transform` and :meth:`Box.fcl_geometry`, nowher
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import fcl
 import numpy as np
 
 from ._validation import FloatArray, as_array, as_points, as_quaternion, as_scalar
 from .errors import InvalidInputError
+from .lazy import lazy_module
+
+if TYPE_CHECKING:  # pragma: no cover
+    import fcl
+else:  # imported on first use (dr_qp.lazy): 11 ms of ``import dr_qp``, needed once a shape is built
+    fcl = lazy_module("fcl")
 
 __all__ = [
     "Obstacle",

@@ -16,7 +16,13 @@ noisy run, where the noise makes the closed loop amplify a last-bit difference o
 * the noisy run: every float within 1e-7 up to the end of its first phase (4.5 s: perturbing every
   sensed point by a relative 1e-14 moved the symmetry error by 2e-13 up to there, and by 4e-6
   at the end), and within a
-  relative 1e-2 after it (14 times the measured 7e-4).
+  relative 1e-2 after it (14 times the measured 7e-4);
+* the constrained run with the obstacle: within 1e-7 up to 9.7 s, the first tick with the ball
+  within the influence distance, and within a relative 3e-2 after it.  FCL's distances (GJK)
+  differ in their last bits between CPUs, and the collision rows and gamma amplify them: an
+  AMD EPYC machine (OpenBLAS 0.3.31, Haswell kernels) matched the pinned file to 1e-7 up to
+  9.89 s and then moved by up to 1.6e-2 (gamma, near d_min, where it is steep); scaling every
+  FCL distance by 1 + 1e-13 on one machine moves the late values by up to 1e-2.
 """
 
 from __future__ import annotations
@@ -40,7 +46,7 @@ RUNS: dict[str, dict[str, Any]] = {
 TOLERANCE: dict[str, tuple[float, float, float]] = {
     "pinv-noise-obstacle": (1e-7, 4.5, 1e-2),
     "qp-paper-osqp": (1e-7, math.inf, 1e-7),
-    "qp-constrained-daqp-obstacle": (1e-7, math.inf, 1e-7),
+    "qp-constrained-daqp-obstacle": (1e-7, 9.7, 3e-2),
 }
 #: floats this small are compared absolutely (a symmetry error of 1e-15 m is zero)
 ABSOLUTE = 1e-12
@@ -113,6 +119,12 @@ def test_the_comparison_sees_a_change_and_forgives_the_last_bits() -> None:
         compare(noisy, {"a": 1.0 + 7e-4, "n": 3, "s": [[0.0, 1.0], [5.0, 2.0 * (1 + 7e-4)]], "ok": True}, pinned) == []
     )
     assert compare(noisy, {"a": 1.0, "n": 3, "s": [[0.0, 1.0 + 1e-5], [5.0, 2.0]], "ok": True}, pinned)
+    obstacle = "qp-constrained-daqp-obstacle"  # after the ball comes near: 1.6e-2 forgiven, not before
+    late = {"a": 1.0 + 1.6e-2, "n": 3, "s": [[0.0, 1.0], [10.0, 2.0 * (1 + 1.6e-2)]], "ok": True}
+    assert compare(obstacle, late, {**pinned, "s": [[0.0, 1.0], [10.0, 2.0]]}) == []
+    assert compare(
+        obstacle, {**late, "s": [[0.0, 1.0 + 1e-5], [10.0, 2.0]]}, {**pinned, "s": [[0.0, 1.0], [10.0, 2.0]]}
+    )
 
 
 @pytest.mark.parametrize("name", list(RUNS))
