@@ -134,7 +134,7 @@ class ConstrainedQP:
                 return runner.solve(problem, "constrained", record, None), rhs
             except NoSolutionFound as exc:  # infeasible rows: let each give way as little as it must
                 if exc.info.get("time_limit"):  # out of time, not out of room: no relaxation
-                    if self.ls.config.fallback != "pinv":
+                    if runner.fallback != "pinv":
                         raise
                     record.fallback_reason = f"constrained: {exc}"
                     return fallback(), rhs
@@ -146,7 +146,7 @@ class ConstrainedQP:
         try:
             x1 = runner.solve(least, "least_violation", record, None)[:n]
         except NoSolutionFound as exc:
-            if self.ls.config.fallback == "pinv":
+            if runner.fallback == "pinv":
                 record.fallback_reason = f"least_violation: {exc}"
                 return fallback(), rhs
             x1 = _least_violating(exc, rows, rhs, lb, ub)

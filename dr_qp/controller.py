@@ -135,9 +135,9 @@ class Controller:
         warn_unused(params, self.config, self.mode, self.formulation)  # so does this
         self.model.bind(self.distances)
         self._least_squares = LeastSquares(self.config, len(self.gripper_nodes))
-        self._runner = QPRunner(self.solver, self.config) if self.mode == "qp" and self.solver else None
+        self._runner = QPRunner.from_config(self.solver, self.config) if self.mode == "qp" and self.solver else None
         has_rows = takes_limits(self.formulation if self._runner is not None else None)
-        self._stretching = Stretching(self.config)  # the stretching term, and by default the constrained QP's rows
+        self._stretching = Stretching.from_config(self.config)  # the term, and the constrained QP's rows
         self.limits: list[Limit] = check_limits(
             limits, self.config, has_rows, self.mode, self.formulation, self._stretching
         )

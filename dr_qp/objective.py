@@ -23,8 +23,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._validation import FloatArray, IntArray
-from .config import ControllerConfig
+from ._validation import FloatArray, IntArray, as_scalar, check_choice
+from .config import STRETCHING_FORMS, ControllerConfig
 from .errors import InvalidInputError
 from .least_squares import rotation_diagonal
 from .limits import Rows, StretchLimit
@@ -68,20 +68,45 @@ class Stretching:
       its objective is the task's (this term adds nothing of its own).
 
     Args:
-        config: the controller's configuration.
+        form: ``"rates"`` or ``"paper"`` (``ControllerConfig.stretching_form``).
+        gain: ``stretching_gain``: 1/s in the rates form, 1/(m s) in the paper's.
+        weight: ``stretching_weight``: each rate row's weight over the sum of the task's weights.
+        threshold: ``stretching_threshold``, the trigger ratio (the rates' target length).
+        limit: ``stretch_limit``, the constrained QP's rows' ratio (:class:`dr_qp.limits.StretchLimit`).
         in_objective: whether the formulation wants the term (the constrained QP may leave it
             out, ``constrained_stretching_term``); its rows are given either way.
+
+    The defaults are :class:`~dr_qp.config.ControllerConfig`'s; :meth:`from_config` reads a
+    configuration.
     """
 
-    def __init__(self, config: ControllerConfig, in_objective: bool = True) -> None:
-        self.config = config
-        self.in_objective = bool(in_objective) and config.stretching_gain > 0
-        self._rows = StretchLimit.from_config(config)
+    def __init__(
+        self,
+        form: str = "rates",
+        gain: float = 100.0,
+        weight: float = 100.0,
+        threshold: float = 1.1,
+        limit: float = 1.15,
+        in_objective: bool = True,
+    ) -> None:
+        self.form = check_choice("form", form, STRETCHING_FORMS)
+        self.gain = as_scalar("gain", gain, minimum=0.0)
+        self.weight = as_scalar("weight", weight, minimum=0.0)
+        self.threshold = as_scalar("threshold", threshold, minimum=1.0)
+        self.in_objective = bool(in_objective) and self.gain > 0
+        self._rows = StretchLimit(self.gain, limit)
 
-    @property
-    def form(self) -> str:
-        """``"rates"`` or ``"paper"``."""
-        return self.config.stretching_form
+    @classmethod
+    def from_config(cls, config: ControllerConfig, in_objective: bool = True) -> Stretching:
+        """The stretching term of a controller's configuration."""
+        return cls(
+            config.stretching_form,
+            config.stretching_gain,
+            config.stretching_weight,
+            config.stretching_threshold,
+            config.stretch_limit,
+            in_objective,
+        )
 
     def acts(self, stretched: int) -> bool:
         """Whether the term is in the objective on a tick with this many stretched pairs."""
@@ -95,7 +120,7 @@ class Stretching:
             return velocity
         hit = pairs.hit
         target = velocity.copy()
-        excess = self.config.stretching_gain * (pairs.length[hit] - rest_lengths[hit])
+        excess = self.gain * (pairs.length[hit] - rest_lengths[hit])
         add_pair_correction(len(velocity), pairs.diff[hit], excess, i[hit], j[hit], out=target)
         return target
 
@@ -106,10 +131,9 @@ class Stretching:
         sep = tick.separation if self.form == "rates" and self.acts(hit.size) else None
         if sep is None or tick.rest_lengths is None:
             return np.zeros((n, n)), np.zeros(n)
-        cfg = self.config
-        rates = -cfg.stretching_gain * (tick.pair_length[hit] - cfg.stretching_threshold * tick.rest_lengths[hit])
+        rates = -self.gain * (tick.pair_length[hit] - self.threshold * tick.rest_lengths[hit])
         total = float(tick.weights.sum())
-        weight = cfg.stretching_weight * (total if total > 0 else 1.0)
+        weight = self.weight * (total if total > 0 else 1.0)
         return weight * (sep.T @ sep), weight * (sep.T @ rates)
 
     def rows(self, tick: Tick) -> Rows:

@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from . import qp as qpmod
 from ._validation import FloatArray
 from .config import ControllerConfig
-from .errors import NoSolutionFound
+from .errors import InvalidInputError, NoSolutionFound
 from .tick import TickRecord
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -35,16 +35,42 @@ class QPRunner:
 
     Args:
         solver: a solver name (:func:`dr_qp.qp.resolve_solver`).
-        config: the controller's configuration.
+        options: keyword arguments for the solver, merged over dr_qp's explicit tolerances
+            (``ControllerConfig.solver_options``); checked once, here.
+        fallback: None (a failed QP raises :class:`~dr_qp.NoSolutionFound`) or ``"pinv"``
+            (``ControllerConfig.fallback``).
+        time_limit: seconds the QPs of one tick may take together (``solver_time_limit``; the
+            tick's deadline is set by the controller, this value only names it in the error).
+        warm_start: pass each QP's previous solution of the same label as initial guess.
+
+    The defaults are :class:`~dr_qp.config.ControllerConfig`'s, but for the time limit, which
+    depends on the machine there; :meth:`from_config` reads a configuration.
     """
 
-    def __init__(self, solver: str, config: ControllerConfig) -> None:
-        qpmod.check_solver_options(solver, config.solver_options)  # once: the ticks do not repeat it
+    def __init__(
+        self,
+        solver: str,
+        options: dict[str, Any] | None = None,
+        fallback: str | None = None,
+        time_limit: float | None = None,
+        warm_start: bool = True,
+    ) -> None:
+        self.options = dict(options or {})
+        qpmod.check_solver_options(solver, self.options)  # once: the ticks do not repeat it
         self.solver = solver
-        self.config = config
+        if fallback not in (None, "pinv"):
+            raise InvalidInputError("fallback", "None or 'pinv'", repr(fallback))
+        self.fallback = fallback
+        self.time_limit = time_limit
+        self.warm_start = bool(warm_start)
         self.warm: dict[str, FloatArray] = {}
         #: the last tick's rows could not all hold: the constrained QP starts from their relaxation
         self.relaxing = False
+
+    @classmethod
+    def from_config(cls, solver: str, config: ControllerConfig) -> QPRunner:
+        """The runner of a controller's configuration."""
+        return cls(solver, config.solver_options, config.fallback, config.solver_time_limit, config.warm_start)
 
     def reset(self) -> None:
         """Forget the warm starts."""
@@ -60,16 +86,15 @@ class QPRunner:
             NoSolutionFound: the solver failed (or the tick's time is spent) and there is no
                 fallback; ``fallback=None`` means the caller handles the failure.
         """
-        cfg = self.config
         with record.timed("solve"):
             record.problems[label] = problem
-            init = self.warm.get(label) if cfg.warm_start else None
+            init = self.warm.get(label) if self.warm_start else None
             if init is not None and len(init) != len(problem.q):
                 init = None
             try:
                 solution = self._call(problem, label, record, init)
             except NoSolutionFound as exc:
-                if fallback is None or cfg.fallback != "pinv":
+                if fallback is None or self.fallback != "pinv":
                     raise
                 record.fallback_reason = f"{label}: {exc}"
                 return fallback()
@@ -84,7 +109,7 @@ class QPRunner:
         if record.deadline is not None:
             remaining = record.deadline - time.perf_counter()
             if remaining <= 0.0:  # the tick's time is spent: no solver call
-                limit = self.config.solver_time_limit
+                limit = self.time_limit if self.time_limit is not None else 0.0
                 info = {
                     "error": f"the tick's time limit (solver_time_limit = {limit:g} s) is spent",
                     "time_limit": True,
@@ -95,7 +120,7 @@ class QPRunner:
             self.solver,
             label=label,
             initvals=init,
-            options=self.config.solver_options,
+            options=self.options,
             time_limit=remaining,
             options_checked=True,  # when this runner was built
         )

@@ -91,7 +91,7 @@ def test_the_ticks_objective_is_the_sum_of_the_librarys_terms():
     ctrl, cmd = _stretched_step()
     tick = cmd.tick
     assert cmd.stretched_pairs > 0 and tick.separation is not None
-    parts = [PointTask().objective(tick), Stretching(ctrl.config).objective(tick)]
+    parts = [PointTask().objective(tick), Stretching.from_config(ctrl.config).objective(tick)]
     hess, grad = sum(p[0] for p in parts), sum(p[1] for p in parts)
     assert np.abs(parts[1][0]).max() > 0  # the stretching term acted
     rot, _ = RotationWeight(ctrl.config.rotation_length).objective(dataclasses.replace(tick, hessian=hess))
@@ -104,3 +104,27 @@ def test_the_stretched_pairs_rows_are_computed_only_when_something_asks():
     assert cmd.stretched_pairs > 0 and cmd.tick.separation is None
     _, cmd = _stretched_step(stretching_form="paper", mode="qp", solver="daqp", formulation="constrained")
     assert cmd.tick.separation is not None and cmd.tick.separation.shape == (cmd.stretched_pairs, 12)
+
+
+def test_the_stretching_term_takes_its_own_parameters_and_reads_a_config_the_same_way():
+    from dr_qp.objective import Stretching
+
+    cfg = dr_qp.ControllerConfig(stretching_gain=40.0, stretching_weight=3.0, stretching_threshold=1.05)
+    own = Stretching("rates", 40.0, 3.0, 1.05, cfg.stretch_limit)
+    read = Stretching.from_config(cfg)
+    assert (own.form, own.gain, own.weight, own.threshold) == (read.form, read.gain, read.weight, read.threshold)
+    assert not Stretching(gain=0.0).in_objective  # no gain, no term
+    with pytest.raises(dr_qp.InvalidInputError, match="form"):
+        Stretching(form="linear")
+    with pytest.raises(dr_qp.InvalidInputError, match="threshold"):
+        Stretching(threshold=0.9)
+
+
+def test_the_qp_runner_takes_its_own_parameters():
+    from dr_qp.qp_runner import QPRunner
+
+    cfg = dr_qp.ControllerConfig(fallback="pinv", warm_start=False, solver_time_limit=0.2)
+    runner = QPRunner.from_config("daqp", cfg)
+    assert (runner.fallback, runner.warm_start, runner.time_limit) == ("pinv", False, 0.2)
+    with pytest.raises(dr_qp.InvalidInputError, match="fallback"):
+        QPRunner("daqp", fallback="closed-form")
