@@ -28,7 +28,7 @@ from .config import STRETCHING_FORMS, ControllerConfig
 from .errors import InvalidInputError
 from .least_squares import rotation_diagonal
 from .limits import Rows, StretchLimit
-from .stretching import add_pair_correction
+from .stretching import add_pair_correction, separation_from_relative
 
 if TYPE_CHECKING:  # pragma: no cover
     from .tick import Tick
@@ -63,7 +63,19 @@ class Stretching:
 
     * ``"rates"``: each pair over the trigger gets a row of its own, ``u^T (J_j - J_i) q =
       -gain (r - threshold l)``, weighted ``stretching_weight`` times the sum of the task's
-      weights: its objective is ``(w S^T S, w S^T r)`` over the separation rows ``S``.
+      weights: its objective is ``(w S^T S, w S^T r)`` over the separation rows ``S``, plus the
+      rows' curvature (below).
+    * The curvature: a pair's rate is linear in the twists only to first order.  Over one
+      control period ``T`` its ends' relative motion ``M q`` (``M = J_j - J_i``) also lengthens
+      it by ``T |P M q|^2 / (2 r)``, ``P = I - u u^T`` (moving across a straight pair lengthens
+      it either way).  The exact Hessian of the rows' objective at ``q = 0`` therefore adds
+      ``w (-b) (T / r) M^T P M`` per pair with ``-b = gain (r - threshold l) > 0``.  Without it
+      a pair 1 mm out of line that a strong task pulls against asks the grippers to cross the
+      line at full speed, and they swing across it every tick (the over-stretch scenario's
+      hold, docs' Sensing page).  With the exact curvature the model's step across a pair lands
+      on its line, but the cloth moves up to 2.5 times what the model predicts (``dr-qp
+      probe``), so the step is taken at :attr:`CROSSING_GAIN` of it: the term is the exact
+      curvature over ``CROSSING_GAIN``.
     * ``"paper"``: the paper's ``Pdot_s`` joins the task's right-hand side (:meth:`target`), so
       its objective is the task's (this term adds nothing of its own).
 
@@ -73,12 +85,20 @@ class Stretching:
         weight: ``stretching_weight``: each rate row's weight over the sum of the task's weights.
         threshold: ``stretching_threshold``, the trigger ratio (the rates' target length).
         limit: ``stretch_limit``, the constrained QP's rows' ratio (:class:`dr_qp.limits.StretchLimit`).
+        control_period: ``T`` of the curvature, s (``ControllerConfig.control_period``).
         in_objective: whether the formulation wants the term (the constrained QP may leave it
             out, ``constrained_stretching_term``); its rows are given either way.
 
     The defaults are :class:`~dr_qp.config.ControllerConfig`'s; :meth:`from_config` reads a
     configuration.
     """
+
+    #: The model's step across a stretched pair, as a fraction of the pair's offset from its line:
+    #: the task loop's gain per tick (``gain * control_period`` = 1/3 in the fold, docs' Sensing
+    #: page), so that the cloth's 2 to 2.5 times larger response stays below the stable limit of
+    #: one tick of lag.  Measured (over-stretch hold, 45 x 45): 1 (the exact curvature) left the
+    #: grippers swinging at 0.2 m/s; 1/3 kept them within 0.002 m/s.
+    CROSSING_GAIN = 1.0 / 3.0
 
     def __init__(
         self,
@@ -88,11 +108,13 @@ class Stretching:
         threshold: float = 1.1,
         limit: float = 1.15,
         in_objective: bool = True,
+        control_period: float = 0.01,
     ) -> None:
         self.form = check_choice("form", form, STRETCHING_FORMS)
         self.gain = as_scalar("gain", gain, minimum=0.0)
         self.weight = as_scalar("weight", weight, minimum=0.0)
         self.threshold = as_scalar("threshold", threshold, minimum=1.0)
+        self.control_period = as_scalar("control_period", control_period, minimum=0.0)
         self.in_objective = bool(in_objective) and self.gain > 0
         self._rows = StretchLimit(self.gain, limit)
 
@@ -106,6 +128,7 @@ class Stretching:
             config.stretching_threshold,
             config.stretch_limit,
             in_objective,
+            config.control_period,
         )
 
     def acts(self, stretched: int) -> bool:
@@ -131,10 +154,23 @@ class Stretching:
         sep = tick.separation if self.form == "rates" and self.acts(hit.size) else None
         if sep is None or tick.rest_lengths is None:
             return np.zeros((n, n)), np.zeros(n)
-        rates = -self.gain * (tick.pair_length[hit] - self.threshold * tick.rest_lengths[hit])
+        length = tick.pair_length[hit]
+        rates = -self.gain * (length - self.threshold * tick.rest_lengths[hit])
         total = float(tick.weights.sum())
         weight = self.weight * (total if total > 0 else 1.0)
-        return weight * (sep.T @ sep), weight * (sep.T @ rates)
+        hess = sep.T @ sep + self.curvature(tick, -rates, length)
+        return weight * hess, weight * (sep.T @ rates)
+
+    def curvature(self, tick: Tick, excess_rates: FloatArray, length: FloatArray) -> FloatArray:
+        """``sum_p (-b_p) (T / r_p) M_p^T P_p M_p / CROSSING_GAIN`` (6G, 6G) over the stretched pairs (class docstring)."""
+        relative = tick.relative_rows
+        n = 6 * tick.n_grippers
+        if relative is None or self.control_period == 0.0:
+            return np.zeros((n, n))
+        unit = tick.pair_vector[tick.stretched] / length[:, None]
+        across = relative - unit[:, :, None] * separation_from_relative(relative, unit)[:, None, :]  # P M
+        scale = np.maximum(excess_rates, 0.0) * (self.control_period / self.CROSSING_GAIN) / length
+        return np.einsum("p,pkc,pkd->cd", scale, across, across)
 
     def rows(self, tick: Tick) -> Rows:
         """The constrained QP's stretching rows (:class:`dr_qp.limits.StretchLimit`)."""

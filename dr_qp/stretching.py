@@ -125,7 +125,12 @@ def pair_separation_rows(end_rows: FloatArray, unit: FloatArray) -> FloatArray:
         unit: (H, 3) unit vectors from i to j.
     """
     h = len(unit)
-    return np.einsum("pk,pkc->pc", unit, end_rows[h:] - end_rows[:h])
+    return separation_from_relative(end_rows[h:] - end_rows[:h], unit)
+
+
+def separation_from_relative(relative: FloatArray, unit: FloatArray) -> FloatArray:
+    """``u^T (J_j - J_i)`` (H, 6G) from the pairs' relative rows ``J_j - J_i`` (H, 3, 6G); unchecked."""
+    return np.einsum("pk,pkc->pc", unit, relative)
 
 
 def separation_rows(

@@ -16,7 +16,7 @@ import numpy as np
 
 from ._validation import FloatArray, IntArray
 from .proximity_queries import Proximity
-from .stretching import pair_separation_rows
+from .stretching import separation_from_relative
 
 __all__ = ["Tick", "TickRecord", "TickQueries"]
 
@@ -90,6 +90,16 @@ class Tick:
         """
         return None if self.queries is None else self.queries.separation(self)
 
+    @property
+    def relative_rows(self) -> FloatArray | None:
+        """(H, 3, 6G) ``J_j - J_i`` of the stretched pairs: their ends' relative velocity per unit twist.
+
+        :attr:`separation` is each pair's unit vector times these rows; the stretching term's
+        curvature (:class:`dr_qp.objective.Stretching`) needs the rest.  Computed on first use
+        with :attr:`separation` and kept; None as it is.
+        """
+        return None if self.queries is None else self.queries.relative_rows(self)
+
 
 class TickQueries:
     """What a tick computes on first use, from its model, and keeps for the rest of the tick.
@@ -104,22 +114,35 @@ class TickQueries:
         self.model = model
         self.gain = float(gain)
         self._separation: FloatArray | None = None
+        self._relative: FloatArray | None = None
         self._asked = False
         self._sealed = False
 
     def separation(self, tick: Tick) -> FloatArray | None:
         """The stretched pairs' separation rows (H, 6G) of ``tick`` (:attr:`Tick.separation`)."""
+        self._compute(tick)
+        return self._separation
+
+    def relative_rows(self, tick: Tick) -> FloatArray | None:
+        """The stretched pairs' ``J_j - J_i`` (H, 3, 6G) of ``tick`` (:attr:`Tick.relative_rows`)."""
+        self._compute(tick)
+        return self._relative
+
+    def _compute(self, tick: Tick) -> None:
         if self._asked or self._sealed:
-            return self._separation
+            return
         self._asked = True
         hit = tick.stretched
         if not hit.size or tick.pairs is None:
-            return None
+            return
         unit = tick.pair_vector[hit] / tick.pair_length[hit, None]
         ends = np.concatenate([tick.pairs[hit, 0], tick.pairs[hit, 1]])
-        rows = pair_separation_rows(self.model.point_rows(tick.points, tick.origins, ends), unit)
+        end_rows = self.model.point_rows(tick.points, tick.origins, ends)
+        h = len(hit)
+        relative = end_rows[h:] - end_rows[:h]
+        rows = separation_from_relative(relative, unit)
         self._separation = rows if self.gain == 1.0 else self.gain * rows
-        return self._separation
+        self._relative = relative if self.gain == 1.0 else self.gain * relative
 
     def seal(self) -> None:
         """The tick is over: nothing more is computed (the model may have moved on to another arm)."""

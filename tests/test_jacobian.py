@@ -198,7 +198,8 @@ def test_default_pinv_mode_is_the_regularised_least_squares(stretched):
     """The defaults: min |W^1/2 (J q - r Pdot)|^2 + omega |R q - a|^2 + sum_g s_g l^2 |w_g|^2, with
     r_i = sum_g exp(-k d_ig) each point's rigidity, the rate rows R = u^T (J_j - J_i) and
     rates a = -gain (r - 1.1 l) of the pairs over the trigger, omega = 100 sum(w), and s_g the mean
-    translation diagonal of gripper g's normal equations.
+    translation diagonal of gripper g's normal equations; the rows' curvature adds
+    omega (-a) (3 T / r) M^T P M per pair (M = J_j - J_i, P = I - u u^T).
     """
     rng, rest, nodes, points, origins = _cloth(seed=3, noise=0.0003)
     if stretched:
@@ -224,6 +225,13 @@ def test_default_pinv_mode_is_the_regularised_least_squares(stretched):
         rates = dr_qp.stretching_rates(lengths, ctrl.rest_lengths[hit], cfg.stretching_threshold, cfg.stretching_gain)
         omega = cfg.stretching_weight * weights.sum()
         hess, grad = hess + omega * rows.T @ rows, grad + omega * rows.T @ rates
+        # the rows' curvature: moving across a pair lengthens it by T |P M q|^2 / (2 r) over a tick
+        for p, (i, j) in enumerate(ctrl.pairs[hit]):
+            m = jac[3 * j : 3 * j + 3] - jac[3 * i : 3 * i + 3]
+            u = (points[j] - points[i]) / lengths[p]
+            across = m - np.outer(u, u @ m)
+            scale = -rates[p] * cfg.control_period * 3.0 / lengths[p]  # a third of the offset per tick
+            hess = hess + omega * scale * across.T @ across
     s_g = np.diagonal(hess).reshape(-1, 6)[:, :3].mean(axis=1)
     reg = np.concatenate([np.r_[0.0, 0.0, 0.0, [cfg.rotation_length**2 * s] * 3] for s in s_g])
     expected = np.linalg.solve(hess + np.diag(reg), grad)

@@ -129,21 +129,34 @@ def test_controller_stretching_gain_scales_the_term():
         assert off.stretched_pairs == 0
 
 
-def test_rates_term_is_linear_in_its_rates():
+def test_rates_term_is_linear_in_its_rates_and_its_curvature_in_the_gain():
     """The rates form adds omega R^T R to the Hessian (gain-independent) and omega R^T a to the
-    gradient, a linear in the gain: the answer is affine in the gain.
+    gradient, a linear in the gain; its curvature adds a Hessian linear in the gain too, zero for
+    a control period of 0 (then the answer is affine in the gain).
     """
+    from dr_qp.objective import Stretching
+
     rest = make_grid(6, 6)
     nodes = [[0, 1], [34, 35]]
     points = rest * [1.2, 1.0, 1.0]
+    points[:, 1] += 0.002 * np.sin(7.0 * points[:, 0])  # pairs out of line: a curvature to see
     poses = poses_at(points[[0, 35]] + [0.0, 0.0, 0.01])
     velocity = np.random.default_rng(7).normal(0.0, 1e-3, points.shape)
+    tick = dr_qp.Controller(rest, nodes).step(points, poses, velocity).tick
+    h = {g: Stretching(gain=g).objective(tick) for g in (1.0, 2.0, 3.0)}
+    flat = {g: Stretching(gain=g, control_period=0.0).objective(tick) for g in (1.0, 2.0, 3.0)}
+    np.testing.assert_allclose(flat[1.0][0], flat[3.0][0], rtol=1e-12)  # R^T R: no gain in it
+    np.testing.assert_allclose(flat[3.0][1] - flat[2.0][1], flat[2.0][1] - flat[1.0][1], rtol=1e-9, atol=1e-15)
+    curvature = {g: h[g][0] - flat[g][0] for g in h}
+    assert np.abs(curvature[1.0]).max() > 1e-3 * np.abs(flat[1.0][0]).max()
+    np.testing.assert_allclose(curvature[3.0], 3.0 * curvature[1.0], rtol=1e-9, atol=1e-15)
+    assert np.linalg.eigvalsh(curvature[1.0]).min() > -1e-12 * np.abs(curvature[1.0]).max()  # PSD
     q = [
-        dr_qp.Controller(rest, nodes, stretching_gain=g).step(points, poses, velocity).twists
+        dr_qp.Controller(rest, nodes, stretching_gain=g, control_period=1e-12).step(points, poses, velocity).twists
         for g in (0.01, 0.02, 0.03)
     ]
     assert np.abs(q[1] - q[0]).max() > 1e-4
-    np.testing.assert_allclose(q[2] - q[1], q[1] - q[0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(q[2] - q[1], q[1] - q[0], rtol=1e-6, atol=1e-12)
 
 
 @pytest.mark.parametrize(

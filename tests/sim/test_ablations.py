@@ -11,8 +11,11 @@ the table at 25 x 25 in every mode).
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from dr_qp_sim.experiment import FoldConfig, run_fold
+
+from dr_qp.objective import Stretching
 
 D_MIN = 0.005  # ControllerConfig.min_distance, m
 
@@ -44,3 +47,30 @@ def test_collision_avoidance_keeps_the_grippers_off_the_obstacle(mode: str, clea
     assert on["min_obstacle_distance"] >= clearance, on["min_obstacle_distance"]
     if mode == "pinv":
         assert on["max_gamma"] > 0.1  # equation (2) did the work (gamma 0.49 at its closest, measured)
+
+
+def _hold_sideways_speed(mode: str) -> float:
+    """Largest out-of-plane (y) speed of the autonomous grippers in the over-stretch hold, m/s (13 x 13)."""
+    speeds: list[float] = []
+
+    def hook(t, sensed, robot, twists, controller):  # type: ignore[no-untyped-def]
+        if t > 3.2:  # the hold phase starts at 3 s; 0.2 s to settle
+            speeds.append(float(abs(twists[:, 1]).max()))
+        return twists
+
+    cfg = FoldConfig.from_mode(mode, nodes=13, scenario="overstretch", gif=False)
+    run_fold(cfg, None, progress=False, hook=hook)
+    return max(speeds)
+
+
+@pytest.mark.parametrize("mode", ["pinv", "qp-constrained"])
+def test_the_over_stretch_hold_has_no_sideways_limit_cycle(mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the task pulls the taut cloth towards an unreachable mirror; the stretching rows' curvature
+    # keeps that tension from swinging the grippers across the pairs' line every tick
+    assert _hold_sideways_speed(mode) < 0.01  # measured 0.000 m/s
+
+    def flat(self, tick, excess_rates, length):  # type: ignore[no-untyped-def]
+        return np.zeros((6 * tick.n_grippers, 6 * tick.n_grippers))
+
+    monkeypatch.setattr(Stretching, "curvature", flat)  # without it: +-0.2 m/s, the speed limit, every tick
+    assert _hold_sideways_speed(mode) > 0.1
