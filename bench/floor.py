@@ -22,6 +22,7 @@ runs this with ``--quick`` to check that it runs.
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
@@ -129,11 +130,19 @@ def measure(n: int, ticks: int, warmup: int) -> dict[str, float]:
 
 
 def process_seconds(argv: list[str], repeats: int = 5) -> float:
-    """Median wall time of a fresh process running ``argv``, s."""
+    """Median wall time of a fresh process running ``argv``, s, with Python's bytecode cache.
+
+    A user's Python writes the cache on the first import; a machine with
+    ``PYTHONDONTWRITEBYTECODE`` set never does, and every import of an editable install then
+    compiles dr_qp from source (290 ms against 200 ms here).  So the variable is left out and one
+    untimed run writes the cache first.
+    """
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    subprocess.run(argv, capture_output=True, check=True, env=env)
     out = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        subprocess.run(argv, capture_output=True, check=True)
+        subprocess.run(argv, capture_output=True, check=True, env=env)
         out.append(time.perf_counter() - t0)
     return float(np.median(out))
 
@@ -184,7 +193,6 @@ def main(argv: list[str] | None = None) -> str:
 
 def _machine() -> str:
     """Where it ran: the processor count, Python and numpy, and the commit when there is one."""
-    import os
     import platform
 
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False)

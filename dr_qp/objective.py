@@ -170,7 +170,8 @@ class Stretching:
         unit = tick.pair_vector[tick.stretched] / length[:, None]
         across = relative - unit[:, :, None] * separation_from_relative(relative, unit)[:, None, :]  # P M
         scale = np.maximum(excess_rates, 0.0) * (self.control_period / self.CROSSING_GAIN) / length
-        return np.einsum("p,pkc,pkd->cd", scale, across, across)
+        rows = (np.sqrt(scale)[:, None, None] * across).reshape(-1, n)  # (3H, 6G): one product
+        return rows.T @ rows
 
     def rows(self, tick: Tick) -> Rows:
         """The constrained QP's stretching rows (:class:`dr_qp.limits.StretchLimit`)."""
