@@ -28,7 +28,7 @@ from .config import STRETCHING_FORMS, ControllerConfig
 from .errors import InvalidInputError
 from .least_squares import rotation_diagonal
 from .limits import Rows, StretchLimit
-from .stretching import add_pair_correction, separation_from_relative
+from .stretching import add_pair_correction
 
 if TYPE_CHECKING:  # pragma: no cover
     from .tick import Tick
@@ -158,17 +158,21 @@ class Stretching:
         rates = -self.gain * (length - self.threshold * tick.rest_lengths[hit])
         total = float(tick.weights.sum())
         weight = self.weight * (total if total > 0 else 1.0)
-        hess = sep.T @ sep + self.curvature(tick, -rates, length)
+        hess = sep.T @ sep + self.curvature(tick, sep, -rates, length)
         return weight * hess, weight * (sep.T @ rates)
 
-    def curvature(self, tick: Tick, excess_rates: FloatArray, length: FloatArray) -> FloatArray:
-        """``sum_p (-b_p) (T / r_p) M_p^T P_p M_p / CROSSING_GAIN`` (6G, 6G) over the stretched pairs (class docstring)."""
+    def curvature(self, tick: Tick, sep: FloatArray, excess_rates: FloatArray, length: FloatArray) -> FloatArray:
+        """``sum_p (-b_p) (T / r_p) M_p^T P_p M_p / CROSSING_GAIN`` (6G, 6G) over the stretched pairs (class docstring).
+
+        ``sep`` (H, 6G) is ``Tick.separation``, ``u^T M`` of each pair; ``excess_rates`` (H,) is
+        ``-b``, m/s; ``length`` (H,) the pairs' lengths ``r``, m.
+        """
         relative = tick.relative_rows
         n = 6 * tick.n_grippers
         if relative is None or self.control_period == 0.0:
             return np.zeros((n, n))
         unit = tick.pair_vector[tick.stretched] / length[:, None]
-        across = relative - unit[:, :, None] * separation_from_relative(relative, unit)[:, None, :]  # P M
+        across = relative - unit[:, :, None] * sep[:, None, :]  # P M
         scale = np.maximum(excess_rates, 0.0) * (self.control_period / self.CROSSING_GAIN) / length
         rows = (np.sqrt(scale)[:, None, None] * across).reshape(-1, n)  # (3H, 6G): one product
         return rows.T @ rows

@@ -39,12 +39,10 @@ class QPRunner:
             (``ControllerConfig.solver_options``); checked once, here.
         fallback: None (a failed QP raises :class:`~dr_qp.NoSolutionFound`) or ``"pinv"``
             (``ControllerConfig.fallback``).
-        time_limit: seconds the QPs of one tick may take together (``solver_time_limit``; the
-            tick's deadline is set by the controller, this value only names it in the error).
         warm_start: pass each QP's previous solution of the same label as initial guess.
 
-    The defaults are :class:`~dr_qp.config.ControllerConfig`'s, but for the time limit, which
-    depends on the machine there; :meth:`from_config` reads a configuration.
+    The defaults are :class:`~dr_qp.config.ControllerConfig`'s; :meth:`from_config` reads a
+    configuration.  The tick's time limit is the record's (:meth:`dr_qp.tick.TickRecord.starting`).
     """
 
     def __init__(
@@ -52,7 +50,6 @@ class QPRunner:
         solver: str,
         options: dict[str, Any] | None = None,
         fallback: str | None = None,
-        time_limit: float | None = None,
         warm_start: bool = True,
     ) -> None:
         self.options = dict(options or {})
@@ -61,7 +58,6 @@ class QPRunner:
         if fallback not in (None, "pinv"):
             raise InvalidInputError("fallback", "None or 'pinv'", repr(fallback))
         self.fallback = fallback
-        self.time_limit = time_limit
         self.warm_start = bool(warm_start)
         self.warm: dict[str, FloatArray] = {}
         #: the last tick's rows could not all hold: the constrained QP starts from their relaxation
@@ -70,7 +66,7 @@ class QPRunner:
     @classmethod
     def from_config(cls, solver: str, config: ControllerConfig) -> QPRunner:
         """The runner of a controller's configuration."""
-        return cls(solver, config.solver_options, config.fallback, config.solver_time_limit, config.warm_start)
+        return cls(solver, config.solver_options, config.fallback, config.warm_start)
 
     def reset(self) -> None:
         """Forget the warm starts."""
@@ -109,9 +105,8 @@ class QPRunner:
         if record.deadline is not None:
             remaining = record.deadline - time.perf_counter()
             if remaining <= 0.0:  # the tick's time is spent: no solver call
-                limit = self.time_limit if self.time_limit is not None else 0.0
                 info = {
-                    "error": f"the tick's time limit (solver_time_limit = {limit:g} s) is spent",
+                    "error": f"the tick's time limit (solver_time_limit = {record.time_limit:g} s) is spent",
                     "time_limit": True,
                 }
                 raise NoSolutionFound(self.solver, problem, label, info)

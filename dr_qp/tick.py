@@ -155,6 +155,7 @@ class TickRecord:
 
     Attributes:
         deadline: ``time.perf_counter()`` by which the tick's QPs must be solved, or None.
+        time_limit: the seconds that deadline allows (``solver_time_limit``), or None.
         timings: seconds per stage (see :class:`dr_qp.Command`).
         problems: the QPs solved, by label.
         active, n_rows, damped, fallback_reason, relaxed, least_violation_only: as in
@@ -163,6 +164,7 @@ class TickRecord:
     """
 
     deadline: float | None = None
+    time_limit: float | None = None
     timings: dict[str, float] = field(default_factory=dict)
     problems: dict[str, Any] = field(default_factory=dict)
     active: list[str] = field(default_factory=list)
@@ -176,7 +178,7 @@ class TickRecord:
     @classmethod
     def starting(cls, started: float, time_limit: float | None, n_grippers: int) -> TickRecord:
         """A tick's record at ``time.perf_counter()`` = ``started``, its QPs due within ``time_limit`` s (None: no limit)."""
-        record = cls(deadline=None if time_limit is None else started + time_limit)
+        record = cls(deadline=None if time_limit is None else started + time_limit, time_limit=time_limit)
         record.limited = np.zeros(n_grippers, dtype=bool)
         return record
 

@@ -129,10 +129,10 @@ def test_controller_stretching_gain_scales_the_term():
         assert off.stretched_pairs == 0
 
 
-def test_rates_term_is_linear_in_its_rates_and_its_curvature_in_the_gain():
+def test_rates_term_is_linear_in_its_rates_and_its_curvature_in_the_gain(monkeypatch):
     """The rates form adds omega R^T R to the Hessian (gain-independent) and omega R^T a to the
     gradient, a linear in the gain; its curvature adds a Hessian linear in the gain too, zero for
-    a control period of 0 (then the answer is affine in the gain).
+    a control period of 0.  Without the curvature the answer is affine in the gain.
     """
     from dr_qp.objective import Stretching
 
@@ -151,12 +151,14 @@ def test_rates_term_is_linear_in_its_rates_and_its_curvature_in_the_gain():
     assert np.abs(curvature[1.0]).max() > 1e-3 * np.abs(flat[1.0][0]).max()
     np.testing.assert_allclose(curvature[3.0], 3.0 * curvature[1.0], rtol=1e-9, atol=1e-15)
     assert np.linalg.eigvalsh(curvature[1.0]).min() > -1e-12 * np.abs(curvature[1.0]).max()  # PSD
+    n = 6 * len(nodes)
+    monkeypatch.setattr(Stretching, "curvature", lambda self, tick, sep, excess, length: np.zeros((n, n)))
     q = [
-        dr_qp.Controller(rest, nodes, stretching_gain=g, control_period=1e-12).step(points, poses, velocity).twists
+        dr_qp.Controller(rest, nodes, stretching_gain=g).step(points, poses, velocity).twists
         for g in (0.01, 0.02, 0.03)
     ]
     assert np.abs(q[1] - q[0]).max() > 1e-4
-    np.testing.assert_allclose(q[2] - q[1], q[1] - q[0], rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(q[2] - q[1], q[1] - q[0], rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize(

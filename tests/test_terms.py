@@ -123,8 +123,8 @@ def test_the_stretching_term_takes_its_own_parameters_and_reads_a_config_the_sam
 def test_the_qp_runner_takes_its_own_parameters():
     from dr_qp.qp_runner import QPRunner
 
-    cfg = dr_qp.ControllerConfig(fallback="pinv", warm_start=False, solver_time_limit=0.2)
+    cfg = dr_qp.ControllerConfig(fallback="pinv", warm_start=False)
     runner = QPRunner.from_config("daqp", cfg)
-    assert (runner.fallback, runner.warm_start, runner.time_limit) == ("pinv", False, 0.2)
+    assert (runner.fallback, runner.warm_start) == ("pinv", False)
     with pytest.raises(dr_qp.InvalidInputError, match="fallback"):
         QPRunner("daqp", fallback="closed-form")

@@ -69,7 +69,7 @@ def test_the_over_stretch_hold_has_no_sideways_limit_cycle(mode: str, monkeypatc
     # keeps that tension from swinging the grippers across the pairs' line every tick
     assert _hold_sideways_speed(mode) < 0.01  # measured 0.000 m/s
 
-    def flat(self, tick, excess_rates, length):  # type: ignore[no-untyped-def]
+    def flat(self, tick, sep, excess_rates, length):  # type: ignore[no-untyped-def]
         return np.zeros((6 * tick.n_grippers, 6 * tick.n_grippers))
 
     monkeypatch.setattr(Stretching, "curvature", flat)  # without it: +-0.2 m/s, the speed limit, every tick
