@@ -207,12 +207,13 @@ def sensing_from_args(args: argparse.Namespace) -> dict[str, Any]:
 def fold_config_from_args(args: argparse.Namespace) -> Any:
     """The :class:`dr_qp_sim.experiment.FoldConfig` of ``dr-qp fold``'s arguments.
 
-    The fold's own controller settings (``FoldConfig().controller``) are kept; the ablation flags
-    add to them.
+    The scenario's own controller settings (:func:`dr_qp_sim.scenarios.controller_defaults`)
+    are kept; the ablation flags add to them.
     """
     from dr_qp_sim.config import FoldConfig
+    from dr_qp_sim.scenarios import controller_defaults
 
-    controller: dict[str, Any] = dict(FoldConfig().controller)
+    controller: dict[str, Any] = controller_defaults(args.scenario)
     if args.no_stretching:
         controller["stretching_avoidance"] = False
     if args.no_avoidance:
@@ -260,7 +261,7 @@ def _fold_preflight(args: argparse.Namespace) -> Any:
         raise UsageError("--solver chooses a QP solver: it needs --mode qp (pinv mode solves no QP)")
     try:
         cfg = fold_config_from_args(args)
-        dr_qp.ControllerConfig(**cfg.controller)
+        dr_qp.ControllerConfig(**(cfg.controller or {}))
         if cfg.mode == "qp":
             dr_qp.qp.resolve_solver(cfg.solver)
     except dr_qp.DrQPError as exc:

@@ -155,6 +155,10 @@ class ClothSpec:
         of 0 (measured, n = 15 and 25).
     rgba : tuple of 4 float
         Render colour.
+    plane : {"xz", "xy"}
+        The plane the cloth rests in (:func:`dr_qp_sim.grid.grid_points`): ``"xz"``, hanging
+        (the fold, the geometry above), or ``"xy"``, flat at height ``top`` with row 0 at
+        ``y = 0`` and the rows going to +y (the coverage tasks' cloth, held by two corners).
     """
 
     side: float = 0.5
@@ -170,6 +174,7 @@ class ClothSpec:
     self_collision: bool = False
     diagonals: str = "mirrored"
     rgba: tuple[float, float, float, float] = (0.95, 0.9, 0.8, 1.0)
+    plane: str = "xz"
 
     def __post_init__(self) -> None:
         if int(self.n) != self.n or self.n < 2:
@@ -178,6 +183,8 @@ class ClothSpec:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InvalidInputError(name, "a positive finite number", f"{value!r}")
+        if self.plane not in ("xz", "xy"):
+            raise InvalidInputError("plane", "'xz' (hanging) or 'xy' (flat)", f"{self.plane!r}")
         if self.diagonals not in ("mirrored", "uniform"):
             raise InvalidInputError("diagonals", "'mirrored' or 'uniform'", f"{self.diagonals!r}")
         for name in ("bending_stiffness", "friction", "collision_margin"):
@@ -289,7 +296,7 @@ class Cloth:
         self.body_id = body_id
         self.spec = spec
         self.n = n
-        self.rest_points = grid_points(n, spec.side, spec.top)
+        self.rest_points = grid_points(n, spec.side, spec.top, spec.plane)
         self.faces = grid_faces(n, spec.diagonals)
         self.edges = mesh_edges(self.faces)
         self.grid_pairs = structural_pairs(n)
@@ -371,7 +378,8 @@ class Cloth:
         region a gripper holding the corner closes its jaws on (:func:`jaw_width`).
         """
         d = np.abs(self.rest_points - self.rest_points[corner])
-        return np.flatnonzero((d[:, 0] <= width + 1e-9) & (d[:, 2] <= width + 1e-9))
+        across = 1 if self.spec.plane == "xy" else 2  # the cloth's second in-plane axis
+        return np.flatnonzero((d[:, 0] <= width + 1e-9) & (d[:, across] <= width + 1e-9))
 
     def nodes_within(self, centre: Any, radius: float, positions: FloatArray | None = None) -> IntArray:
         """Nodes within ``radius`` m of a point (current positions unless given)."""
@@ -432,7 +440,7 @@ def make_cloth(client: int, spec: ClothSpec | None = None, *, check_stability: b
         raise InvalidInputError(
             "client", "a world with gravity set (dr_qp_sim.world.reset_world) before the cloth loads", "gravity 0"
         )
-    rest = grid_points(spec.n, spec.side, spec.top)
+    rest = grid_points(spec.n, spec.side, spec.top, spec.plane)
     faces = grid_faces(spec.n, spec.diagonals)
     with tempfile.TemporaryDirectory(prefix="dr_qp_cloth_") as folder:
         path = os.path.join(folder, "cloth.obj")

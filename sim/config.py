@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import dr_qp
 
-from .scenarios import SCENARIO_NAMES
+from .scenarios import SCENARIO_NAMES, controller_defaults
 from .sensing import SensingConfig
 from .user import PHASE_NAMES
 
@@ -99,7 +99,10 @@ class FoldConfig:
             the reference cloth's 14, chosen on tuning seeds 1 to 3 and confirmed on held-out
             seeds 100 to 119 (25 x 25, pinv; docs' folding page): with 20 the run without noise
             met every limit (14: the move to the plane ended at 6.6 %, above 6 %), and the corners
-            ended together in 38 of 40 noisy runs (14: 29 of 40).
+            ended together in 38 of 40 noisy runs (14: 29 of 40).  None (the default) is the
+            scenario's own (:func:`dr_qp_sim.scenarios.controller_defaults`): the fold's k above
+            for the fold, the over-stretch and the obstacle scenarios, the reference's k, beta
+            and stretching threshold for the coverage tasks.
         cloth: overrides of :class:`dr_qp_sim.cloth.ClothSpec` (default: none).
         robot: ``"controller"`` (dr_qp drives the autonomous grippers) or a baseline that knows
             what the controller may not, the user's grippers: ``"mirror"`` moves each autonomous
@@ -143,7 +146,7 @@ class FoldConfig:
     quarter_limit: float = QUARTER_LIMIT
     mirror_ratio: float = 1.1
     mirror_reference: bool = True
-    controller: dict[str, Any] = field(default_factory=lambda: {"k_trans": 20.0, "k_rot": 20.0})
+    controller: dict[str, Any] | None = None
     cloth: dict[str, Any] = field(default_factory=dict)
     robot: str = "controller"
     corner_grasp: str = "jaw"
@@ -159,6 +162,8 @@ class FoldConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "sensing", SensingConfig.from_any(self.sensing))
+        if self.controller is None and self.scenario in SCENARIO_NAMES:
+            object.__setattr__(self, "controller", controller_defaults(self.scenario))
         if int(self.nodes) != self.nodes or self.nodes < 5 or self.nodes % 2 == 0:
             raise dr_qp.InvalidInputError("nodes", "an odd integer >= 5 (a node column on the plane)", repr(self.nodes))
         for name in (

@@ -26,7 +26,6 @@ import pybullet as p
 import dr_qp
 from dr_qp import Controller
 
-from .cloth import grid_faces, required_substeps
 from .config import BLOW_UP_SPEED, WORKSPACE, FoldConfig, SimulationBlowUp
 from .grippers import Gripper, move_towards
 from .scenarios import load_scenario
@@ -115,8 +114,8 @@ class Session:
     ) -> None:
         self.cfg = cfg
         self.scenario = scenario or load_scenario(cfg.scenario)
-        self.spec = cfg.cloth_spec()
-        self.substeps = required_substeps(self.spec, cfg.dt)
+        self.spec = self.scenario.object_spec(cfg)
+        self.substeps = self.scenario.substeps(self.spec, cfg.dt)
         self.hook, self.observer, self.record_frames = hook, observer, record_frames
         self.rng = np.random.default_rng(cfg.seed) if rng is None else rng
         self._options = {
@@ -159,7 +158,7 @@ class Session:
                 cfg.noise,
                 self.rng,
                 self._sensor_seed,
-                faces=grid_faces(self.spec.n),
+                faces=scene.cloth.faces,
                 rest_points=scene.cloth.rest_points,
                 client=self.client,
             )

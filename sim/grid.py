@@ -17,17 +17,27 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
 
-def grid_points(n: int, side: float = 0.5, top: float = 1.0) -> FloatArray:
+def grid_points(n: int, side: float = 0.5, top: float = 1.0, plane: str = "xz") -> FloatArray:
     """Rest positions of the ``n x n`` grid, node ``row * n + col``.
+
+    Args:
+        n: nodes per side.
+        side: the side, m.
+        top: the height of row 0 (``"xz"``) or of the whole grid (``"xy"``), m.
+        plane: ``"xz"`` (the fold's cloth, hanging) or ``"xy"`` (flat, the coverage tasks' cloth).
 
     Returns:
     -------
     ndarray, shape (n*n, 3)
-        ``(-side/2 + col s, 0, top - row s)`` in m, ``s = side / (n - 1)``.
+        ``(-side/2 + col s, 0, top - row s)`` in m (``"xz"``) or ``(-side/2 + col s, row s, top)``
+        (``"xy"``), ``s = side / (n - 1)``.
     """
     s = side / (n - 1)
     rows, cols = np.divmod(np.arange(n * n), n)
-    return np.column_stack([-0.5 * side + cols * s, np.zeros(n * n), top - rows * s]).astype(np.float64)
+    zero = np.zeros(n * n)
+    if plane == "xy":
+        return np.column_stack([-0.5 * side + cols * s, rows * s, zero + top]).astype(np.float64)
+    return np.column_stack([-0.5 * side + cols * s, zero, top - rows * s]).astype(np.float64)
 
 
 def quarter_mates(n: int) -> IntArray:

@@ -1,8 +1,8 @@
-"""Every scenario as a Gymnasium environment: ``dr_qp/CollabFold-v0`` (the fold) and the others.
+"""The scenarios with a user as Gymnasium environments: ``dr_qp/CollabFold-v0`` (the fold) and the others.
 
-Each registered scenario (:data:`dr_qp_sim.scenarios.REGISTRY`) is an id ``dr_qp/<Name>-v0``
-(:data:`ENV_IDS`): ``dr_qp/CollabFold-v0`` the fold, ``dr_qp/Overstretch-v0`` the over-stretch
-scenario, ``dr_qp/CollabFoldObstacle-v0`` the fold with the obstacle.  A step is one
+Each registered scenario with a user (:data:`dr_qp_sim.scenarios.GYM_SCENARIOS`) is an id
+``dr_qp/<Name>-v0`` (:data:`ENV_IDS`): ``dr_qp/CollabFold-v0`` the fold, ``dr_qp/Overstretch-v0``
+the over-stretch scenario, ``dr_qp/CollabFoldObstacle-v0`` the fold with the obstacle (the coverage tasks have no user).  A step is one
 :meth:`dr_qp_sim.engine.Session.tick`, the harness's own control tick.  What follows describes
 the fold; another scenario has its own phases and success rule.
 
@@ -73,7 +73,7 @@ from .cloth import required_substeps
 from .config import BLOW_UP_SPEED, WORKSPACE, FoldConfig, SimulationBlowUp
 from .engine import Session, controlled_phases
 from .metrics import largest_distance
-from .scenarios import REGISTRY, gym_id, load_scenario
+from .scenarios import GYM_SCENARIOS, gym_id, load_scenario
 from .scenarios.base import Outcome
 from .scene import FoldScene
 from .user import Phase
@@ -95,8 +95,8 @@ __all__ = [
 ENV_ID = gym_id("fold")
 """The fold's id, ``dr_qp/CollabFold-v0`` (:class:`CollabFoldEnv`)."""
 
-ENV_IDS: dict[str, str] = {name: gym_id(name) for name in REGISTRY}
-"""Every registered scenario's id, by scenario name."""
+ENV_IDS: dict[str, str] = {name: gym_id(name) for name in GYM_SCENARIOS}
+"""The id of every registered scenario that is an environment (:data:`dr_qp_sim.scenarios.GYM_SCENARIOS`), by name."""
 
 AGENTS = ("user", "robot")
 """Which side the agent drives: the user's grippers (dr_qp drives the autonomous ones) or the
@@ -175,7 +175,7 @@ class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if agent == "user":
             self.speed_limits = (float(cfg.user_speed), USER_ANGULAR_SPEED)
         else:
-            ccfg = dr_qp.ControllerConfig(**cfg.controller)
+            ccfg = dr_qp.ControllerConfig(**(cfg.controller or {}))
             v = float(ccfg.max_speed)
             self.speed_limits = (v, v / max(ccfg.rotation_speed_weight, ccfg.rotation_length))
         v, w = self.speed_limits

@@ -56,6 +56,7 @@ def run_metrics(
         if st.positions is None or not any(ph.name == "display" for ph in session.phases)
         else {"time": st.t, **fold_quality(st.positions, cfg.nodes, L, session.spec.collision_margin)}
     )
+    task = scenario.task_metrics(session)
     outcome = Outcome(
         complete,
         max_stretch,
@@ -64,6 +65,9 @@ def run_metrics(
         {k: v["end_mean"] for k, v in symmetry.items()},
         quarter_error=None if quality is None else quality["quarter_error"],
         mirror_quarter_error=None if mirror is None else mirror["quarter_error"],
+        task_error_per_point=task.get("final_task_error_per_point"),
+        collisions=sum(1 for _, d in rec.obstacle if d < 0.0),
+        task_success_level=task.get("success_level"),
     )
     checks = scenario.checks(cfg, outcome)
     min_obstacle = (
@@ -127,6 +131,7 @@ def run_metrics(
         "substeps": session.substeps,
         "config": {**asdict(cfg), "controller_config": controller_cfg or None},
         "versions": {"dr_qp": dr_qp.__version__, "pybullet": _pybullet_version(), "numpy": np.__version__},
+        **task,
     }
 
 

@@ -94,7 +94,11 @@ def write_outputs(result: FoldResult, out: Path, *, gif: bool = True) -> None:
         json.dump(result.metrics, f, indent=1, default=json_default)
     if result.positions is not None:
         np.save(out / "cloth_end.npy", np.asarray(result.positions, dtype=np.float64))
-    if result.frames:
+    if result.frames and result.frames[0]["errors"] is None:  # a task without a symmetry task
+        from .figures_task import write_task_figures
+
+        write_task_figures(result, out, gif=gif)
+    elif result.frames:
         from .figures import animation, fold_strip, symmetry_plot
 
         fold_strip(result, out / "fold.png")

@@ -78,7 +78,7 @@ def track_models(
         times (s), the prediction errors and, for explicit-Jacobian models, the column scales
         ``[translation, rotation]`` per tick (else None).
     """
-    tracked = dict(default_models(config.controller.get("k_trans", 20.0)) if models is None else models)
+    tracked = dict(default_models((config.controller or {}).get("k_trans", 20.0)) if models is None else models)
     period = config.control_period
     out: dict[str, dict[str, list[Any]]] = {name: {"t": [], "error": [], "scale": []} for name in tracked}
     last: dict[str, Any] = {}

@@ -46,8 +46,11 @@ class FoldScene:
         cloth: the :class:`dr_qp_sim.cloth.Cloth`.
         user: the user's grippers by name, ``"A"`` (top-left corner) and ``"B"`` (bottom-left).
         robot: the autonomous grippers ``R0`` (top-right corner) and ``R1`` (bottom-right).
-        plane: the plane of symmetry between the user's and the autonomous grippers.
-        task: the :class:`dr_qp.SymmetryTask` on the cloth's rest positions.
+        plane: the plane of symmetry between the user's and the autonomous grippers (None in a
+            task without a user, :mod:`dr_qp_sim.scenarios.coverage`).
+        task: the :class:`dr_qp.SymmetryTask` on the cloth's rest positions, or any task with
+            ``command(points) -> (velocity (N, 3), weights (N,))`` and ``error(points) -> float``
+            (a :class:`dr_qp.CoverageTask`).
         obstacles: the scenario's obstacles; obstacle_set: them as a :class:`dr_qp.ObstacleSet`.
         user_side: (K,) indices of the user-side nodes at rest.
         corners: the cloth's corner nodes by name.
@@ -59,8 +62,8 @@ class FoldScene:
     cloth: Cloth
     user: dict[str, Gripper]
     robot: list[Gripper]
-    plane: SymmetryPlane
-    task: SymmetryTask
+    plane: SymmetryPlane | None
+    task: Any
     obstacles: tuple[dr_qp.Obstacle, ...]
     obstacle_set: dr_qp.ObstacleSet
     user_side: np.ndarray
@@ -140,15 +143,15 @@ def frame(t: float, phase: str, x: np.ndarray, scene: FoldScene) -> dict[str, An
 
     Keys: ``t`` (s), ``phase``, ``points`` (N, 3) float32 m, ``errors`` (M,) float32 m (each
     autonomous-side node's distance to its mirrored user-side node, in ``scene.task.robot_nodes``
-    order), ``user`` and ``robot`` (G, 7) gripper poses ``[x, y, z, qx, qy, qz, qw]``, and
+    order; None without a symmetry task), ``user`` and ``robot`` (G, 7) gripper poses ``[x, y, z, qx, qy, qz, qw]``, and
     ``scene``, the run's :class:`~dr_qp_sim.render.Scene` (one object shared by every frame).
     """
     return {
         "t": t,
         "phase": phase,
         "points": x.astype(np.float32),
-        "errors": scene.task.errors(x).astype(np.float32),
-        "user": np.stack([g.pose for g in scene.user.values()]),
+        "errors": scene.task.errors(x).astype(np.float32) if isinstance(scene.task, SymmetryTask) else None,
+        "user": np.stack([g.pose for g in scene.user.values()]) if scene.user else np.zeros((0, 7)),
         "robot": np.stack([g.pose for g in scene.robot]),
         "scene": scene.picture,
     }
@@ -173,7 +176,7 @@ def build_controller(cfg: FoldConfig, cloth: Any, robot: list[Gripper], *, seed:
         "solver_time_limit": None,
         "model_seed": cfg.seed if seed is None else seed,  # the bandit's draws follow the run's seed
     }
-    overrides.update(cfg.controller)
+    overrides.update(cfg.controller or {})
     return Controller(  # one configuration for every mode: what a mode does not use is not a mistake
         cloth.rest_points,
         [g.grasped_nodes for g in robot],

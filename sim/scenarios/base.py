@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, ClassVar, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import numpy as np
 
@@ -26,6 +26,7 @@ from ..user import Phase
 if TYPE_CHECKING:  # pragma: no cover
     from ..cloth import ClothSpec
     from ..config import FoldConfig
+    from ..engine import Session
     from ..scene import FoldScene
 
 __all__ = ["Scenario", "Script", "Outcome"]
@@ -64,6 +65,11 @@ class Outcome:
         mirror_quarter_error: the mirror baseline's on the same scene (None: not measured).
         at_end: the run is judged at its end; False (a Gymnasium episode, which ends before the
             cloth is displayed) leaves out the checks of the cloth's final state.
+        task_error_per_point: a coverage task's error at the end over its cover points' count, m
+            (None: not a coverage task).
+        collisions: ticks on which an autonomous gripper was inside an obstacle.
+        task_success_level: the largest task error per cover point that succeeds, m (None: not
+            a coverage task).
     """
 
     completed: bool
@@ -74,6 +80,9 @@ class Outcome:
     quarter_error: float | None = None
     mirror_quarter_error: float | None = None
     at_end: bool = True
+    task_error_per_point: float | None = None
+    collisions: int = 0
+    task_success_level: float | None = None
 
 
 class Scenario:
@@ -89,6 +98,24 @@ class Scenario:
     final_grasp_phase: ClassVar[str | None] = None
     #: Whether a Gymnasium episode ends (terminates) as soon as :meth:`checks` all hold.
     ends_on_success: ClassVar[bool] = False
+
+    def object_spec(self, cfg: FoldConfig) -> Any:
+        """The deformable object's specification (default the cloth's, ``cfg.cloth_spec()``).
+
+        Whatever it is, it has what :func:`dr_qp_sim.cloth.required_substeps` reads
+        (``elastic_stiffness``, ``bending_stiffness``, ``node_mass``) and ``collision_margin``.
+        """
+        return cfg.cloth_spec()
+
+    def substeps(self, spec: Any, dt: float) -> int:
+        """Internal steps per simulator step the object needs (:func:`dr_qp_sim.cloth.required_substeps`)."""
+        from ..cloth import required_substeps
+
+        return required_substeps(spec, dt)
+
+    def task_metrics(self, session: Session) -> dict[str, Any]:
+        """What this scenario adds to ``metrics.json`` (default nothing)."""
+        return {}
 
     def script(self, cfg: FoldConfig, spec: ClothSpec) -> Script:
         """The scripted user of a run of ``cfg`` on the cloth ``spec``."""

@@ -15,7 +15,7 @@ from dr_qp import MODEL_NAMES
 from dr_qp.named_models import SEEDED_MODELS
 
 from ..config import MODE_CHOICES, FoldConfig
-from ..scenarios import SCENARIO_NAMES
+from ..scenarios import SCENARIO_NAMES, controller_defaults
 from .backends import SweepError
 
 #: FoldConfig fields that change only what is drawn, not what is measured: not part of run_id.
@@ -237,7 +237,7 @@ class Grid:
         if cell.model != "dr":
             kwargs["model"] = cell.model
         if cell.params:
-            base = self.fold.get("controller", FoldConfig().controller)
+            base = self.fold.get("controller") or controller_defaults(cell.scenario)
             kwargs["controller"] = {**base, **dict(cell.params)}
         if cell.sensing:
             base_sensing = dict(self.fold.get("sensing") or {})

@@ -13,7 +13,7 @@ import pytest
 from dr_qp_sim.config import FoldConfig
 from dr_qp_sim.engine import Session
 from dr_qp_sim.experiment import run_fold
-from dr_qp_sim.scenarios import REGISTRY, SCENARIO_NAMES, gym_id, load_scenario
+from dr_qp_sim.scenarios import GYM_SCENARIOS, REGISTRY, SCENARIO_NAMES, gym_id, load_scenario
 
 import dr_qp
 
@@ -43,7 +43,7 @@ def test_no_module_of_sim_is_over_500_lines_and_experiment_at_most_300():
 
 
 def test_every_registered_scenario_is_one_module_with_its_name_and_a_gym_id():
-    assert SCENARIO_NAMES == ("fold", "overstretch", "obstacle")
+    assert SCENARIO_NAMES == ("fold", "overstretch", "obstacle", "rope-cylinder", "cloth-cylinder", "cloth-table")
     for name, entry in REGISTRY.items():
         scenario = load_scenario(name)
         assert scenario.name == name
@@ -51,7 +51,9 @@ def test_every_registered_scenario_is_one_module_with_its_name_and_a_gym_id():
         assert (SIM / "scenarios" / f"{module.rsplit('.', 1)[1]}.py").exists()
         assert gym_id(name) == f"dr_qp/{entry.gym_name}-v0"
     assert gym_id("fold") == "dr_qp/CollabFold-v0"
-    with pytest.raises(dr_qp.InvalidInputError, match=r"scenario: expected one of 'fold', 'overstretch', 'obstacle'"):
+    with pytest.raises(
+        dr_qp.InvalidInputError, match=r"scenario: expected one of 'fold', 'overstretch', 'obstacle', 'rope-cylinder'"
+    ):
         FoldConfig(scenario="unfold")
 
 
@@ -124,7 +126,7 @@ def test_the_progress_bar_ends_at_the_end():
 gym = pytest.importorskip("gymnasium")
 
 
-@pytest.mark.parametrize("name", SCENARIO_NAMES)
+@pytest.mark.parametrize("name", GYM_SCENARIOS)
 def test_every_scenario_is_a_gymnasium_id_that_passes_check_env_and_renders_headless(name):
     from dr_qp_sim import gym_env  # noqa: F401 (registers the ids)
     from gymnasium.utils.env_checker import check_env
