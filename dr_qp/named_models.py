@@ -12,7 +12,7 @@ __all__ = ["MODEL_NAMES", "SEEDED_MODELS", "make_model"]
 
 
 #: The models ``Controller(model=...)`` takes by name.
-MODEL_NAMES = ("dr", "adaptive", "least-squares", "bandit", "bandit-kfmandb")
+MODEL_NAMES = ("dr", "adaptive", "least-squares", "bandit", "bandit-kfmandb", "bandit-ucb1")
 #: The named models that make random draws (seeded by ``ControllerConfig.model_seed``).
 SEEDED_MODELS = ("bandit", "bandit-kfmandb")
 
@@ -22,7 +22,7 @@ def make_model(model: Any, config: ControllerConfig) -> Any:
     if model is None or isinstance(model, str):
         name = "dr" if model is None else check_choice("model", model, MODEL_NAMES)
         from .arms import reference_arms
-        from .bandits import KFMANB, KFMANDB, Bandit, ModelSelector
+        from .bandits import KFMANB, KFMANDB, Bandit, ModelSelector, UCB1Normal
         from .models import AdaptiveJacobian, LeastSquaresWindow
 
         k = (config.k_trans, config.k_rot)
@@ -36,5 +36,7 @@ def make_model(model: Any, config: ControllerConfig) -> Any:
         if name == "bandit-kfmandb":
             bandit: Bandit = KFMANDB(len(arms), rng=config.model_seed)
             return ModelSelector(arms, bandit, config=config)
+        if name == "bandit-ucb1":  # deterministic: no draws
+            return ModelSelector(arms, UCB1Normal(len(arms)), config=config)
         return ModelSelector(arms, KFMANB(len(arms), rng=config.model_seed), config=config)
     return model

@@ -195,8 +195,9 @@ class CoverageScenario(Scenario):
 
         ``task_error`` ([t, m] rows), ``final_task_error`` (m, at the run's end), its value per
         cover point, ``covered_fraction``, ``cover_points``, ``error_threshold``, ``collisions``
-        (ticks with a gripper inside an obstacle), ``success_level`` and ``time_to_threshold``;
-        None where a run that failed at its start has no object.
+        (ticks with a gripper inside an obstacle), ``success_level`` and ``time_to_threshold``
+        (the first time the error per cover point was at most the success level, s); None where
+        a run that failed at its start has no object.
         """
         st, task = session.state, self.task(session.cfg, session.spec)
         seen = session.scene is not None and len(st.positions) > 0
@@ -216,7 +217,7 @@ class CoverageScenario(Scenario):
             "max_time": self.max_time,
             "collisions": collisions,
             "success_level": level,
-            "time_to_threshold": _time_below(st.series.error, self.error_threshold * count),
+            "time_to_threshold": None if level is None else _time_below(st.series.error, level * count),
         }
 
     def checks(self, cfg: FoldConfig, outcome: Outcome) -> dict[str, bool]:
@@ -365,12 +366,15 @@ class RopeCylinder(CoverageScenario):
     cylinder_length: ClassVar[float] = 0.2
     #: The cover arc's reach either side of the top, degrees: past the sides, so the rope goes around.
     reach: ClassVar[float] = 135.0
+    #: The rope's segments (4.2 cm each): the default rope's 24 cost 33 ms a simulator step once it
+    #: lies around the cylinder, 12 cost 3.5 ms (measured, dt = 5 ms; ``cfg.cloth`` may set others).
+    segments: ClassVar[int] = 12
 
     def object_spec(self, cfg: FoldConfig) -> Any:
-        """The rope (:class:`dr_qp_sim.rope.RopeSpec`, its defaults, ``cfg.cloth`` on top), :attr:`clearance` above the cylinder."""
+        """The rope (:class:`dr_qp_sim.rope.RopeSpec` with :attr:`segments`, ``cfg.cloth`` on top), :attr:`clearance` above the cylinder."""
         from ..rope import RopeSpec
 
-        return RopeSpec(**{"height": self.surface + self.clearance, **cfg.cloth})
+        return RopeSpec(**{"height": self.surface + self.clearance, "segments": self.segments, **cfg.cloth})
 
     def make_object(self, client: int, spec: Any) -> Any:
         """:func:`dr_qp_sim.rope.make_rope`."""

@@ -19,6 +19,7 @@ from .grid import RunSpec
 RESULT_FIELDS = (
     "run_id",
     "status",
+    "scenario",
     "mode",
     "solver",
     "model",
@@ -43,6 +44,11 @@ RESULT_FIELDS = (
     "max_stretch_ratio",
     "min_obstacle_distance",
     "controller_tick_ms",
+    "final_task_error",
+    "final_task_error_per_point",
+    "covered_fraction",
+    "time_to_threshold",
+    "collisions",
     "wall_time_s",
     "error",
     "worker",
@@ -75,6 +81,7 @@ def _row(spec: RunSpec, record: Mapping[str, Any]) -> dict[str, str]:
     row = {
         "run_id": spec.run_id,
         "status": record["status"],
+        "scenario": spec.cell.scenario,
         "mode": spec.cell.mode,
         "solver": spec.cell.solver or "",
         "model": spec.cell.model,

@@ -98,3 +98,28 @@ def test_the_table_run_covers_and_reports(table_run):
     assert m["success_level"] > m["error_threshold"]
     for name in ("task.png", "task_error.png"):
         assert (out / name).stat().st_size > 10_000
+
+
+def test_the_rope_is_held_by_its_ends_and_goes_down_onto_the_cylinder():
+    from dr_qp_sim.engine import Session
+    from dr_qp_sim.rope import rope_substeps
+
+    cfg = FoldConfig(scenario="rope-cylinder", nodes=5)
+    session = Session(cfg)
+    try:
+        scene = session.scene
+        assert session.substeps == rope_substeps(session.spec, cfg.dt)
+        assert len(scene.robot) == 2 and not scene.user and scene.plane is None
+        held = [set(g.grasped_nodes.tolist()) for g in scene.robot]
+        assert held == [set(scene.cloth.end_nodes["left"].tolist()), set(scene.cloth.end_nodes["right"].tolist())]
+        first = scene.task.error(session.state.positions)
+        for _ in range(60):
+            session.tick()
+        x = session.state.positions
+        assert scene.task.error(x) < 0.5 * first  # 0.6 s: the middle is on the cylinder's top
+        (cylinder,) = scene.obstacles
+        middle = x[scene.cloth.sections[len(scene.cloth.sections) // 2]].mean(axis=0)
+        assert abs(np.linalg.norm(middle[[0, 2]] - cylinder.position[[0, 2]]) - cylinder.radius) < 0.01
+        assert session.frame()["scene"].sections is not None
+    finally:
+        session.close()
