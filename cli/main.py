@@ -107,6 +107,13 @@ def _add_run_options(fold: argparse.ArgumentParser) -> None:
         help="ablation: no stretching term and no stretching rows (ControllerConfig.stretching_avoidance=False)",
     )
     fold.add_argument(
+        "--stretching-limit",
+        choices=("rows", "cone", "both"),
+        default=d.stretching_limit,
+        help="the constrained QP's stretching limit: the library's rows, smmap's stretching cone, or both "
+        "(default %(default)s)",
+    )
+    fold.add_argument(
         "--no-avoidance",
         action="store_true",
         help="ablation: gamma forced to 0 and no collision rows (ControllerConfig.collision_avoidance=False)",
@@ -221,6 +228,7 @@ def fold_config_from_args(args: argparse.Namespace) -> Any:
     return FoldConfig(
         scenario=args.scenario,
         robot=args.robot,
+        stretching_limit=args.stretching_limit,
         controller=controller,
         nodes=args.nodes,
         side=args.side,

@@ -26,6 +26,8 @@ MODE_CHOICES = ("pinv", "qp-paper", "qp-constrained")
 #: Who drives the autonomous grippers: dr_qp, or a baseline (mirror the user's grippers, follow
 #: their motion, or stand still).
 ROBOTS = ("controller", "mirror", "follow", "still")
+#: FoldConfig.stretching_limit's choices.
+STRETCHING_LIMITS = ("rows", "cone", "both")
 
 #: Default largest ``quarter_error`` of a folded cloth, fraction of the side (FoldConfig.quarter_limit).
 QUARTER_LIMIT = 0.15
@@ -117,6 +119,10 @@ class FoldConfig:
         user_speed: the scripted user's speed limit, m/s.
         weighting: row weights of the symmetry task: ``"error"`` (the reference: each row by
             ``|target - x|``) or ``"uniform"``.
+        stretching_limit: the constrained formulation's stretching limit: ``"rows"`` (the
+            library's rows on over-stretched pairs), ``"cone"`` (smmap's stretching cone instead,
+            :class:`dr_qp.StretchingCone` with the scenario's cosine and the stretching
+            threshold as its factor) or ``"both"``; the other formulations have no rows.
         grasp_radius: radius of the user's re-grasps, m.
         final_grasp_radius: radius of the user's last re-grasp at the plane, m (the same as the
             other re-grasps).
@@ -153,6 +159,7 @@ class FoldConfig:
     phase_time: float = 4.5
     user_speed: float = 0.18
     weighting: str = "error"
+    stretching_limit: str = "rows"
     grasp_radius: float = 0.035
     final_grasp_radius: float = 0.035
     gif: bool = True
@@ -192,6 +199,10 @@ class FoldConfig:
         if self.scenario not in SCENARIO_NAMES:
             raise dr_qp.InvalidInputError(
                 "scenario", "one of " + ", ".join(map(repr, SCENARIO_NAMES)), repr(self.scenario)
+            )
+        if self.stretching_limit not in STRETCHING_LIMITS:
+            raise dr_qp.InvalidInputError(
+                "stretching_limit", "one of " + ", ".join(map(repr, STRETCHING_LIMITS)), repr(self.stretching_limit)
             )
         if self.corner_grasp not in ("jaw", "radius"):
             raise dr_qp.InvalidInputError("corner_grasp", "'jaw' or 'radius'", repr(self.corner_grasp))

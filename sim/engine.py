@@ -153,6 +153,7 @@ class Session:
             self.state.initial_grasp_sizes = [len(g.grasped_nodes) for g in (*scene.user.values(), *scene.robot)]
             if options["controller"]:
                 self.controller = build_controller(cfg, scene.cloth, scene.robot, seed=self._model_seed)
+                self.scenario.stretching_limits(cfg, self.controller)
             self.sensor = Sensor(
                 cfg.sensing,
                 cfg.noise,

@@ -113,6 +113,24 @@ class Scenario:
 
         return required_substeps(spec, dt)
 
+    #: The stretching cone's cosine (smmap: 0.75 for the cloth on the table, 0.55 for the rope).
+    cone_cos: ClassVar[float] = 0.75
+
+    def stretching_limits(self, cfg: FoldConfig, controller: dr_qp.Controller) -> None:
+        """Put ``cfg.stretching_limit``'s limits on a constrained controller (``"rows"``: as it is).
+
+        ``"cone"`` replaces the stretching rows by :class:`dr_qp.StretchingCone` (cosine
+        :attr:`cone_cos`, factor the controller's ``stretching_threshold``); ``"both"`` adds it.
+        """
+        if cfg.stretching_limit == "rows" or controller.formulation != "constrained" or controller.mode != "qp":
+            return
+        cone = dr_qp.StretchingCone(
+            controller.gripper_nodes, cos_threshold=self.cone_cos, factor=controller.config.stretching_threshold
+        )
+        if cfg.stretching_limit == "cone":
+            controller.limits[:] = [lim for lim in controller.limits if isinstance(lim, dr_qp.CollisionLimit)]
+        controller.limits.append(cone)
+
     def task_metrics(self, session: Session) -> dict[str, Any]:
         """What this scenario adds to ``metrics.json`` (default nothing)."""
         return {}

@@ -366,6 +366,7 @@ class RopeCylinder(CoverageScenario):
     cylinder_length: ClassVar[float] = 0.2
     #: The cover arc's reach either side of the top, degrees: past the sides, so the rope goes around.
     reach: ClassVar[float] = 135.0
+    cone_cos: ClassVar[float] = 0.55
     #: The rope's segments (4.2 cm each): the default rope's 24 cost 33 ms a simulator step once it
     #: lies around the cylinder, 12 cost 3.5 ms (measured, dt = 5 ms; ``cfg.cloth`` may set others).
     segments: ClassVar[int] = 12

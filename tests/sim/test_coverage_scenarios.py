@@ -123,3 +123,23 @@ def test_the_rope_is_held_by_its_ends_and_goes_down_onto_the_cylinder():
         assert session.frame()["scene"].sections is not None
     finally:
         session.close()
+
+
+@pytest.mark.parametrize("choice", ["cone", "both"])
+def test_the_stretching_cone_goes_on_the_constrained_controller(choice):
+    from dr_qp_sim.engine import Session
+
+    cfg = FoldConfig.from_mode("qp-constrained", scenario="rope-cylinder", nodes=5, stretching_limit=choice)
+    session = Session(cfg)
+    try:
+        kinds = [type(lim).__name__ for lim in session.controller.limits]
+        assert kinds.count("StretchingCone") == 1 and "CollisionLimit" in kinds
+        assert (len(kinds) == 3) == (choice == "both")
+        (cone,) = [lim for lim in session.controller.limits if isinstance(lim, dr_qp.StretchingCone)]
+        assert cone.cos_threshold == 0.55 and cone.factor == 1.2  # smmap's rope
+        for _ in range(20):
+            session.tick()
+    finally:
+        session.close()
+    with pytest.raises(dr_qp.InvalidInputError, match="stretching_limit"):
+        FoldConfig(stretching_limit="pyramid")
