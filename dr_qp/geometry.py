@@ -22,6 +22,7 @@ __all__ = [
     "k_ring_pairs",
     "all_pairs",
     "neighbour_pairs",
+    "spanning_pairs",
     "baseline_pairs",
     "row_norms",
 ]
@@ -160,8 +161,13 @@ def neighbour_pairs(rest_points: Any, factor: float = 1.2) -> IntArray:
     nearest neighbour; a pair (i, j) is kept when its rest length is at most ``factor`` times the
     larger of the two points' spacings.  On a regular grid factor 1.2 keeps the 4-neighbours
     (the reference's later code) and 1.5 adds both diagonals; on a mesh whose spacing varies,
-    every point still gets a pair (at least the one to its nearest neighbour).  Built with a k-d
-    tree (no N x N array).
+    every point still gets a pair (at least the one to its nearest neighbour).  The pairs also
+    connect the object: the edges of a minimum spanning tree of the rest points
+    (:func:`spanning_pairs`) are always among them.  Without them, points that come in tight
+    clusters (a rope's cross-sections, 3 mm across and 4 cm apart) get only the pairs inside each
+    cluster, and nothing watches the object's stretch between them (measured on the harness's
+    rope: no pair along it, while it stretched 41 %).  On a regular grid the tree's edges are
+    4-neighbours, so the set does not change.  Built with a k-d tree (no N x N array).
 
     Args:
         rest_points: (N, 3) rest positions, m.
@@ -186,7 +192,44 @@ def neighbour_pairs(rest_points: Any, factor: float = 1.2) -> IntArray:
     length = np.linalg.norm(x[candidates[:, 1]] - x[candidates[:, 0]], axis=1)
     local = factor * np.maximum(nn[candidates[:, 0]], nn[candidates[:, 1]])
     pairs = np.sort(candidates[length <= local * (1.0 + 1e-12)], axis=1)
+    pairs = np.unique(np.concatenate([pairs, spanning_pairs(x, tree)]), axis=0)
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))].astype(np.intp)
+
+
+def spanning_pairs(rest_points: Any, tree: Any = None, neighbours: int = 12) -> IntArray:
+    """The edges (N - 1, 2) of a minimum spanning tree of the rest points (N, 3), smaller index first.
+
+    The tree of the graph of each point's ``neighbours`` nearest points (Euclidean lengths,
+    scipy's ``minimum_spanning_tree``); where that graph falls into pieces, the nearest pair of
+    points between two pieces joins them, until one piece is left.  ``tree``: a ``cKDTree`` of the
+    points, if one is at hand.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(rest_points, dtype=np.float64)
+    n = len(x)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    tree = cKDTree(x) if tree is None else tree
+    k = min(n, neighbours + 1)
+    dist, idx = tree.query(x, k=k)
+    rows = np.repeat(np.arange(n), k - 1)
+    edges = [np.column_stack([rows, idx[:, 1:].ravel()])]
+    lengths = [dist[:, 1:].ravel()]
+    while True:  # join the pieces of the neighbour graph, nearest pair first (rarely more than once)
+        graph = coo_matrix((np.concatenate(lengths), tuple(np.concatenate(edges).T)), shape=(n, n))
+        pieces, label = connected_components(graph, directed=False)
+        if pieces == 1:
+            break
+        inside = np.flatnonzero(label == label[0])
+        d, j = cKDTree(x[label != label[0]]).query(x[inside])
+        a = int(np.argmin(d))
+        edges.append(np.array([[inside[a], np.flatnonzero(label != label[0])[j[a]]]]))
+        lengths.append(np.array([d[a]]))
+    mst = minimum_spanning_tree(graph).tocoo()
+    return np.sort(np.column_stack([mst.row, mst.col]), axis=1).astype(np.intp)
 
 
 def baseline_pairs(rest_points: Any, baseline: float, pairs: Any = None) -> IntArray:

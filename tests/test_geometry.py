@@ -176,3 +176,27 @@ def test_neighbour_pairs_leave_no_point_without_a_pair_on_a_graded_mesh() -> Non
     # on a regular grid it is still the 4-neighbours
     grid = make_grid(5, 5)
     assert len(dr_qp.neighbour_pairs(grid)) == 2 * 5 * 4
+
+
+def test_neighbour_pairs_connect_clustered_points():
+    # a rope's cross-sections: four points 3 mm apart, 4 cm between sections
+    sections = np.arange(6)[:, None] * np.array([0.04, 0.0, 0.0])
+    ring = np.array([[0.0, 0.0, 0.0], [0.0, 0.003, 0.0], [0.0, -0.0015, 0.0026], [0.0, -0.0015, -0.0026]])
+    x = (sections[:, None, :] + ring[None]).reshape(-1, 3)
+    pairs = dr_qp.geometry.neighbour_pairs(x)
+    lengths = np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
+    assert np.sum(lengths > 0.03) == 5  # one link between each two sections: the spanning tree's
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    graph = coo_matrix((np.ones(len(pairs)), tuple(pairs.T)), shape=(len(x), len(x)))
+    assert connected_components(graph, directed=False)[0] == 1
+    tree = dr_qp.geometry.spanning_pairs(x)
+    assert len(tree) == len(x) - 1 and {tuple(p) for p in tree} <= {tuple(p) for p in pairs}
+
+
+def test_neighbour_pairs_of_a_grid_are_its_four_neighbours_with_the_spanning_tree():
+    x = np.stack(np.meshgrid(np.arange(7) * 0.02, np.arange(5) * 0.02, [0.0], indexing="ij"), -1).reshape(-1, 3)
+    pairs = dr_qp.geometry.neighbour_pairs(x)
+    lengths = np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
+    assert len(pairs) == 6 * 5 + 7 * 4 and np.allclose(lengths, 0.02)
