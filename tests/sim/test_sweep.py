@@ -215,12 +215,23 @@ def test_local_sweep_writes_results_summary_and_plots(local_sweep: tuple[Path, s
 def test_ray_backend_gives_the_same_results(local_sweep: tuple[Path, str, float], tmp_path: Path) -> None:
     ray = pytest.importorskip("ray")
     local, _, _ = local_sweep
+    # a coverage task too (no user, its own columns), run on both backends
+    tasks = Grid(scenarios=("cloth-table",), modes=("pinv",), models=("dr", "bandit-ucb1"), nodes=(5,), seeds=1)
+    tasks_local = run_sweep(tasks, tmp_path / "tasks_local", progress=False)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         # seed 0 of every cell: a subset of the local sweep (a run's id does not depend on the grid)
         result = run_sweep(Grid(**{**TINY, "seeds": 1}), tmp_path / "ray", backend="ray", progress=False)
+        tasks_ray = run_sweep(tasks, tmp_path / "tasks_ray", backend="ray", progress=False)
     finally:
         ray.shutdown()
+    assert sorted(tasks_local.executed) == sorted(tasks_ray.executed) and len(tasks_ray.executed) == 2
+    rows = read_results(tmp_path / "tasks_local" / "results.csv")
+    assert {r["scenario"] for r in rows.values()} == {"cloth-table"}
+    assert all(r["final_task_error_per_point"] and r["status"] == "ok" for r in rows.values())
+    for run_id in tasks_ray.executed:
+        a, b = _numbers(_metrics(tmp_path / "tasks_local", run_id)), _numbers(_metrics(tmp_path / "tasks_ray", run_id))
+        assert a == b and "/final_task_error" in a, run_id
     assert not result.interrupted and not result.skipped
     local_rows, ray_rows = read_results(local / "results.csv"), read_results(tmp_path / "ray" / "results.csv")
     assert set(ray_rows) == set(result.executed) and len(ray_rows) == 4 and set(ray_rows) <= set(local_rows)
