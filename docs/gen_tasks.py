@@ -42,6 +42,7 @@ GENERATED = DOCS / "generated"
 RESULTS = GENERATED / "tasks_results.csv"
 TUNING = GENERATED / "tasks_tuning.csv"
 TABLE = GENERATED / "tasks_table.md"
+FINDINGS = GENERATED / "tasks_findings.md"
 TASKS = ("rope-cylinder", "cloth-cylinder", "cloth-table")
 MODES = ("pinv", "qp-constrained")
 BANDITS = ("bandit-ucb1", "bandit", "bandit-kfmandb")
@@ -170,6 +171,46 @@ def task_table(rows: list[dict[str, str]], tuning: list[dict[str, str]], task: s
     return "\n".join(out) + "\n"
 
 
+def findings(rows: list[dict[str, str]], tuning: list[dict[str, str]]) -> str:
+    """What the tables say, task by task, in sentences whose numbers come from the rows."""
+    out = []
+    for task in TASKS:
+        cell = [
+            r
+            for r in rows
+            if r["scenario"] == task and r["status"] == "ok" and not r.get("source", "").startswith("cone")
+        ]
+        if not cell:
+            continue
+        arm = best_arm(tuning, task)
+        seeds = sorted({int(r["seed"]) for r in tuning if r["scenario"] == task})
+        parts = [
+            f"**{task}.** The best fixed arm on tuning seed{'s' if len(seeds) > 1 else ''} "
+            f"{', '.join(map(str, seeds))} is k = ({arm[0]:g}, {arm[1]:g})."
+            if arm
+            else f"**{task}.**"
+        ]
+        for mode in MODES:
+            by_mode = [r for r in cell if r["mode"] == mode]
+            groups: dict[str, list[dict[str, str]]] = {}
+            for r in by_mode:
+                groups.setdefault(_label(r, task), []).append(r)
+            best = _median(next((v for k, v in groups.items() if k.startswith("best fixed")), []))
+            if best is None:
+                continue
+            ratios = {k: _median(v) / best for k, v in groups.items() if any(b in k for b in ("UCB1", "KF-MA"))}
+            within = [k.split(" (")[0] for k, r in ratios.items() if r <= 1.1]
+            over = [f"{k.split(' (')[0]} ({r:.2f}x)" for k, r in ratios.items() if r > 1.1]
+            stretched = sum(float(r["max_stretch_ratio"]) > 1.2 for r in by_mode if r["max_stretch_ratio"])
+            parts.append(
+                f"In {mode}, {len(within)} of {len(ratios)} bandits end within 10 % of it"
+                + (f"; not {', '.join(over)}" if over else "")
+                + f". {stretched} of {len(by_mode)} runs stretch a pair past 1.2."
+            )
+        out.append(" ".join(parts))
+    return "\n\n".join(out) + "\n"
+
+
 def tables(rows: list[dict[str, str]], tuning: list[dict[str, str]]) -> str:
     """Every task's table, in :data:`TASKS` order."""
     return "\n".join(task_table(rows, tuning, t) for t in TASKS if any(r["scenario"] == t for r in rows))
@@ -209,7 +250,9 @@ def main(argv: list[str]) -> int:
         _write(TUNING, tuning)
     rows, tuning = _read(RESULTS), _read(TUNING)
     TABLE.write_text(tables(rows, tuning), encoding="utf-8")
+    FINDINGS.write_text(findings(rows, tuning), encoding="utf-8")
     print(TABLE.read_text(encoding="utf-8"))
+    print(FINDINGS.read_text(encoding="utf-8"))
     return 0
 
 

@@ -2,8 +2,8 @@
 
 * ``task.png``: six moments of the run, one camera and one box for every panel: the object (the
   cloth's triangles, or the rope's centre line), the obstacles (orange, see-through), the
-  autonomous grippers (blue boxes) and the cover points, green where a node of the object is
-  within the task's threshold of them and red where none is.
+  autonomous grippers (blue boxes) and the cover points, coloured by their distance to the
+  nearest node (:func:`cover_colours`: green at 0, yellow at the success level, red at twice it).
 * ``task_error.png``: the task error per cover point over time (mm), with the success level (the
   object's ideal placement plus the threshold, :meth:`CoverageScenario.ideal_error`) and the
   task's maximum time.
@@ -29,12 +29,11 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 from .meshes import box_triangles  # noqa: E402
 
-__all__ = ["TaskPicture", "task_strip", "task_error_plot", "task_animation", "write_task_figures"]
+__all__ = ["TaskPicture", "cover_colours", "task_strip", "task_error_plot", "task_animation", "write_task_figures"]
 
 OBJECT_RGB = (0.93, 0.87, 0.74)
 OBSTACLE_RGBA = (0.85, 0.45, 0.2, 0.25)
 GRIPPER_RGB = (0.2, 0.4, 0.85)
-COVERED_RGB, UNCOVERED_RGB = (0.1, 0.65, 0.2), (0.85, 0.1, 0.1)
 
 
 @dataclass(frozen=True)
@@ -59,12 +58,19 @@ class TaskPicture:
     success_level: float
 
 
-def _covered(picture: TaskPicture, points: np.ndarray) -> np.ndarray:
-    """(C,) whether a node is within the threshold of each cover point."""
+def _distances(picture: TaskPicture, points: np.ndarray) -> np.ndarray:
+    """(C,) each cover point's distance to the nearest node, m."""
     from scipy.spatial import cKDTree
 
     dist, _ = cKDTree(points).query(picture.cover_points)
-    return np.asarray(dist < picture.threshold)
+    return np.asarray(dist, dtype=float)
+
+
+def cover_colours(distances: np.ndarray, level: float) -> np.ndarray:
+    """(C, 3) a cover point's colour: green at 0, yellow at the success level, red at twice it and beyond."""
+    from matplotlib import colormaps
+
+    return np.asarray(colormaps["RdYlGn_r"](np.clip(distances / (2.0 * level), 0.0, 1.0)))[:, :3]
 
 
 def _bounds(frames: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
@@ -94,20 +100,23 @@ def _draw(ax: Any, frame: dict[str, Any], bounds: tuple[np.ndarray, np.ndarray])
         ax.plot(line[:, 0], line[:, 1], line[:, 2], color=(0.55, 0.35, 0.15), linewidth=3.0)
     for pose in frame["robot"]:
         ax.add_collection3d(Poly3DCollection(box_triangles(pose, pic.half_extents), facecolor=GRIPPER_RGB))
-    covered = _covered(pic, x)
-    colours = np.where(covered[:, None], COVERED_RGB, UNCOVERED_RGB)
+    dist = _distances(pic, x)
     c = pic.cover_points
-    ax.scatter(c[:, 0], c[:, 1], c[:, 2], c=colours, s=6, depthshade=False)
+    ax.scatter(c[:, 0], c[:, 1], c[:, 2], c=cover_colours(dist, pic.success_level), s=7, depthshade=False)
     lo, hi = bounds
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect((1, 1, 1))
+    ax.set_box_aspect((1, 1, 1), zoom=1.25)
     ax.view_init(elev=22, azim=-58)
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_zticks([])
-    ax.set_title(f"t = {frame['t']:.1f} s, {int(covered.sum())}/{len(covered)} covered", fontsize=8)
+    ax.set_title(
+        f"t = {frame['t']:.1f} s: {1e3 * dist.mean():.1f} mm, {int(np.sum(dist < pic.threshold))}/{len(dist)} within "
+        f"{1e3 * pic.threshold:g} mm",
+        fontsize=8,
+    )
 
 
 def task_strip(result: Any, path: Path, count: int = 6) -> None:
@@ -123,8 +132,9 @@ def task_strip(result: Any, path: Path, count: int = 6) -> None:
     m = result.metrics
     fig.suptitle(
         f"{m.get('scenario')}, {m.get('mode')}: task error {_mm(m.get('final_task_error_per_point'))} per cover "
-        f"point at the end (success at most {_mm(frames[0]['scene'].success_level)})\n"
-        f"cover points green where a node is within {_mm(frames[0]['scene'].threshold)}, red where none is",
+        f"point at the end (success at most {_mm(frames[0]['scene'].success_level)}); each panel: the mean "
+        "distance of a cover point to its nearest node\ncover points by that distance: green 0, yellow at the "
+        "success level, red at twice it",
         fontsize=8,
     )
     fig.tight_layout()
