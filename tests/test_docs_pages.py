@@ -169,3 +169,22 @@ def test_every_page_with_generated_tables_says_where_they_come_from() -> None:
                     ["git", "-C", str(ROOT), "cat-file", "-e", f"{commit}^{{commit}}"], capture_output=True
                 )
                 assert done.returncode == 0, f"{page.name}: {commit} is not a commit of this repository"
+
+
+def test_the_coverage_tables_are_rendered_from_their_csv_and_run_what_the_page_says() -> None:
+    import csv
+
+    gen = _gen("gen_tasks")
+    rows = list(csv.DictReader((GENERATED / "tasks_results.csv").open()))
+    tuning = list(csv.DictReader((GENERATED / "tasks_tuning.csv").open()))
+    assert gen.tables(rows, tuning) == _page("docs/generated/tasks_table.md")
+    assert gen.findings(rows, tuning) == _page("docs/generated/tasks_findings.md")
+    page = " ".join(_page("docs/models.md").split())
+    assert "held-out seeds 100 to 109, in pinv mode and in the constrained QP" in page
+    assert "15 x 15 on the table and 11 x 11 on the cylinder" in page
+    assert {int(r["seed"]) for r in rows} == set(range(100, 110))
+    assert {r["noise"] for r in rows} == {"0.00125"} and {r["mode"] for r in rows} <= {"pinv", "qp-constrained"}
+    nodes = {"cloth-table": "15", "cloth-cylinder": "11"}
+    assert all(r["nodes"] == nodes[r["scenario"]] for r in rows if r["scenario"] in nodes)
+    assert {int(r["seed"]) for r in tuning} <= {1, 2} and {r["mode"] for r in tuning} == {"pinv"}
+    assert all(len(gen._params(r)) == 2 for r in tuning)  # k_trans and k_rot: the 49 fixed arms
