@@ -376,12 +376,14 @@ def _run_web_fold(args: argparse.Namespace, cfg: Any) -> int:
 def _report_fold(args: argparse.Namespace, result: Any) -> int:
     """Print a completed fold's summary; its exit status (0 success, 3 a check not met)."""
     m = result.metrics
+    task = "final_task_error" in m  # a coverage task: its error, not the symmetry
+    shown = ("final_task_error", "final_task_error_per_point", "success_level") if task else ("phase_symmetry",)
     summary = {
         k: m[k]
         for k in (
             "success",
             "success_checks",
-            "phase_symmetry",
+            *shown,
             "max_stretch_ratio",
             "min_obstacle_distance",
             "max_gamma",
@@ -392,7 +394,8 @@ def _report_fold(args: argparse.Namespace, result: Any) -> int:
         )
     }
     print(json.dumps(summary, indent=1))
-    print(f"wrote {args.out}/metrics.json, fold.png, symmetry.png" + ("" if args.no_gif else ", fold.gif"))
+    figures = ("task.png", "task_error.png", "task.gif") if task else ("fold.png", "symmetry.png", "fold.gif")
+    print(f"wrote {args.out}/metrics.json, " + ", ".join(figures[:2] if args.no_gif else figures))
     return 0 if result.success else EXIT_NOT_SUCCESSFUL
 
 

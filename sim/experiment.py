@@ -92,16 +92,14 @@ def run_fold(
     bar: Any = None
     try:
         session.start()
-        bar = _progress(
-            session.total_time, progress, cfg.label if cfg.robot == "controller" else f"{cfg.robot} baseline"
-        )
+        who = cfg.label if cfg.robot == "controller" else f"{cfg.robot} baseline"
+        bar = _progress(session.total_time, progress, f"{cfg.scenario} {who}")
         while not session.done:
             tick = session.state.tick_in_phase
             session.tick()
             bar.update(cfg.control_period)
             if tick % 20 == 0 and session.state.series.error:
-                err = 100 * session.state.series.error[-1][1] / cfg.side
-                bar.set_postfix(phase=session.phase.name, err=f"{err:.1f}%", refresh=False)
+                bar.set_postfix(phase=session.phase.name, err=_error_text(session), refresh=False)
         bar.finish()
     except StopRun:
         session.state.stopped = True
@@ -125,6 +123,15 @@ def run_fold(
     if error is not None:
         raise error
     return result
+
+
+def _error_text(session: Session) -> str:
+    """The last task error for the progress bar: % of the side (symmetry), mm per cover point (coverage)."""
+    error = session.state.series.error[-1][1]
+    cover = getattr(session.scene.task, "cover_points", None)
+    if cover is not None:
+        return f"{1e3 * error / len(cover):.1f}mm"
+    return f"{100 * error / session.cfg.side:.1f}%"
 
 
 def _mirror_reference(
@@ -155,7 +162,7 @@ class _Bar:
         self.bar = tqdm(
             total=round(total, 3),
             unit="sim s",
-            desc=f"fold {label}",
+            desc=label,
             mininterval=0.5,
             file=file,
             bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]{postfix}",

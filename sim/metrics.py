@@ -38,7 +38,8 @@ def run_metrics(
     cfg, st, scenario = session.cfg, session.state, session.scenario
     rec = st.series
     L = cfg.side
-    err = rec.error
+    # a task without a plane (a coverage task) records its own error (task_metrics), not a symmetry error
+    err = [] if session.scene is not None and session.scene.plane is None else rec.error
     phase_end = {ph["name"]: value_at(err, ph["end"]) for ph in st.phases}
     symmetry = phase_symmetry(err, st.phases, L)
     controlled_end = next((ph["end"] for ph in st.phases if ph["name"] == "to_plane"), None)

@@ -232,6 +232,17 @@ def test_run_names_the_scenario_and_fold_is_its_name_for_the_fold(tmp_path, caps
     assert a["symmetry_error"] == b["symmetry_error"] and a["phases"] == b["phases"]
 
 
+def test_run_a_coverage_task_reports_its_own_error_and_figures(tmp_path, capsys):
+    out = tmp_path / "table"
+    code = main(["run", "cloth-table", "--nodes", "5", "--no-gif", "--quiet", "--out", str(out)])
+    printed = capsys.readouterr().out
+    m = json.loads((out / "metrics.json").read_text())
+    assert code == (0 if m["success"] else 3)
+    assert '"final_task_error_per_point"' in printed and "phase_symmetry" not in printed
+    assert "task.png, task_error.png" in printed and (out / "task.png").exists() and not (out / "fold.png").exists()
+    assert m["phase_symmetry"] == {} and m["symmetry_error"] == [] and len(m["task_error"]) == 200
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_sigint_and_sigterm_during_a_fold_both_exit_130_and_keep_the_outputs(signum, tmp_path):
     out = tmp_path / "fold"
