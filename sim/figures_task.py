@@ -9,9 +9,9 @@
   task's maximum time.
 * ``task.gif``: the whole run with the strip's camera, one image per recorded frame.
 
-matplotlib's 3D axes draw each collection in one piece (no depth sort between them), which is
-enough for a cloth and one obstacle; the obstacle is drawn see-through so that the object stays
-visible behind it.
+matplotlib's 3D axes draw each collection in one piece, so the pictures draw in a fixed order
+instead of by depth: the obstacle (see-through), the object, the grippers, and the cover points
+on top, so that every cover point shows, also under the cloth.
 """
 
 from __future__ import annotations
@@ -89,6 +89,7 @@ def _draw(ax: Any, frame: dict[str, Any], bounds: tuple[np.ndarray, np.ndarray])
     pic: TaskPicture = frame["scene"]
     x = np.asarray(frame["points"], dtype=float)
     ax.cla()
+    ax.computed_zorder = False  # drawn in order: the obstacle, the object, the grippers, the cover points
     if len(pic.obstacles):
         ax.add_collection3d(Poly3DCollection(pic.obstacles, facecolor=OBSTACLE_RGBA, edgecolor="none"))
     if pic.faces is not None:
