@@ -41,6 +41,7 @@ nav:
   - Models: models.md
   - The folding experiment: folding.md
   - Scenarios and the engine: scenarios.md
+  - The field's coverage tasks: tasks.md
   - The fold in the browser: web.md
   - Gymnasium environment: gym.md
   - Benchmarks: benchmarks.md
@@ -91,7 +92,7 @@ nav:
           - Engine and scenarios: api/harness/engine.md
           - Gymnasium environment: api/harness/gym_env.md
           - Scripted user: api/harness/user.md
-          - Cloth: api/harness/cloth.md
+          - Cloth and rope: api/harness/cloth.md
           - Sweeps: api/harness/sweep.md
           - Sensing and camera: api/harness/sensing.md
 
