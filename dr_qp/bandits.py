@@ -243,10 +243,25 @@ class ModelSelector:
             raise InvalidInputError("config", "a dr_qp.ControllerConfig or None", type(config).__name__)
         self.config = ControllerConfig() if config is None else config
         self._commands: FloatArray | None = None  # every arm's command on the last tick
+        self._reported: float | None = None  # the task error reported for this tick
+        self._reporting = False  # the pipeline reports its task's error (the reference's reward)
 
     def __repr__(self) -> str:
         """The acting arm, e.g. ``ModelSelector(arm 12: DiminishingRigidity(...))``."""
         return f"ModelSelector(arm {self.active}: {self.models[self.active]!r})"
+
+    def report_error(self, error: float) -> None:
+        """The task's own error now (before this tick's ``Controller.step``): reward with its drop.
+
+        The reference (smmap) rewards an arm with the drop of the task's error over its tick.
+        Once a pipeline reports it (``CoverageTask.error`` or ``SymmetryTask.error`` of the
+        sensed points, any unit), every reward is its drop; a tick without a report gives no
+        reward.  Without reports the reward is the drop of ``|W^1/2 b|`` (the class docstring).
+        """
+        value = float(error)
+        if not np.isfinite(value):
+            raise InvalidInputError("error", "a finite task error", repr(error))
+        self._reported, self._reporting = value, True
 
     def bind(self, distances: FloatArray) -> None:
         """Bind every arm."""
@@ -260,10 +275,14 @@ class ModelSelector:
     ) -> tuple[FloatArray, FloatArray]:
         """Reward the last arm, pick this tick's, and give its normal equations."""
         self._start(points, origins)
-        error = float(np.sqrt(np.sum(weights * np.einsum("ij,ij->i", target, target))))
+        if self._reporting:  # the task's own error, or nothing to reward with on this tick
+            error: float | None = self._reported
+            self._reported = None
+        else:
+            error = float(np.sqrt(np.sum(weights * np.einsum("ij,ij->i", target, target))))
         bandit = self.bandit
         wants = isinstance(bandit, CommandBandit) and bool(bandit.needs_commands)
-        if self._last_error is not None:
+        if self._last_error is not None and error is not None:
             if wants and self._commands is not None:
                 assert isinstance(bandit, CommandBandit)
                 bandit.set_commands(self._commands)

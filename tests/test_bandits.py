@@ -349,3 +349,39 @@ def test_a_zero_damping_threshold_never_damps_the_arms():
     grad = rng.normal(size=(1, 12))
     out = damped_solve(hess, grad, dr_qp.ControllerConfig(damping_threshold=0.0))
     np.testing.assert_allclose(hess[0] @ out[0], grad[0], rtol=1e-5, atol=1e-8)
+
+
+class _Recorder:
+    """A bandit that always picks arm 0 and records its rewards."""
+
+    def __init__(self) -> None:
+        self.rewards: list[float] = []
+
+    def select(self) -> int:
+        return 0
+
+    def update(self, arm: int, reward: float) -> None:
+        self.rewards.append(reward)
+
+
+def test_a_reported_task_error_is_the_reward_and_a_tick_without_a_report_gives_none():
+    rest = make_grid(4, 4)
+    poses = poses_at(rest[[0, 15]] + [0.0, 0.0, 0.005])
+    recorder = _Recorder()
+    selector = dr_qp.ModelSelector(
+        [dr_qp.DiminishingRigidity(10.0, 10.0), dr_qp.DiminishingRigidity(20.0, 20.0)], recorder
+    )
+    ctrl = dr_qp.Controller(rest, [[0], [15]], model=selector)
+    for error in (3.0, 2.0, 1.5):
+        selector.report_error(error)
+        ctrl.step(rest, poses, np.full((16, 3), 0.01))
+    assert recorder.rewards == [1.0, 0.5]  # the drops of the reported error
+    ctrl.step(rest, poses, np.full((16, 3), 0.01))  # not reported: no reward, and none on the next
+    selector.report_error(1.0)
+    ctrl.step(rest, poses, np.full((16, 3), 0.01))
+    assert recorder.rewards == [1.0, 0.5]
+    selector.report_error(0.25)
+    ctrl.step(rest, poses, np.full((16, 3), 0.01))
+    assert recorder.rewards == [1.0, 0.5, 0.75]
+    with pytest.raises(dr_qp.InvalidInputError, match="error"):
+        selector.report_error(float("nan"))
