@@ -73,8 +73,6 @@ stretches more: 4 to 5 % settled, up to 16 % transiently at n = 25 while folding
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from typing import Any
 
@@ -85,6 +83,7 @@ from numpy.typing import NDArray
 from dr_qp.errors import InvalidInputError
 
 from .grid import grid_faces, grid_points, mesh_edges, mirror_nodes, structural_pairs, write_obj
+from .soft_body import check_world, load_soft_body, stability_ratio
 from .world import step_parameters
 
 __all__ = [
@@ -206,13 +205,7 @@ class ClothSpec:
 # --------------------------------------------------------------------------- grid and mesh
 
 
-def stability_ratio(spec: ClothSpec, dt: float, substeps: int) -> float:
-    """``(k + k_bend) h^2 / m_node`` with ``h = dt / substeps``: keep it below ~1 (explicit springs)."""
-    h = dt / substeps
-    return (spec.elastic_stiffness + spec.bending_stiffness) * h * h / spec.node_mass
-
-
-def required_substeps(spec: ClothSpec, dt: float, limit: float = STABILITY_LIMIT) -> int:
+def required_substeps(spec: Any, dt: float, limit: float = STABILITY_LIMIT) -> int:
     """Smallest number of substeps that keeps :func:`stability_ratio` at or below ``limit``.
 
     Parameters
@@ -388,23 +381,6 @@ class Cloth:
         return np.flatnonzero(d <= radius)
 
 
-def _index_map(raw: FloatArray, rest: FloatArray, tol: float) -> IntArray | None:
-    """Match simulation vertices to grid nodes; ``None`` for the identity."""
-    if raw.shape != rest.shape:
-        raise RuntimeError(
-            f"pybullet's simulation mesh has {len(raw)} vertices, the OBJ grid {len(rest)}: "
-            "the loader merged or split vertices"
-        )
-    if np.max(np.abs(raw - rest)) <= tol:
-        return None
-    from scipy.spatial import cKDTree
-
-    dist, idx = cKDTree(raw).query(rest)
-    if np.max(dist) > tol or len(np.unique(idx)) != len(rest):
-        raise RuntimeError("pybullet's simulation mesh vertices do not match the OBJ grid")
-    return idx.astype(np.intp)
-
-
 def make_cloth(client: int, spec: ClothSpec | None = None, *, check_stability: bool = True) -> Cloth:
     """Load the cloth into a world made by :func:`dr_qp_sim.world.make_world`.
 
@@ -426,49 +402,15 @@ def make_cloth(client: int, spec: ClothSpec | None = None, *, check_stability: b
     Cloth
     """
     spec = ClothSpec() if spec is None else spec
-    dt, substeps = step_parameters(client)
-    if check_stability and stability_ratio(spec, dt, substeps) > 1.0:
-        need = required_substeps(spec, dt)
-        raise InvalidInputError(
-            "substeps",
-            f"at least {need} internal steps per dt = {dt:.6g} s for this cloth (make_world(dt, substeps={need}), "
-            "dr_qp_sim.cloth.required_substeps; explicit springs explode above k h^2 / m_node ~ 1.2)",
-            f"{substeps}, which make k h^2 / m_node = {stability_ratio(spec, dt, substeps):.2f}",
-        )
-    gz = p.getPhysicsEngineParameters(physicsClientId=client)["gravityAccelerationZ"]
-    if gz == 0.0:
-        raise InvalidInputError(
-            "client", "a world with gravity set (dr_qp_sim.world.reset_world) before the cloth loads", "gravity 0"
-        )
+    dt, _ = step_parameters(client)
+    check_world(
+        client,
+        spec,
+        limit=1.0 if check_stability else math.inf,
+        need=required_substeps(spec, dt),
+        what="cloth",
+        why="dr_qp_sim.cloth.required_substeps; explicit springs explode above k h^2 / m_node ~ 1.2",
+    )
     rest = grid_points(spec.n, spec.side, spec.top, spec.plane)
-    faces = grid_faces(spec.n, spec.diagonals)
-    with tempfile.TemporaryDirectory(prefix="dr_qp_cloth_") as folder:
-        path = os.path.join(folder, "cloth.obj")
-        write_obj(path, rest, faces)
-        body = p.loadSoftBody(
-            path,
-            basePosition=[0.0, 0.0, 0.0],
-            mass=spec.mass,
-            useMassSpring=1,
-            useBendingSprings=1,  # ignored by pybullet: bending is on iff springBendingStiffness > 0
-            springElasticStiffness=spec.elastic_stiffness,
-            springDampingStiffness=spec.damping_stiffness,
-            springDampingAllDirections=int(spec.damp_all_directions),
-            springBendingStiffness=spec.bending_stiffness,
-            useSelfCollision=int(spec.self_collision),
-            useFaceContact=1,
-            frictionCoeff=spec.friction,
-            collisionMargin=spec.collision_margin,
-            physicsClientId=client,
-        )
-    if body < 0:
-        raise RuntimeError("pybullet failed to load the cloth OBJ")
-    p.changeVisualShape(body, -1, rgbaColor=list(spec.rgba), flags=0, physicsClientId=client)
-    # Bullet puts a soft body to sleep once it has been nearly still for a while, and moving the
-    # kinematic grippers it is anchored to does not wake it: measured in a fold where the
-    # autonomous grippers waited at an obstacle, the whole cloth froze in mid-air and later
-    # stretched 3.8 times as the user lifted the anchored nodes alone.
-    p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client)
-    _, verts = p.getMeshData(body, -1, flags=p.MESH_DATA_SIMULATION_MESH, physicsClientId=client)
-    index_map = _index_map(np.asarray(verts, dtype=np.float64), rest, tol=1e-6)
+    body, index_map = load_soft_body(client, rest, grid_faces(spec.n, spec.diagonals), spec, "cloth")
     return Cloth(client, body, spec, index_map)

@@ -66,9 +66,7 @@ def run_metrics(
         {k: v["end_mean"] for k, v in symmetry.items()},
         quarter_error=None if quality is None else quality["quarter_error"],
         mirror_quarter_error=None if mirror is None else mirror["quarter_error"],
-        task_error_per_point=task.get("final_task_error_per_point"),
-        collisions=sum(1 for _, d in rec.obstacle if d < 0.0),
-        task_success_level=task.get("success_level"),
+        task=task,
     )
     checks = scenario.checks(cfg, outcome)
     min_obstacle = (

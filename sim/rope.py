@@ -81,8 +81,6 @@ still / a gripper moving.)  A 1 cm width instead of 5 mm: stretch 0.96 %, cantil
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from typing import Any
 
@@ -92,8 +90,9 @@ from numpy.typing import NDArray
 
 from dr_qp.errors import InvalidInputError
 
-from .cloth import _index_map, required_substeps, stability_ratio
-from .grid import mesh_edges, write_obj
+from .cloth import required_substeps
+from .grid import mesh_edges
+from .soft_body import check_world, load_soft_body
 from .world import step_parameters
 
 __all__ = [
@@ -374,26 +373,7 @@ def rope_substeps(spec: RopeSpec, dt: float) -> int:
 
     :func:`dr_qp_sim.cloth.required_substeps` with the rope's limit :data:`ROPE_STABILITY_LIMIT`.
     """
-    return required_substeps(spec, dt, limit=ROPE_STABILITY_LIMIT)  # type: ignore[arg-type]
-
-
-def _check_world(client: int, spec: RopeSpec, check_stability: bool) -> None:
-    """Refuse a world whose internal step is too long for the springs, or without gravity."""
-    dt, substeps = step_parameters(client)
-    ratio = stability_ratio(spec, dt, substeps)  # type: ignore[arg-type]
-    if check_stability and ratio > ROPE_STABILITY_LIMIT:
-        need = rope_substeps(spec, dt)
-        raise InvalidInputError(
-            "substeps",
-            f"at least {need} internal steps per dt = {dt:.6g} s for this rope (make_world(dt, substeps={need}), "
-            f"dr_qp_sim.rope.rope_substeps; above k h^2 / m_node ~ 0.74 the rope's springs ring or explode)",
-            f"{substeps}, which make k h^2 / m_node = {ratio:.2f} > {ROPE_STABILITY_LIMIT}",
-        )
-    gz = p.getPhysicsEngineParameters(physicsClientId=client)["gravityAccelerationZ"]
-    if gz == 0.0:
-        raise InvalidInputError(
-            "client", "a world with gravity set (dr_qp_sim.world.reset_world) before the rope loads", "gravity 0"
-        )
+    return required_substeps(spec, dt, limit=ROPE_STABILITY_LIMIT)
 
 
 def make_rope(client: int, spec: RopeSpec | None = None, *, check_stability: bool = True) -> Rope:
@@ -410,32 +390,15 @@ def make_rope(client: int, spec: RopeSpec | None = None, *, check_stability: boo
         The :class:`Rope`.
     """
     spec = RopeSpec() if spec is None else spec
-    _check_world(client, spec, check_stability)
+    dt, _ = step_parameters(client)
+    check_world(
+        client,
+        spec,
+        limit=ROPE_STABILITY_LIMIT if check_stability else math.inf,
+        need=rope_substeps(spec, dt),
+        what="rope",
+        why="dr_qp_sim.rope.rope_substeps; above k h^2 / m_node ~ 0.74 the rope's springs ring or explode",
+    )
     rest = rope_points(spec)
-    with tempfile.TemporaryDirectory(prefix="dr_qp_rope_") as folder:
-        path = os.path.join(folder, "rope.obj")
-        write_obj(path, rest, rope_faces(int(spec.segments)))
-        body = p.loadSoftBody(
-            path,
-            basePosition=[0.0, 0.0, 0.0],
-            mass=spec.mass,
-            useMassSpring=1,
-            useBendingSprings=1,  # ignored by pybullet: bending is on iff springBendingStiffness > 0
-            springElasticStiffness=spec.elastic_stiffness,
-            springDampingStiffness=spec.damping_stiffness,
-            springDampingAllDirections=int(spec.damp_all_directions),
-            springBendingStiffness=spec.bending_stiffness,
-            useSelfCollision=int(spec.self_collision),
-            useFaceContact=1,
-            frictionCoeff=spec.friction,
-            collisionMargin=spec.collision_margin,
-            physicsClientId=client,
-        )
-    if body < 0:
-        raise RuntimeError("pybullet failed to load the rope OBJ")
-    p.changeVisualShape(body, -1, rgbaColor=list(spec.rgba), flags=0, physicsClientId=client)
-    # as for the cloth: a sleeping soft body is not woken by the kinematic grippers it hangs from
-    p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client)
-    _, verts = p.getMeshData(body, -1, flags=p.MESH_DATA_SIMULATION_MESH, physicsClientId=client)
-    index_map = _index_map(np.asarray(verts, dtype=np.float64), rest, tol=1e-6)
+    body, index_map = load_soft_body(client, rest, rope_faces(int(spec.segments)), spec, "rope")
     return Rope(client, body, spec, index_map)

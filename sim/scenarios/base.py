@@ -65,11 +65,8 @@ class Outcome:
         mirror_quarter_error: the mirror baseline's on the same scene (None: not measured).
         at_end: the run is judged at its end; False (a Gymnasium episode, which ends before the
             cloth is displayed) leaves out the checks of the cloth's final state.
-        task_error_per_point: a coverage task's error at the end over its cover points' count, m
-            (None: not a coverage task).
-        collisions: ticks on which an autonomous gripper was inside an obstacle.
-        task_success_level: the largest task error per cover point that succeeds, m (None: not
-            a coverage task).
+        task: what the scenario adds to the metrics (:meth:`Scenario.task_metrics`; empty for
+            the fold's scenarios).
     """
 
     completed: bool
@@ -80,9 +77,7 @@ class Outcome:
     quarter_error: float | None = None
     mirror_quarter_error: float | None = None
     at_end: bool = True
-    task_error_per_point: float | None = None
-    collisions: int = 0
-    task_success_level: float | None = None
+    task: dict[str, Any] = field(default_factory=dict)
 
 
 class Scenario:

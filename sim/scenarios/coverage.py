@@ -223,8 +223,8 @@ class CoverageScenario(Scenario):
     def checks(self, cfg: FoldConfig, outcome: Outcome) -> dict[str, bool]:
         """``completed``, ``stretch_within_limit``, ``no_collision`` and ``covered`` (module docstring)."""
         checks = super().checks(cfg, outcome)
-        checks["no_collision"] = outcome.collisions == 0
-        per_point, level = outcome.task_error_per_point, outcome.task_success_level
+        checks["no_collision"] = outcome.task.get("collisions") == 0
+        per_point, level = outcome.task.get("final_task_error_per_point"), outcome.task.get("success_level")
         checks["covered"] = per_point is not None and level is not None and per_point <= level
         return checks
 
@@ -234,12 +234,6 @@ def _time_below(series: list[list[float]], level: float) -> float | None:
     return next((t for t, e in series if e < level), None)
 
 
-def _flat_cloth(client: int, spec: Any) -> Any:
-    from ..cloth import make_cloth
-
-    return make_cloth(client, spec)
-
-
 def _cloth_grasps(cloth: Any) -> list[np.ndarray]:
     """The two corners of the near edge (row 0), each with the jaw's square of nodes."""
     from ..cloth import jaw_width
@@ -247,6 +241,17 @@ def _cloth_grasps(cloth: Any) -> list[np.ndarray]:
 
     jaw = jaw_width(cloth.spec, DEFAULT_HALF_EXTENTS)
     return [cloth.jaw_nodes(cloth.corner_nodes[c], jaw) for c in ("top_left", "top_right")]
+
+
+def _around(centre: np.ndarray, r: float, angle: np.ndarray, along: np.ndarray, axis: str) -> np.ndarray:
+    """(K, 3) points ``r`` (m) from a horizontal cylinder's axis (``"x"`` or ``"y"``) through ``centre`` (3,).
+
+    At ``angle`` (K,) rad from the top, and ``along`` (K,) m along the axis.
+    """
+    across, up = r * np.sin(angle), centre[2] + r * np.cos(angle)
+    if axis == "x":
+        return np.column_stack([along, centre[1] + across, up])
+    return np.column_stack([centre[0] + across, along, up])
 
 
 def _grid(lo: np.ndarray, hi: np.ndarray, count: int) -> np.ndarray:
@@ -272,7 +277,10 @@ class _ClothTask(CoverageScenario):
         return ClothSpec(side=cfg.side, n=cfg.nodes, **options)
 
     def make_object(self, client: int, spec: Any) -> Any:
-        return _flat_cloth(client, spec)
+        """:func:`dr_qp_sim.cloth.make_cloth` of the flat cloth."""
+        from ..cloth import make_cloth
+
+        return make_cloth(client, spec)
 
     def grasps(self, obj: Any) -> list[np.ndarray]:
         return _cloth_grasps(obj)
@@ -339,8 +347,7 @@ class ClothCylinder(_ClothTask):
         """The cloth wrapped on the cylinder, its middle row on the top, each row at its arc length from it."""
         centre, radius = self._cylinder(spec.side)
         r = radius + spec.collision_margin
-        angle = (rest[:, 1] - 0.5 * spec.side) / r
-        return np.column_stack([rest[:, 0], centre[1] + r * np.sin(angle), centre[2] + r * np.cos(angle)])
+        return _around(centre, r, (rest[:, 1] - 0.5 * spec.side) / r, rest[:, 0], "x")
 
     def cover_points(self, cfg: FoldConfig, spec: Any) -> np.ndarray:
         """A 9 x 9 grid on the cylinder's surface: 80 % of the cloth's width, :attr:`reach` either side of the top."""
@@ -348,8 +355,7 @@ class ClothCylinder(_ClothTask):
         r = radius + spec.collision_margin
         half = 0.4 * spec.side
         grid = _grid(np.array([-half, -math.radians(self.reach)]), np.array([half, math.radians(self.reach)]), 9)
-        x, angle = grid[:, 0], grid[:, 1]
-        return np.column_stack([x, centre[1] + r * np.sin(angle), centre[2] + r * np.cos(angle)])
+        return _around(centre, r, grid[:, 1], grid[:, 0], "x")
 
 
 class RopeCylinder(CoverageScenario):
@@ -410,12 +416,11 @@ class RopeCylinder(CoverageScenario):
         """The rope along the arc, its middle on the top, each node at its arc length from it (its width kept)."""
         centre, radius = self._cylinder(spec.length)
         r = radius + 0.5 * spec.width + spec.collision_margin
-        angle = rest[:, 0] / r
-        return np.column_stack([r * np.sin(angle), rest[:, 1], centre[2] + r * np.cos(angle)])
+        return _around(centre, r, rest[:, 0] / r, rest[:, 1], "y")
 
     def cover_points(self, cfg: FoldConfig, spec: Any) -> np.ndarray:
         """15 points on the arc :attr:`reach` either side of the cylinder's top (in the x-z plane), raised by the rope's half width."""
         centre, radius = self._cylinder(spec.length)
         r = radius + 0.5 * spec.width + spec.collision_margin
         angle = np.linspace(-math.radians(self.reach), math.radians(self.reach), 15)
-        return np.column_stack([r * np.sin(angle), np.zeros_like(angle), centre[2] + r * np.cos(angle)])
+        return _around(centre, r, angle, np.zeros_like(angle), "y")

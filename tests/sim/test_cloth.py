@@ -11,7 +11,6 @@ import pytest
 from dr_qp_sim.cloth import (
     STABILITY_LIMIT,
     ClothSpec,
-    _index_map,
     grid_faces,
     grid_points,
     make_cloth,
@@ -23,6 +22,7 @@ from dr_qp_sim.cloth import (
     write_obj,
 )
 from dr_qp_sim.grippers import Gripper
+from dr_qp_sim.soft_body import _index_map
 from dr_qp_sim.world import DEFAULT_DT, DEFAULT_SUBSTEPS, close_world, make_world, step_parameters
 
 N_SMALL = 15
