@@ -159,7 +159,7 @@ def run_case(case: Case, solver: str, config: dr_qp.ControllerConfig | None = No
         row.update(error=f"{type(exc).__name__}: {exc}"[:200], seconds=time.perf_counter() - start)
         return row
     row["seconds"] = time.perf_counter() - start
-    problem = cmd.problems.get("constrained")
+    problem = cmd.twist_problem("constrained") if "constrained" in cmd.problems else None
     q = cmd.twists.ravel()
     if problem is not None and problem.G is not None:
         G, h = _dense(problem.G), np.asarray(problem.h)

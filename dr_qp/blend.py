@@ -57,7 +57,8 @@ def equation_two(
                 jp = rigid_point_jacobian(lever)[:, :per]
                 size = answer_size(np.concatenate([qg, push]))  # as in the least squares: order 1
                 problem = qpmod.build_projection_problem(qg / size, jp, push / size, runner.solver)
-            projected = size * runner.solve(problem, f"projection[{gi}]", record, partial(np.divide, exact, size))
+            fallback = partial(np.divide, exact, size)
+            projected = size * runner.solve(problem, f"projection[{gi}]", record, fallback, np.full(per, size))
         else:
             projected = exact
         out[gi * per : (gi + 1) * per] = tick.gamma[gi] * projected + (1.0 - tick.gamma[gi]) * qg

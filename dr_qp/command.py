@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ._validation import FloatArray
+from .scaling import in_twists
 from .sensing import TrackerReport
 from .tick import Tick, TickRecord
 
@@ -52,7 +53,11 @@ class Command:
             ``1e-6`` of the objective's weight (:data:`dr_qp.qp.VIOLATION_REGULARIZATION`).
         timings: seconds spent in ``jacobian``, ``stretching``, ``collision``, ``build``,
             ``solve`` and ``total``.
-        problems: the ``qpsolvers.Problem`` of each QP solved this tick, by label.
+        problems: the ``qpsolvers.Problem`` of each QP solved this tick, by label, over the
+            scaled variable ``y = x / scale`` that the solver saw (:mod:`dr_qp.scaling`).
+        problem_scales: ``scale`` (n,) of each of those problems, by label: a twist ``x``
+            (m/s, rad/s) is ``scale * y``, so a row ``G_y y <= h`` reads ``(G_y / scale) x <= h``
+            and a bound ``lb_y`` is ``scale * lb_y`` in m/s.
         tick: the :class:`dr_qp.Tick` the command was computed from (points, pair geometry,
             proximities, the least-squares terms).
         model: the model that acted, e.g. ``"DiminishingRigidity(k_trans=14, k_rot=14)"`` (for
@@ -80,9 +85,20 @@ class Command:
     least_violation_only: bool = False
     timings: dict[str, float] = field(default_factory=dict)
     problems: dict[str, Any] = field(default_factory=dict)
+    problem_scales: dict[str, FloatArray] = field(default_factory=dict)
     tick: Tick | None = None
     model: str = ""
     sensing: TrackerReport | None = None
+
+    def twist_problem(self, label: str) -> Any:
+        """``problems[label]`` over the twists (m/s, rad/s) instead of the solver's scaled variable.
+
+        Its minimiser is the solved twist (over the solved columns), its rows and bounds read in
+        m/s (:func:`dr_qp.scaling.in_twists`).  Raises ``KeyError`` for a label not solved.
+        """
+        problem = self.problems[label]
+        scale = self.problem_scales.get(label)
+        return problem if scale is None else in_twists(problem, scale)
 
     @property
     def build_time(self) -> float:
@@ -149,6 +165,7 @@ def assemble_command(
         least_violation_only=record.least_violation_only,
         timings=timings,
         problems=record.problems,
+        problem_scales=record.problem_scales,
         tick=tick,
         model=model,
         sensing=sensing,

@@ -17,7 +17,7 @@ from .errors import NoSolutionFound
 from .least_squares import Conditioning, LeastSquares
 from .limits import Limit, SpeedLimit, assemble
 from .qp_runner import Fallback, QPRunner
-from .scaling import hessian_scale
+from .scaling import VariableScaling
 from .tick import Tick, TickRecord
 
 __all__ = ["ConstrainedQP", "RELAXATION_MARGIN", "RELAXED_REPORT", "SLOWEST_ITERATIONS"]
@@ -87,13 +87,18 @@ class ConstrainedQP:
                 h_eff = np.eye(len(h_eff))
             rows, rhs, labels = assemble(self.limits, tick, ls.columns, cfg.max_speed)
             lb, ub, bound_labels = self._bounds
-            scale = hessian_scale(h_eff) or 1.0
+            # solved for y = x / (d size) (dr_qp.scaling's rule): the rows keep their right-hand
+            # sides, so what they give way by is in their own units
+            scaled = VariableScaling(h_eff, reference, ub)
+            problem = (scaled.hessian(h_eff), scaled.point(reference), scaled.rows(rows), rhs)
+            bounds = (scaled.point(lb), scaled.point(ub))
         record.n_rows = len(rhs)
 
-        def fallback() -> FloatArray:  # pinv mode's answer: equations (1) and (2)
-            return equation_two(exact, tick, cfg.push_speed, record)
+        def fallback() -> FloatArray:  # pinv mode's answer: equations (1) and (2), scaled
+            return scaled.point(equation_two(exact, tick, cfg.push_speed, record))
 
-        x, held = self._solve_rows(h_eff / scale, reference, rows, rhs, lb, ub, record, fallback)
+        y, held = self._solve_rows(*problem, *bounds, record, fallback, scaled.scale)
+        x = scaled.back(y)
         if record.fallback_reason is None:
             # the bounds are a box, the speed limit a ball: bring the answer into the ball along
             # a path on which every (relaxed) row holds, so that the clamp has nothing to do
@@ -114,8 +119,12 @@ class ConstrainedQP:
         ub: FloatArray,
         record: TickRecord,
         fallback: Fallback,
+        scale: FloatArray,
     ) -> tuple[FloatArray, FloatArray]:
         """The QP with hard rows, or with each row relaxed by its least violation.
+
+        Over the scaled variable (``scale``, :mod:`dr_qp.scaling`): the rows' right-hand sides
+        and violations are in their own units.
 
         The rows are relaxed when they cannot all hold (``least_violation``, then
         ``constrained_relaxed``).
@@ -129,9 +138,9 @@ class ConstrainedQP:
                 problem = qpmod.build_constrained_problem(hess, reference, rows, rhs, lb, ub, solver)
             if len(rhs) == 0:
                 runner.relaxing = False
-                return runner.solve(problem, "constrained", record, fallback), rhs
+                return runner.solve(problem, "constrained", record, fallback, scale), rhs
             try:
-                return runner.solve(problem, "constrained", record, None), rhs
+                return runner.solve(problem, "constrained", record, None, scale), rhs
             except NoSolutionFound as exc:  # infeasible rows: let each give way as little as it must
                 if exc.info.get("time_limit"):  # out of time, not out of room: no relaxation
                     if runner.fallback != "pinv":
@@ -144,7 +153,7 @@ class ConstrainedQP:
             least = qpmod.build_least_violation_problem(rows, rhs, lb, ub, solver, hess, reference)
         n = len(reference)
         try:
-            x1 = runner.solve(least, "least_violation", record, None)[:n]
+            x1 = runner.solve(least, "least_violation", record, None, np.r_[scale, np.ones(len(rhs))])[:n]
         except NoSolutionFound as exc:
             if runner.fallback == "pinv":
                 record.fallback_reason = f"least_violation: {exc}"
@@ -157,7 +166,7 @@ class ConstrainedQP:
         with record.timed("build"):
             problem = qpmod.build_constrained_problem(hess, reference, rows, relaxed, lb, ub, solver)
         try:
-            return runner.solve(problem, "constrained_relaxed", record, None), relaxed
+            return runner.solve(problem, "constrained_relaxed", record, None, scale), relaxed
         except NoSolutionFound:
             # the relaxed rows leave a sliver (often a point) that iterative solvers do not
             # resolve: the least-violation twist is already the one nearest the task's answer
@@ -228,18 +237,21 @@ class ConstrainedQP:
         for _ in range(SLOWEST_ITERATIONS):
             with record.timed("build"):
                 weight = metric * np.repeat(c, per)
+                # dr_qp.scaling's rule: here each variable over its bound
+                scaled = VariableScaling(np.diag(weight), np.zeros(len(metric)), ub)
+                g, lo, hi = scaled.rows(rows), scaled.point(lb), scaled.point(ub)
                 problem = qpmod.build_constrained_problem(
-                    np.diag(weight), np.zeros(len(metric)), rows, rhs, lb, ub, self.runner.solver
+                    scaled.hessian(np.diag(weight)), np.zeros(len(metric)), g, rhs, lo, hi, self.runner.solver
                 )
             try:
-                x0 = self.runner.solve(problem, "slowest", record, None)
+                x0 = scaled.back(self.runner.solve(problem, "slowest", record, None, scaled.scale))
             except NoSolutionFound as exc:  # out of time, or the solver failed
                 # an inaccurate answer (osqp's "solved inaccurate" on the reweighted QP, whose
                 # weights span six decades) still serves when every row holds there
-                inaccurate = _holding(exc, rows, rhs, lb, ub)
+                inaccurate = _holding(exc, g, rhs, lo, hi)
                 if inaccurate is None or exc.info.get("time_limit"):
                     return x0  # the last one found
-                x0 = inaccurate
+                x0 = scaled.back(inaccurate)
             v = self._speeds(x0)
             if np.all(v <= vmax * (1.0 + 1e-6)):
                 break

@@ -33,7 +33,7 @@ from .constrained import (  # noqa: F401  (importable from here, as before)
 from .least_squares import LeastSquares
 from .limits import Limit, SpeedLimit
 from .qp_runner import Fallback, QPRunner  # noqa: F401  (importable from here, as before)
-from .scaling import answer_size, hessian_scale, jacobi_scaling
+from .scaling import VariableScaling
 from .tick import Tick, TickRecord
 
 __all__ = ["make_formulation", "takes_limits", "Formulation", "Pinv", "PaperQP"]
@@ -98,7 +98,7 @@ class PaperQP:
         with record.timed("build"):
             tick_problem = ls.problem(tick)
             h_eff = ls.qp_hessian(tick_problem.hess, record, tick_problem.cond)
-            if hessian_scale(h_eff) == 0.0:  # no point has a target: equation (1) gives zero twists
+            if not np.any(np.diagonal(h_eff)):  # no point has a target: equation (1) gives zero twists
                 empty = True
             else:
                 empty = False
@@ -109,20 +109,19 @@ class PaperQP:
                 if answer.mu is not None:
                     h_eff = h_eff + np.diag(answer.mu)
                     full = answer.limited
-                # the solver's variable is y = x / (d size): d = diag(H)^-1/2 gives the Hessian a
-                # unit diagonal, and size (the largest entry of the closed-form d^-1 x) gives y
-                # entries of order 1 whatever k, so the +-LOOSE_BOUND box never binds (at
-                # k = 1e3 the unclamped answer is ~1e20 m/s) and the solver's tolerances are
-                # relative to the answer
-                d = jacobi_scaling(h_eff)
-                size = answer_size(full / d)
+                # the solver's variable is y = x / (d size) (dr_qp.scaling): at k = 1e3 the
+                # unclamped answer is ~1e20 m/s, and scaled the +-LOOSE_BOUND box never binds
+                scaled = VariableScaling(h_eff, full)
                 problem = qpmod.build_least_squares_problem(
-                    h_eff * np.outer(d, d), d * tick_problem.grad / size, self.runner.solver, bound=qpmod.LOOSE_BOUND
+                    scaled.hessian(h_eff),
+                    scaled.gradient(tick_problem.grad),
+                    self.runner.solver,
+                    bound=qpmod.LOOSE_BOUND,
                 )
         if empty:
             return equation_two(np.zeros(len(ls.columns)), tick, push, record, self.runner)
-        y = self.runner.solve(problem, "least_squares", record, lambda: full / (d * size))
-        return equation_two(ls.reduce(d * size * y), tick, push, record, self.runner)
+        y = self.runner.solve(problem, "least_squares", record, lambda: scaled.point(full), scaled.scale)
+        return equation_two(ls.reduce(scaled.back(y)), tick, push, record, self.runner)
 
 
 def takes_limits(formulation: str | None) -> bool:

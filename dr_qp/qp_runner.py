@@ -74,9 +74,17 @@ class QPRunner:
         self.relaxing = False
 
     def solve(
-        self, problem: qpsolvers.Problem, label: str, record: TickRecord, fallback: Fallback | None
+        self,
+        problem: qpsolvers.Problem,
+        label: str,
+        record: TickRecord,
+        fallback: Fallback | None,
+        scale: FloatArray | None = None,
     ) -> FloatArray:
         """The solution of ``problem``, or ``fallback()`` if it fails and ``config.fallback`` is ``"pinv"``.
+
+        ``scale`` (n,): the problem is over ``y = x / scale`` (:mod:`dr_qp.scaling`); it goes
+        into ``Command.problem_scales`` beside the problem.
 
         Raises:
             NoSolutionFound: the solver failed (or the tick's time is spent) and there is no
@@ -84,6 +92,8 @@ class QPRunner:
         """
         with record.timed("solve"):
             record.problems[label] = problem
+            if scale is not None:
+                record.problem_scales[label] = scale
             init = self.warm.get(label) if self.warm_start else None
             if init is not None and len(init) != len(problem.q):
                 init = None

@@ -158,6 +158,7 @@ class TickRecord:
         time_limit: the seconds that deadline allows (``solver_time_limit``), or None.
         timings: seconds per stage (see :class:`dr_qp.Command`).
         problems: the QPs solved, by label.
+        problem_scales: (n,) per label, the scale of each QP's variable (``x = scale * y``).
         active, n_rows, damped, fallback_reason, relaxed, least_violation_only: as in
             :class:`dr_qp.Command`.
         limited: (G,) bool, grippers the speed-limited least squares put at the limit.
@@ -167,6 +168,7 @@ class TickRecord:
     time_limit: float | None = None
     timings: dict[str, float] = field(default_factory=dict)
     problems: dict[str, Any] = field(default_factory=dict)
+    problem_scales: dict[str, FloatArray] = field(default_factory=dict)
     active: list[str] = field(default_factory=list)
     n_rows: int = 0
     damped: bool = False

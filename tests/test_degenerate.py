@@ -134,18 +134,19 @@ def test_nearly_unreachable_targets_are_clamped(cloth, k, mode, solver, formulat
 
 # Largest |twist_qp - twist_pinv| (m/s, rad/s) at k = 200, 300, 1e3 on this cloth, where the
 # unclamped answer of equation (1) is 10 to 1e20 m/s (paper preset).  The least-squares QP's
-# variable is the twist over the closed-form answer's size, Jacobi-scaled (dr_qp.controller), so
+# variable is the twist over the closed-form answer's size, Jacobi-scaled (dr_qp.scaling), so
 # its +-1e4 box never binds.  Measured, paper formulation: 2e-11 to 5e-11 for clarabel, daqp,
 # osqp, piqp, quadprog, 2.4e-6 for proxqp.  Constrained formulation (centred on the clamped
-# answer, no row binds, the problem kept in twist units so that Command.problems reads in m/s):
-# 3e-12 for daqp, osqp, quadprog; at k = 200 3.8e-5 clarabel, 2.1e-4 piqp, 9.4e-4 proxqp (rad/s,
-# on rotations of 2.7 rad/s).  The interior-point solvers stop at residuals of ~1e-10 on a Hessian
-# whose smallest eigenvalue is 1e-7 of its largest (a one-node gripper's rotation), so their
-# error lies along that weakly determined rotation.  With the defaults (rotation weighted) every
-# solver is within 1.5e-7.
+# answer, no row binds; the same rule, capped at the speed box): 3e-12 for daqp, osqp, quadprog;
+# at k = 200 1.5e-7 clarabel, 9.4e-6 piqp, 6.3e-6 proxqp (rad/s, on rotations of 2.7 rad/s;
+# before the cap, scaled by its largest diagonal entry only: 3.8e-5, 2.1e-4, 9.4e-4).  The
+# interior-point solvers stop at residuals of ~1e-10 on a Hessian whose smallest eigenvalue is
+# 1e-7 of its largest (a one-node gripper's rotation), so their error lies along that weakly
+# determined rotation; the tolerances leave 5x for other builds.  With the defaults (rotation
+# weighted) every solver is within 1.5e-7.
 BIG_ANSWER_TOL = {
     "paper": {"proxqp": 2e-5},  # the others 5e-10
-    "constrained": {"clarabel": 3e-4, "piqp": 1e-3, "proxqp": 3e-3},  # the others 5e-10
+    "constrained": {"clarabel": 1e-6, "piqp": 5e-5, "proxqp": 5e-5},  # the others 5e-10
 }
 
 

@@ -253,7 +253,7 @@ def test_contradictory_rows_are_relaxed_not_raised(solver):
     assert set(cmd.relaxed_rows) & {"collision[1,0]", "collision[1,1]"}
     assert all(v > 0 for v in cmd.relaxed_rows.values())
     assert "least_violation" in cmd.problems and "constrained_relaxed" in cmd.problems
-    problem = cmd.problems["constrained"]
+    problem = cmd.twist_problem("constrained")
     G = problem.G.toarray() if hasattr(problem.G, "toarray") else np.asarray(problem.G)
     over = G @ cmd.twists.ravel() - problem.h
     reported = np.array([cmd.relaxed_rows.get(f"collision[1,{k}]", 0.0) for k in range(2)])
@@ -288,7 +288,7 @@ def test_a_failing_solver_still_gives_a_constrained_command():
         cmd = ctrl.step(points, poses, velocity, obstacles=[box])
     assert not cmd.fallback_used and np.all(np.isfinite(cmd.twists))
     assert "collision[1,0]" in cmd.relaxed_rows
-    problem = cmd.problems["constrained"]
+    problem = cmd.twist_problem("constrained")
     G = problem.G.toarray() if hasattr(problem.G, "toarray") else np.asarray(problem.G)
     violation = np.maximum(G @ cmd.twists.ravel() - problem.h, 0.0)
     assert np.linalg.norm(violation) <= np.linalg.norm(np.maximum(-problem.h, 0.0)) + 1e-12

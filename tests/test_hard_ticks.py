@@ -47,7 +47,7 @@ def test_no_clamp_after_the_qp_undoes_a_retreat(solver):
     retreat = (ctrl.config.min_distance - cmd.obstacle_distance[1]) / ctrl.config.collision_horizon
     speed = np.hypot(np.linalg.norm(cmd.twists[1, :3]), np.linalg.norm(cmd.twists[1, 3:]) / 20)
     assert speed == pytest.approx(ctrl.config.max_speed, rel=1e-6)
-    problem = cmd.problems["constrained"]
+    problem = cmd.twist_problem("constrained")
     G = problem.G.toarray() if hasattr(problem.G, "toarray") else problem.G
     assert retreat > 0.0 and float(G[0] @ cmd.twists.ravel() - problem.h[0]) <= 1e-6
     assert "slowest" in cmd.problems  # the row asks for a retreat: x0 = 0 does not hold it
@@ -67,9 +67,9 @@ def solve_labels(monkeypatch):
     labels: list[str] = []
     solve = QPRunner.solve
 
-    def counting(self, problem, label, record, fallback):
+    def counting(self, problem, label, record, fallback, scale=None):
         labels.append(label)
-        return solve(self, problem, label, record, fallback)
+        return solve(self, problem, label, record, fallback, scale)
 
     monkeypatch.setattr(QPRunner, "solve", counting)
     return labels

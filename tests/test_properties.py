@@ -118,7 +118,7 @@ def test_the_constrained_rows_hold_whenever_they_can(tick, solver):
     inst, gains = tick
     ctrl, cmd = _step(inst, mode="qp", solver=solver, formulation="constrained", solver_time_limit=None, **gains)
     assert not cmd.fallback_used
-    problem = cmd.problems["constrained"]
+    problem = cmd.twist_problem("constrained")
     if problem.G is None:
         return
     G, h = _dense(problem.G), np.asarray(problem.h)

@@ -194,7 +194,7 @@ def test_constrained_stretch_rows_hold(solver):
         rows = np.einsum("pk,pkc->pc", u, jac[j] - jac[i])
         scale = np.linalg.norm(rows, axis=1)
         limit = np.maximum(bound / scale, -cfg.max_speed)
-        solution = qpsolvers.solve_problem(cmd.problems["constrained"], solver, **dr_qp.qp.solver_options(solver))
+        solution = qpsolvers.solve_problem(cmd.twist_problem("constrained"), solver, **dr_qp.qp.solver_options(solver))
         worst = max(worst, float((rows @ solution.x / scale - limit).max()))
         # ... and the speed clamp after it only scales the twist: the pairs that must shorten do
         rate = rows @ cmd.twists.ravel()
@@ -222,9 +222,9 @@ def test_constrained_speed_limit_equals_pinv_clamp(solver):
         velocity = inst.velocity + [1.0, -0.5, 0.3]
         _, ref = _step(inst, velocity=velocity, mode="pinv")
         _, cmd = _step(inst, velocity=velocity, mode="qp", solver=solver, formulation="constrained")
-        problem = cmd.problems["constrained"]
-        np.testing.assert_array_equal(problem.ub, np.tile(bound, len(inst.nodes)))
-        np.testing.assert_array_equal(problem.lb, -problem.ub)
+        problem = cmd.twist_problem("constrained")
+        np.testing.assert_allclose(problem.ub, np.tile(bound, len(inst.nodes)))
+        np.testing.assert_array_equal(problem.lb, -problem.ub)  # in m/s: the bounds times their scale
         speed = np.hypot(np.linalg.norm(cmd.twists[:, :3], axis=1), np.linalg.norm(cmd.twists[:, 3:], axis=1) / 20)
         assert speed.max() <= MAX_SPEED * (1 + 1e-12)
         assert np.all(np.abs(cmd.twists) <= bound)
