@@ -15,7 +15,7 @@ import numpy as np
 from ._validation import FloatArray
 from .config import ControllerConfig
 from .jacobian import assembly_maps
-from .least_squares import damped_solve, rotation_weighted
+from .least_squares import Damping, damped_solve, rotation_weighted
 from .models import AdaptiveJacobian, DiminishingRigidity, Model
 
 __all__ = ["reference_arms", "arm_answers"]
@@ -83,12 +83,13 @@ def arm_answers(
         if i not in dr_set:
             hess[i], grad[i] = model.normal_equations(points, origins, weights, target)
     # the controller's rules (dr_qp.least_squares): rotation weight, rotation mode, damping
+    damping = Damping.from_config(cfg)
     if cfg.rotation == "none":  # translation-only least squares
         keep = np.add.outer(6 * np.arange(g), np.arange(3)).ravel()
         out = np.zeros_like(grad)
-        out[:, keep] = damped_solve(hess[:, keep][:, :, keep], grad[:, keep], cfg)
+        out[:, keep] = damped_solve(hess[:, keep][:, :, keep], grad[:, keep], damping)
         return out
-    out = damped_solve(rotation_weighted(hess, g, cfg.rotation_length), grad, cfg)
+    out = damped_solve(rotation_weighted(hess, g, cfg.rotation_length), grad, damping)
     if cfg.rotation == "discard":  # the full answer, translation applied
         out.reshape(len(models), g, 6)[:, :, 3:] = 0.0
     return out

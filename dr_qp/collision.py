@@ -8,7 +8,8 @@ The shapes are in :mod:`dr_qp.shapes` (the obstacles, :class:`~dr_qp.shapes.Grip
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,9 +29,46 @@ from .shapes import (  # noqa: F401  (importable from here, as before)
     fcl_transform,
 )
 
-__all__ = ["collision_gamma", "gamma_of", "avoid_obstacle", "avoid_rigid"]
+if TYPE_CHECKING:  # pragma: no cover
+    from .config import ControllerConfig
+
+__all__ = ["Gamma", "collision_gamma", "gamma_of", "avoid_obstacle", "avoid_rigid"]
 # the shapes (dr_qp.shapes) and the distance queries (dr_qp.proximity_queries) stay importable
 # from here (imported above)
+
+
+@dataclass(frozen=True)
+class Gamma:
+    """Equation (2)'s gamma per gripper, and how far obstacles are queried for it.
+
+    Args:
+        beta: gamma's decay, 1/m (``ControllerConfig.beta``).
+        min_distance: ``d_min``, m, where gamma is 1.
+        influence: obstacles farther than this, m, get no query, no gamma and no collision row
+            (:meth:`dr_qp.ControllerConfig.influence_distance`).
+        on: False (``collision_avoidance=False``, an ablation): gamma is 0 and no obstacle is
+            near, while the distances are still measured.
+    """
+
+    beta: float = 1000.0
+    min_distance: float = 0.005
+    influence: float = 0.025
+    on: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "beta", as_scalar("beta", self.beta, minimum=0.0))
+        object.__setattr__(self, "min_distance", as_scalar("min_distance", self.min_distance, minimum=0.0))
+        object.__setattr__(self, "influence", float(self.influence))
+
+    @classmethod
+    def from_config(cls, config: ControllerConfig) -> Gamma:
+        """The gamma of a controller's configuration."""
+        return cls(config.beta, config.min_distance, config.influence_distance(), config.collision_avoidance)
+
+    def __call__(self, distance: FloatArray) -> FloatArray:
+        """(G,) gamma of the nearest obstacles' distances (G,) m (0 when off)."""
+        gamma = gamma_of(distance, self.beta, self.min_distance)
+        return gamma if self.on else np.zeros_like(gamma)
 
 
 def gamma_of(distance: Any, beta: float, min_distance: float) -> FloatArray:

@@ -62,8 +62,16 @@ class ConstrainedQP:
         """``constrained_stretching_term``: the objective may keep the term beside the rows."""
         return bool(config.constrained_stretching_term)
 
-    def __init__(self, least_squares: LeastSquares, runner: QPRunner, limits: list[Limit], speed: SpeedLimit) -> None:
+    def __init__(
+        self,
+        least_squares: LeastSquares,
+        runner: QPRunner,
+        limits: list[Limit],
+        speed: SpeedLimit,
+        push_speed: float = 0.2,
+    ) -> None:
         self.ls = least_squares
+        self.push_speed = push_speed  # the fallback's equation (2), m/s
         self.runner = runner
         self.limits = limits  # the controller's own list: a limit added to ctrl.limits later applies
         self.speed = speed
@@ -73,19 +81,19 @@ class ConstrainedQP:
 
     def solve(self, tick: Tick, record: TickRecord) -> FloatArray:
         """The constrained QP (relaxed if it must be), its answer within the speed ball."""
-        ls, cfg = self.ls, self.ls.config
+        ls = self.ls
         with record.timed("build"):
             tick_problem = ls.problem(tick)
             answer = ls.closed_form(tick_problem, record)
             exact, reference = answer.exact, ls.clamped(answer.limited)
             h = tick_problem.hess
             qp_cond: Conditioning | None = tick_problem.cond
-            if cfg.rotation == "discard":  # the QP runs over the translation block
+            if ls.rotation_mode == "discard":  # the QP runs over the translation block
                 h, qp_cond = h[np.ix_(ls.translation, ls.translation)], None
             h_eff = ls.qp_hessian(h, record, qp_cond)
             if not np.any(h_eff):  # no point has a target: keep still unless a row says otherwise
                 h_eff = np.eye(len(h_eff))
-            rows, rhs, labels = assemble(self.limits, tick, ls.columns, cfg.max_speed)
+            rows, rhs, labels = assemble(self.limits, tick, ls.columns, ls.max_speed)
             lb, ub, bound_labels = self._bounds
             # solved for y = x / (d size) (dr_qp.scaling's rule): the rows keep their right-hand
             # sides, so what they give way by is in their own units
@@ -95,7 +103,7 @@ class ConstrainedQP:
         record.n_rows = len(rhs)
 
         def fallback() -> FloatArray:  # pinv mode's answer: equations (1) and (2), scaled
-            return scaled.point(equation_two(exact, tick, cfg.push_speed, record))
+            return scaled.point(equation_two(exact, tick, self.push_speed, record))
 
         y, held = self._solve_rows(*problem, *bounds, record, fallback, scaled.scale)
         x = scaled.back(y)
@@ -187,7 +195,7 @@ class ConstrainedQP:
         even ``x0`` is too fast for a gripper (the rows and the speed limit contradict each
         other), the clamp acts and ``Command.relaxed_rows`` reports the rows it undoes.
         """
-        n_grippers, vmax = self.ls.n_grippers, self.ls.config.max_speed
+        n_grippers, vmax = self.ls.n_grippers, self.ls.max_speed
         per, metric = self._speeds.per, self._speeds.metric
         if np.all(self._speeds(x) <= vmax * (1.0 + 1e-12)):
             return x
@@ -231,7 +239,7 @@ class ConstrainedQP:
         """
         n_grippers = self.ls.n_grippers
         per = len(metric) // n_grippers
-        vmax = self.ls.config.max_speed
+        vmax = self.ls.max_speed
         c = np.ones(n_grippers)
         x0 = np.full(len(metric), np.inf)
         for _ in range(SLOWEST_ITERATIONS):

@@ -134,19 +134,19 @@ class Controller:
         self.model: Model = checked_model(model, self.config, params)  # warns from here: names the caller
         warn_unused(params, self.config, self.mode, self.formulation)  # so does this
         self.model.bind(self.distances)
-        self._least_squares = LeastSquares(self.config, len(self.gripper_nodes))
+        self._least_squares = LeastSquares.from_config(self.config, len(self.gripper_nodes))
         self._runner = QPRunner.from_config(self.solver, self.config) if self.mode == "qp" and self.solver else None
         has_rows = takes_limits(self.formulation if self._runner is not None else None)
         self._stretching = Stretching.from_config(self.config)  # the term, and the constrained QP's rows
-        self.limits: list[Limit] = check_limits(
-            limits, self.config, has_rows, self.mode, self.formulation, self._stretching
-        )
+        how = (self.mode, self.formulation)
+        self.limits: list[Limit] = check_limits(limits, self.config, has_rows, *how, self._stretching)
         self.terms: list[Term] = check_terms(terms)
-        self._formulation = make_formulation(self.formulation, self._least_squares, self._runner, self.limits)
+        ls, runner = self._least_squares, self._runner
+        self._formulation = make_formulation(self.formulation, ls, runner, self.limits, self.config)
         self._previous: tuple[FloatArray, FloatArray] | None = None  # last tick's points and twists
         self._obstacles = ObstacleCache()
         grippers = GripperQueries(self.gripper_shapes)
-        self._builder = TickBuilder(
+        self._builder = TickBuilder.from_config(
             self.config, self._stretch, self.tracker, grippers, self._formulation, self._stretching
         )
         self._unseen = UnseenRows(self.n_points, self.config.unseen_hold)

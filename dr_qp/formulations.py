@@ -67,15 +67,16 @@ class Pinv:
         """Always: the term is part of equation (1)."""
         return True
 
-    def __init__(self, least_squares: LeastSquares) -> None:
+    def __init__(self, least_squares: LeastSquares, push_speed: float = 0.2) -> None:
         self.ls = least_squares
+        self.push_speed = push_speed  # equation (2)'s push, m/s
 
     def solve(self, tick: Tick, record: TickRecord) -> FloatArray:
         """Equation (1) in closed form, then equation (2)'s blend."""
         ls = self.ls
         with record.timed("solve"):
             answer = ls.closed_form(ls.problem(tick), record)
-            return equation_two(answer.limited, tick, ls.config.push_speed, record)
+            return equation_two(answer.limited, tick, self.push_speed, record)
 
 
 class PaperQP:
@@ -87,14 +88,15 @@ class PaperQP:
         """Always: the term is part of equation (1)."""
         return True
 
-    def __init__(self, least_squares: LeastSquares, runner: QPRunner) -> None:
+    def __init__(self, least_squares: LeastSquares, runner: QPRunner, push_speed: float = 0.2) -> None:
         self.ls = least_squares
         self.runner = runner
+        self.push_speed = push_speed  # equation (2)'s push, m/s
 
     def solve(self, tick: Tick, record: TickRecord) -> FloatArray:
         """The least-squares QP, then a projection QP per gripper near an obstacle."""
         ls = self.ls
-        push = ls.config.push_speed
+        push = self.push_speed
         with record.timed("build"):
             tick_problem = ls.problem(tick)
             h_eff = ls.qp_hessian(tick_problem.hess, record, tick_problem.cond)
@@ -130,11 +132,19 @@ def takes_limits(formulation: str | None) -> bool:
 
 
 def make_formulation(
-    formulation: str | None, least_squares: LeastSquares, runner: QPRunner | None, limits: list[Limit]
+    formulation: str | None,
+    least_squares: LeastSquares,
+    runner: QPRunner | None,
+    limits: list[Limit],
+    config: ControllerConfig,
 ) -> Formulation:
-    """The formulation of a controller: pinv mode without a QP runner, else the one named."""
+    """The formulation of a controller: pinv mode without a QP runner, else the one named.
+
+    ``config`` gives equation (2)'s ``push_speed`` and the constrained QP's speed box
+    (:meth:`dr_qp.limits.SpeedLimit.from_config`).
+    """
     if runner is None:
-        return Pinv(least_squares)
+        return Pinv(least_squares, config.push_speed)
     if formulation == "paper":
-        return PaperQP(least_squares, runner)
-    return ConstrainedQP(least_squares, runner, limits, SpeedLimit.from_config(least_squares.config))
+        return PaperQP(least_squares, runner, config.push_speed)
+    return ConstrainedQP(least_squares, runner, limits, SpeedLimit.from_config(config), config.push_speed)

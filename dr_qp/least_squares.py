@@ -9,16 +9,18 @@ closed-form answers (:meth:`LeastSquares.closed_form`).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
-from ._validation import BoolArray, FloatArray, IntArray
-from .config import ControllerConfig
+from ._validation import BoolArray, FloatArray, IntArray, as_scalar, check_choice
+from .config import ROTATION_CHOICES, SPEED_LIMITS, ControllerConfig
 from .tick import Tick, TickRecord
 
 __all__ = [
     "LeastSquares",
+    "Damping",
     "Conditioning",
     "SPEED_ITERATIONS",
     "rotation_weighted",
@@ -123,20 +125,45 @@ def rotation_weighted(hess: FloatArray, n_grippers: int, rotation_length: float)
     return out
 
 
-def tikhonov(lam_min: FloatArray | float, lam_max: FloatArray | float, config: ControllerConfig) -> FloatArray:
-    """The Tikhonov term ``(damping sigma_max)^2`` where ``sqrt(lam_min / lam_max) < damping_threshold``, else 0.
+@dataclass(frozen=True)
+class Damping:
+    """The damping rule of equation (1), in one place: the controller's and every bandit arm's.
 
-    ``lam_min``, ``lam_max``: the extreme eigenvalues of ``J^T W J`` (scalars or (A,)); the
-    controller's damping rule (``damping_threshold``, ``damping``), in one place.
+    Args:
+        threshold: ``damping_threshold``: damped when ``sigma_min / sigma_max`` of ``W^1/2 J``
+            is below it (0: never).
+        factor: ``damping``: the Tikhonov term is ``(factor sigma_max)^2``.
+
+    The defaults are :class:`~dr_qp.config.ControllerConfig`'s (:meth:`from_config`).
+    """
+
+    threshold: float = 1e-4
+    factor: float = 1e-3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "threshold", as_scalar("threshold", self.threshold, minimum=0.0))
+        object.__setattr__(self, "factor", as_scalar("factor", self.factor, minimum=0.0))
+
+    @classmethod
+    def from_config(cls, config: ControllerConfig) -> Damping:
+        """The damping rule of a controller's configuration (``damping_threshold``, ``damping``)."""
+        return cls(config.damping_threshold, config.damping)
+
+
+def tikhonov(lam_min: FloatArray | float, lam_max: FloatArray | float, damping: Damping) -> FloatArray:
+    """The Tikhonov term ``(factor sigma_max)^2`` where ``sqrt(lam_min / lam_max) < threshold``, else 0.
+
+    ``lam_min``, ``lam_max``: the extreme eigenvalues of ``J^T W J`` (scalars or (A,));
+    ``damping``: the rule (:class:`Damping`).
     """
     lo = np.maximum(np.asarray(lam_min, dtype=np.float64), 0.0)
     hi = np.asarray(lam_max, dtype=np.float64)
-    ill = (hi > 1e-300) & (np.sqrt(lo / np.maximum(hi, 1e-300)) < config.damping_threshold)
-    return np.where(ill, (config.damping**2) * hi, 0.0)
+    ill = (hi > 1e-300) & (np.sqrt(lo / np.maximum(hi, 1e-300)) < damping.threshold)
+    return np.where(ill, (damping.factor**2) * hi, 0.0)
 
 
-def damped_solve(hess: FloatArray, grad: FloatArray, config: ControllerConfig) -> FloatArray:
-    """``H^-1 g`` for a batch (A, n, n) and (A, n), damped by the controller's rule (:func:`tikhonov`).
+def damped_solve(hess: FloatArray, grad: FloatArray, damping: Damping) -> FloatArray:
+    """``H^-1 g`` for a batch (A, n, n) and (A, n), damped by ``damping`` (:func:`tikhonov`).
 
     The rule needs the eigenvalues, and a batched ``eigh`` is slow, so the batch is screened
     first: ``|H|_F |H^-1|_F`` is at least the condition number of ``H`` and at most ``n`` times
@@ -151,13 +178,13 @@ def damped_solve(hess: FloatArray, grad: FloatArray, config: ControllerConfig) -
         inverse = None
     if inverse is not None:
         estimate = np.linalg.norm(hess, axis=(1, 2)) * np.linalg.norm(inverse, axis=(1, 2))
-        limit = np.inf if config.damping_threshold == 0 else config.damping_threshold**-2  # 0: never damped
+        limit = np.inf if damping.threshold == 0 else damping.threshold**-2  # 0: never damped
         screened = ~(estimate < limit)  # NaN screened too
         solved[~screened] = np.einsum("ajk,ak->aj", inverse[~screened], grad[~screened])
     if screened.any():
         lam, vec = np.linalg.eigh(hess[screened])
         lam_max = np.maximum(lam[:, -1], 1e-300)
-        delta = tikhonov(lam[:, 0], lam_max, config)
+        delta = tikhonov(lam[:, 0], lam_max, damping)
         denominator = np.where(delta[:, None] > 0, np.maximum(lam, 0.0) + delta[:, None], lam)
         coef = np.einsum("ajk,aj->ak", vec, grad[screened]) / denominator
         solved[screened] = np.einsum("ajk,ak->aj", vec, coef)
@@ -168,26 +195,65 @@ class LeastSquares:
     """Equation (1) for one controller: ``min 1/2 q^T H q - g^T q`` over the solved columns.
 
     Args:
-        config: the controller's configuration.
         n_grippers: G.
+        rotation: ``"full"``, ``"discard"`` or ``"none"``: which columns are solved and applied
+            (:attr:`dr_qp.ControllerConfig.rotation`).
+        rotation_length: ``l`` of the rotation weight, m (0: none).
+        rotation_speed_weight: the clamp's ``c`` in ``|[v, c w]| <= max_speed``, m/rad.
+        max_speed: the grippers' speed limit, m/s.
+        speed_limit: ``"trust-region"`` (the speed-limited least squares) or ``"clamp"``.
+        damping: the damping rule (:class:`Damping`).
+        qp_regularization: ``eps`` of the QP Hessian's ``eps lambda_max I`` when not damped.
+
+    The defaults are :class:`~dr_qp.config.ControllerConfig`'s; :meth:`from_config` reads a
+    configuration.
     """
 
-    def __init__(self, config: ControllerConfig, n_grippers: int) -> None:
-        self.config = config
-        self.n_grippers = n_grippers
-        g = n_grippers
+    def __init__(
+        self,
+        n_grippers: int,
+        *,
+        rotation: str = "full",
+        rotation_length: float = 0.5,
+        rotation_speed_weight: float = 0.05,
+        max_speed: float = 0.2,
+        speed_limit: str = "trust-region",
+        damping: Damping | None = None,
+        qp_regularization: float = 0.0,
+    ) -> None:
+        self.n_grippers = g = int(n_grippers)
+        self.rotation_mode = check_choice("rotation", rotation, ROTATION_CHOICES)
+        self.rotation_length = as_scalar("rotation_length", rotation_length, minimum=0.0)
+        self.max_speed = as_scalar("max_speed", max_speed, minimum=0.0, strict=True)
+        self.speed_limit = check_choice("speed_limit", speed_limit, SPEED_LIMITS)
+        self.damping = Damping() if damping is None else damping
+        self.qp_regularization = as_scalar("qp_regularization", qp_regularization, minimum=0.0)
+        weight = as_scalar("rotation_speed_weight", rotation_speed_weight, minimum=0.0, strict=True)
         self.translation = np.add.outer(6 * np.arange(g), np.arange(3)).ravel()
-        self.columns = np.arange(6 * g) if config.rotation == "full" else self.translation
-        self.rotation = np.setdiff1d(np.arange(6 * g), self.translation)
+        self.columns = np.arange(6 * g) if self.rotation_mode == "full" else self.translation
         self.speed_mu: FloatArray | None = None  # the speed limit's multipliers of the last tick
         # its metric over the solved columns: an angular velocity counts at the lever arm
         # rotation_length (at least the clamp's 1/20 m/rad): with 1/20 a rotation looked ten times
         # cheaper than the model trusts it, and under sensing noise the limited answer spun the
         # grippers (measured: 3.7 rad/s)
-        self.speed_norm = SpeedNorm(max(config.rotation_speed_weight, config.rotation_length), g, self.columns)
+        self.speed_norm = SpeedNorm(max(weight, self.rotation_length), g, self.columns)
         #: the clamp's norm over all 6G columns, and over the solved ones
-        self.clamp_norm = SpeedNorm(config.rotation_speed_weight, g)
-        self.solved_clamp_norm = SpeedNorm(config.rotation_speed_weight, g, self.columns)
+        self.clamp_norm = SpeedNorm(weight, g)
+        self.solved_clamp_norm = SpeedNorm(weight, g, self.columns)
+
+    @classmethod
+    def from_config(cls, config: ControllerConfig, n_grippers: int) -> LeastSquares:
+        """Equation (1) of a controller's configuration, for ``n_grippers`` grippers."""
+        return cls(
+            n_grippers,
+            rotation=config.rotation,
+            rotation_length=config.rotation_length,
+            rotation_speed_weight=config.rotation_speed_weight,
+            max_speed=config.max_speed,
+            speed_limit=config.speed_limit,
+            damping=Damping.from_config(config),
+            qp_regularization=config.qp_regularization,
+        )
 
     def reset(self) -> None:
         """Forget the speed limit's multipliers (a warm start)."""
@@ -199,14 +265,13 @@ class LeastSquares:
         Over all 6G columns, or over the 3G translation columns when ``rotation="none"``: the
         rules of :meth:`problem` for a Hessian without the rotation weight (a bandit's arm).
         """
-        cfg = self.config
-        if cfg.rotation != "none":  # + s_g l^2 |w_g|^2 per gripper
-            hess = rotation_weighted(hess, self.n_grippers, cfg.rotation_length)
+        if self.rotation_mode != "none":  # + s_g l^2 |w_g|^2 per gripper
+            hess = rotation_weighted(hess, self.n_grippers, self.rotation_length)
         return self.solved(hess, grad)
 
     def solved(self, hess: FloatArray, grad: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``hess`` and ``grad`` over the solved columns (the translation ones when ``rotation="none"``)."""
-        if self.config.rotation == "none":
+        if self.rotation_mode == "none":
             return hess[np.ix_(self.translation, self.translation)], grad[self.translation]
         return hess, grad
 
@@ -233,10 +298,9 @@ class LeastSquares:
         Returns ``(lam, vec, lam_max, delta)``: ``delta = (damping sigma_max)^2`` when
         ``sigma_min / sigma_max`` is below ``damping_threshold``, else None.
         """
-        cfg = self.config
         lam, vec = np.linalg.eigh(hess)
         lam_max = float(lam[-1]) if lam.size else 0.0
-        term = float(tikhonov(lam[0], lam_max, cfg)) if lam.size else 0.0
+        term = float(tikhonov(lam[0], lam_max, self.damping)) if lam.size else 0.0
         return lam, vec, lam_max, term if term > 0 else None
 
     def exact(
@@ -270,12 +334,11 @@ class LeastSquares:
             when the answer is within the limit, the clamp is configured, or rotation is
             ``"discard"`` (the solved and applied columns differ).
         """
-        cfg = self.config
-        if cfg.speed_limit != "trust-region" or cfg.rotation == "discard":
+        if self.speed_limit != "trust-region" or self.rotation_mode == "discard":
             return exact, None
         norms = self.speed_norm
         d, owner = norms.metric, norms.owner
-        vmax = cfg.max_speed
+        vmax = self.max_speed
         n = norms(exact)
         if np.all(n <= vmax * (1.0 + 1e-12)):
             return exact, None
@@ -311,11 +374,11 @@ class LeastSquares:
         if delta is not None:
             record.damped = True
             return hess + delta * np.eye(len(hess))
-        return hess + self.config.qp_regularization * lam_max * np.eye(len(hess))
+        return hess + self.qp_regularization * lam_max * np.eye(len(hess))
 
     def reduce(self, x: FloatArray) -> FloatArray:
         """The applied columns of a least-squares answer: its translation part for ``"discard"``."""
-        return x[self.translation] if self.config.rotation == "discard" else x
+        return x[self.translation] if self.rotation_mode == "discard" else x
 
     def clamped(self, x: FloatArray) -> FloatArray:
         """The speed clamp of :meth:`clamp` applied to an answer over the solved columns."""
@@ -327,6 +390,6 @@ class LeastSquares:
     def clamp(self, twists: FloatArray) -> BoolArray:
         """Scale each twist (G, 6) so that ``|[v, rotation_speed_weight w]| <= max_speed`` (in place); (G,) which were."""
         norm = self.clamp_norm(twists)
-        factor = np.minimum(1.0, self.config.max_speed / np.maximum(norm, 1e-300))
+        factor = np.minimum(1.0, self.max_speed / np.maximum(norm, 1e-300))
         twists *= factor[:, None]
         return factor < 1.0

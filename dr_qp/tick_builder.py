@@ -15,9 +15,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._validation import FloatArray, IntArray
-from .collision import gamma_of
-from .config import ControllerConfig
+from ._validation import FloatArray, IntArray, check_choice
+from .collision import Gamma
+from .config import TASK_SCALINGS, ControllerConfig
 from .formulations import Formulation
 from .geometry import row_norms
 from .inputs import TickInput
@@ -47,7 +47,11 @@ class PairState(NamedTuple):
 def stretch_and_tracker(
     rest_points: FloatArray, links: IntArray, config: ControllerConfig, fixed: bool
 ) -> tuple[StretchPairs, PointTracker]:
-    """The stretch pairs (they follow the sensing noise) and the point tracker of a controller."""
+    """The stretch pairs (they follow the sensing noise) and the point tracker of a controller's configuration.
+
+    Their ``from_config``: :class:`dr_qp.stretching.StretchPairs` and
+    :class:`dr_qp.sensing.PointTracker` take their own parameters.
+    """
     cfg = config
     alpha, noise_factor = filter_factor(cfg.control_period, cfg.stretch_filter_time)
     stretch = StretchPairs(rest_points, links, cfg.stretching_threshold, alpha, noise_factor, fixed=fixed)
@@ -73,11 +77,17 @@ class TickBuilder:
     """Computes a controller's :class:`dr_qp.Tick` from its checked input.
 
     Args:
-        config: the controller's configuration.
         stretch: its stretch pairs; tracker: its point tracker (:func:`stretch_and_tracker`).
         grippers: its grippers' queries (:class:`dr_qp.proximity_queries.GripperQueries`).
-        formulation: its formulation, which says whether it wants the stretching term.
-        stretching: its stretching term (:class:`dr_qp.objective.Stretching`).
+        stretching: its stretching term (:class:`dr_qp.objective.Stretching`; its
+            ``in_objective`` says whether the formulation wants it).
+        gamma: equation (2)'s gamma and the obstacle query's range (:class:`dr_qp.collision.Gamma`).
+        rotation: the rotation weight (:class:`dr_qp.objective.RotationWeight`), or None.
+        task_scaling: ``"rigidity"`` or ``"none"`` (:attr:`dr_qp.ControllerConfig.task_scaling`).
+        gain_estimation: scale the model by the tracker's measured gain.
+        stretching_avoidance: False (an ablation): no pair is ever stretched.
+
+    :meth:`from_config` reads a controller's configuration.
 
     Attributes:
         task, stretching: the objective's first two terms, which :meth:`build` adds into the
@@ -88,29 +98,58 @@ class TickBuilder:
 
     def __init__(
         self,
+        stretch: StretchPairs,
+        tracker: PointTracker,
+        grippers: GripperQueries,
+        stretching: Stretching,
+        *,
+        gamma: Gamma | None = None,
+        rotation: RotationWeight | None = None,
+        task_scaling: str = "rigidity",
+        gain_estimation: bool = False,
+        stretching_avoidance: bool = True,
+    ) -> None:
+        self.stretch = stretch
+        self.tracker = tracker
+        self.grippers = grippers
+        self.task = PointTask()
+        self.stretching = stretching
+        self.gamma = Gamma() if gamma is None else gamma
+        self.rotation = rotation
+        self.task_scaling = check_choice("task_scaling", task_scaling, TASK_SCALINGS)
+        self.gain_estimation = bool(gain_estimation)
+        self.stretching_avoidance = bool(stretching_avoidance)
+
+    @classmethod
+    def from_config(
+        cls,
         config: ControllerConfig,
         stretch: StretchPairs,
         tracker: PointTracker,
         grippers: GripperQueries,
         formulation: Formulation,
         stretching: Stretching,
-    ) -> None:
-        self.config = config
-        self.stretch = stretch
-        self.tracker = tracker
-        self.grippers = grippers
-        self.influence = config.influence_distance()
-        self.task = PointTask()
+    ) -> TickBuilder:
+        """The tick builder of a controller: its configuration, and whether its formulation wants the stretching term."""
         stretching.in_objective = formulation.stretching_term(config) and config.stretching_gain > 0
-        self.stretching = stretching
         on = config.rotation != "none" and config.rotation_length > 0
-        self.rotation = RotationWeight(config.rotation_length) if on else None
+        return cls(
+            stretch,
+            tracker,
+            grippers,
+            stretching,
+            gamma=Gamma.from_config(config),
+            rotation=RotationWeight(config.rotation_length) if on else None,
+            task_scaling=config.task_scaling,
+            gain_estimation=config.gain_estimation,
+            stretching_avoidance=config.stretching_avoidance,
+        )
 
     def build(self, given: TickInput, model: Model, record: TickRecord) -> Tick:
         """The tick for ``given`` and the model; the stages' seconds go into ``record``."""
         x, poses, w, vel = given.points, given.poses, given.weights, given.velocity
         origins = poses[:, :3]
-        if self.config.task_scaling == "rigidity":  # far points ask for what the model can give them
+        if self.task_scaling == "rigidity":  # far points ask for what the model can give them
             vel = vel * translation_response(model, x, origins)[:, None]
         t0 = time.perf_counter()  # the three stages timed inline: this runs every tick
         pairs = self.pair_state(x)
@@ -120,7 +159,7 @@ class TickBuilder:
         prox, nearest, dist, gamma = self.collision_state(poses, given.obstacles)
         t2 = time.perf_counter()
         n = 6 * len(origins)
-        gain = self.tracker.gain.value if self.config.gain_estimation else 1.0
+        gain = self.tracker.gain.value if self.gain_estimation else 1.0
         tick = Tick(
             points=x,
             poses=poses,
@@ -155,9 +194,8 @@ class TickBuilder:
 
     def pair_state(self, x: FloatArray) -> PairState:
         """The stretch pairs' vectors (filtered under noise), lengths, ratios and the stretched ones."""
-        cfg = self.config
         sp = self.stretch
-        if not sp.fixed or cfg.sensing_noise == 0:
+        if not sp.fixed or self.tracker.declared == 0:
             sp.use(self.tracker.noise)  # an estimated noise: the pairs and the filter follow it
         diff = x.take(sp.j, axis=0) - x.take(sp.i, axis=0)
         fresh = self.tracker.believed  # seen this tick and believed: a pair is watched on fresh ends only
@@ -169,21 +207,19 @@ class TickBuilder:
         if watched is not None:  # a predicted end would make a stretch of the model's own making
             ratio = np.where(watched, ratio, np.nan)
         # under noise a pair is judged only once its filter has settled (one time constant)
-        on = cfg.stretching_avoidance and (sp.filter is None or sp.filter.settled)
-        hit = np.flatnonzero(ratio > cfg.stretching_threshold) if on else np.zeros(0, np.intp)
+        on = self.stretching_avoidance and (sp.filter is None or sp.filter.settled)
+        hit = np.flatnonzero(ratio > self.stretching.threshold) if on else np.zeros(0, np.intp)
         return PairState(diff, length, ratio, hit, self.stretching.acts(hit.size))
 
     def collision_state(
         self, poses: FloatArray, obstacle_set: ObstacleSet
     ) -> tuple[list[list[Proximity]], list[Proximity | None], FloatArray, FloatArray]:
         """Per gripper: the obstacles in range, the nearest, its distance and gamma."""
-        cfg = self.config
-        prox = self.grippers.query(poses, obstacle_set, self.influence)
+        prox = self.grippers.query(poses, obstacle_set, self.gamma.influence)
         nearest: list[Proximity | None] = [p[0] if p else None for p in prox]
         dist = np.array([np.inf if p is None else p.distance for p in nearest])
-        gamma = gamma_of(dist, cfg.beta, cfg.min_distance)
-        if not cfg.collision_avoidance:  # ablation: distances are still measured and reported
-            gamma = np.zeros_like(gamma)
+        gamma = self.gamma(dist)
+        if not self.gamma.on:  # ablation: distances are still measured and reported
             nearest = [None] * len(nearest)
             prox = [[] for _ in prox]
         return prox, nearest, dist, gamma

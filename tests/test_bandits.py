@@ -168,7 +168,7 @@ def test_the_arms_answers_batched_equal_each_arms_own_solve(changes):
         arm.bind(d)
     config = dr_qp.ControllerConfig(**changes)
     answers = arm_answers(arms, points, origins, weights, target, config)
-    ls = LeastSquares(config, 2)
+    ls = LeastSquares.from_config(config, 2)
     damped = 0
     for i, arm in enumerate(arms):
         h, g = ls.matrices(*arm.normal_equations(points, origins, weights, target))
@@ -180,7 +180,7 @@ def test_the_arms_answers_batched_equal_each_arms_own_solve(changes):
         if config.rotation == "discard":
             expected.reshape(2, 6)[:, 3:] = 0.0
         np.testing.assert_allclose(answers[i], expected, rtol=1e-7, atol=1e-9 * np.abs(expected).max())
-    default = LeastSquares(dr_qp.ControllerConfig(), 2)
+    default = LeastSquares.from_config(dr_qp.ControllerConfig(), 2)
     usual = 0
     for arm in arms:
         record = TickRecord()
@@ -209,7 +209,7 @@ def test_the_named_bandit_draws_from_model_seed() -> None:
 
 
 def test_the_screened_solve_damps_exactly_the_ill_conditioned_arms():
-    from dr_qp.least_squares import damped_solve
+    from dr_qp.least_squares import Damping, damped_solve
 
     config = dr_qp.ControllerConfig()
 
@@ -223,10 +223,10 @@ def test_the_screened_solve_damps_exactly_the_ill_conditioned_arms():
     assert ill.tolist() == [False, False, True, True]
     denominator = np.where(ill[:, None], lam + 1e-6 * lam[:, -1:], lam)
     expected = np.einsum("ajk,ak->aj", vec, np.einsum("ajk,aj->ak", vec, grad) / denominator)
-    np.testing.assert_allclose(damped_solve(hess, grad, config), expected, rtol=1e-6)
+    np.testing.assert_allclose(damped_solve(hess, grad, Damping.from_config(config)), expected, rtol=1e-6)
     singular = hess.copy()
     singular[1] = np.outer(basis[0], basis[0])  # a singular arm: all take the exact path
-    answer = damped_solve(singular, grad, config)
+    answer = damped_solve(singular, grad, Damping.from_config(config))
     assert np.isfinite(answer).all()
     np.testing.assert_allclose(answer[[0, 2, 3]], expected[[0, 2, 3]], rtol=1e-6)
 
@@ -341,13 +341,13 @@ def test_adaptive_min_motion_reaches_every_named_adaptive_jacobian():
 
 def test_a_zero_damping_threshold_never_damps_the_arms():
     """``damping_threshold=0`` is a valid setting (no damping): the batched solve is the plain one."""
-    from dr_qp.least_squares import damped_solve
+    from dr_qp.least_squares import Damping, damped_solve
 
     rng = np.random.default_rng(2)
     basis = np.linalg.qr(rng.normal(size=(12, 12)))[0]
     hess = np.stack([basis @ np.diag(np.logspace(0, -10, 12)) @ basis.T])  # ill-conditioned
     grad = rng.normal(size=(1, 12))
-    out = damped_solve(hess, grad, dr_qp.ControllerConfig(damping_threshold=0.0))
+    out = damped_solve(hess, grad, Damping(threshold=0.0))
     np.testing.assert_allclose(hess[0] @ out[0], grad[0], rtol=1e-5, atol=1e-8)
 
 

@@ -24,12 +24,12 @@ def _tick(obstacles=()):
 def test_pinv_and_the_paper_qp_agree_on_the_same_tick():
     box = dr_qp.Box(position=[0.2, 0.2, -0.005 - 0.004 - 0.05], half_extents=[0.05, 0.05, 0.05])
     ctrl, cmd = _tick([box])
-    ls = LeastSquares(ctrl.config, 2)
-    pinv = dr_qp.Pinv(ls).solve(cmd.tick, TickRecord())
+    ls = LeastSquares.from_config(ctrl.config, 2)
+    pinv = dr_qp.Pinv(ls, ctrl.config.push_speed).solve(cmd.tick, TickRecord())
     record = TickRecord()
-    paper = dr_qp.PaperQP(LeastSquares(ctrl.config, 2), QPRunner.from_config("quadprog", ctrl.config)).solve(
-        cmd.tick, record
-    )
+    paper = dr_qp.PaperQP(
+        LeastSquares.from_config(ctrl.config, 2), QPRunner.from_config("quadprog", ctrl.config)
+    ).solve(cmd.tick, record)
     np.testing.assert_allclose(paper, pinv, atol=1e-9)
     np.testing.assert_array_equal(pinv.reshape(2, 6), cmd.twists)  # what the Controller commanded
     assert set(record.problems) == {"least_squares", "projection[1]"}

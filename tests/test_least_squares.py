@@ -16,7 +16,7 @@ def _spd(rng, n=12, cond=1e2):
 
 def test_the_exact_answer_solves_the_normal_equations_and_damping_switches_on_when_singular():
     rng = np.random.default_rng(0)
-    ls = LeastSquares(dr_qp.ControllerConfig.paper(), 2)
+    ls = LeastSquares.from_config(dr_qp.ControllerConfig.paper(), 2)
     h, g = _spd(rng), rng.normal(size=12)
     record = TickRecord()
     np.testing.assert_allclose(h @ ls.exact(h, g, record), g, atol=1e-10)
@@ -28,7 +28,7 @@ def test_the_exact_answer_solves_the_normal_equations_and_damping_switches_on_wh
 
 def test_the_speed_limited_answer_puts_the_too_fast_gripper_on_its_ball_only():
     rng = np.random.default_rng(1)
-    ls = LeastSquares(dr_qp.ControllerConfig(), 2)
+    ls = LeastSquares.from_config(dr_qp.ControllerConfig(), 2)
     h = np.zeros((12, 12))  # two grippers that do not share points: independent blocks
     h[:6, :6], h[6:, 6:] = _spd(rng, 6), _spd(rng, 6)
     g = h @ np.concatenate([np.full(6, 1.0), np.full(6, 1e-3)])  # gripper 0 far too fast, gripper 1 slow
@@ -44,7 +44,7 @@ def test_the_speed_limited_answer_puts_the_too_fast_gripper_on_its_ball_only():
 
 
 def test_the_clamp_scales_a_twist_onto_the_ball():
-    ls = LeastSquares(dr_qp.ControllerConfig(), 1)
+    ls = LeastSquares.from_config(dr_qp.ControllerConfig(), 1)
     twists = np.array([[0.3, 0.4, 0.0, 0.0, 0.0, 0.0]])
     assert ls.clamp(twists).tolist() == [True]
     np.testing.assert_allclose(np.linalg.norm(twists[0, :3]), 0.2)

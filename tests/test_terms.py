@@ -128,3 +128,54 @@ def test_the_qp_runner_takes_its_own_parameters():
     assert (runner.fallback, runner.warm_start) == ("pinv", False)
     with pytest.raises(dr_qp.InvalidInputError, match="fallback"):
         QPRunner("daqp", fallback="closed-form")
+
+
+def test_the_least_squares_takes_its_own_parameters():
+    from dr_qp.least_squares import Damping, LeastSquares
+
+    cfg = dr_qp.ControllerConfig(
+        rotation="discard", rotation_length=0.3, max_speed=0.1, speed_limit="clamp", damping=1e-2, damping_threshold=1e-3
+    )
+    read = LeastSquares.from_config(cfg, 2)
+    own = LeastSquares(
+        2, rotation="discard", rotation_length=0.3, max_speed=0.1, speed_limit="clamp", damping=Damping(1e-3, 1e-2)
+    )
+    for ls in (read, own):
+        assert (ls.rotation_mode, ls.rotation_length, ls.max_speed, ls.speed_limit) == ("discard", 0.3, 0.1, "clamp")
+        assert ls.damping == Damping(1e-3, 1e-2) and len(ls.columns) == 6
+    twists = np.array([[0.3, 0.0, 0.0, 0.0, 0.0, 0.0], [0.05, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    assert own.clamp(twists).tolist() == [True, False] and twists[0, 0] == pytest.approx(0.1)  # its own limit
+    # the defaults are the configuration's defaults
+    default, from_default = LeastSquares(2), LeastSquares.from_config(dr_qp.ControllerConfig(), 2)
+    for name in ("rotation_mode", "rotation_length", "max_speed", "speed_limit", "damping", "qp_regularization"):
+        assert getattr(default, name) == getattr(from_default, name), name
+    with pytest.raises(dr_qp.InvalidInputError, match="rotation"):
+        LeastSquares(2, rotation="some")
+    with pytest.raises(dr_qp.InvalidInputError, match="max_speed"):
+        LeastSquares(2, max_speed=0.0)
+    with pytest.raises(dr_qp.InvalidInputError, match="threshold"):
+        Damping(threshold=-1.0)
+
+
+def test_gamma_and_the_tick_builder_take_their_own_parameters():
+    from dr_qp.collision import Gamma, gamma_of
+
+    cfg = dr_qp.ControllerConfig(beta=200.0, min_distance=0.01, collision_avoidance=False)
+    gamma = Gamma.from_config(cfg)
+    assert (gamma.beta, gamma.min_distance, gamma.influence, gamma.on) == (200.0, 0.01, cfg.influence_distance(), False)
+    d = np.array([0.005, 0.02, np.inf])
+    assert np.all(gamma(d) == 0.0)  # the ablation: gamma is 0 whatever the distance
+    np.testing.assert_array_equal(Gamma(200.0, 0.01)(d), gamma_of(d, 200.0, 0.01))
+    default = Gamma.from_config(dr_qp.ControllerConfig())
+    assert (Gamma().beta, Gamma().min_distance, Gamma().influence) == pytest.approx(
+        (default.beta, default.min_distance, default.influence)
+    )
+    with pytest.raises(dr_qp.InvalidInputError, match="beta"):
+        Gamma(beta=-1.0)
+    # a controller's builder reads its configuration into its own parameters
+    rest = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    ctrl = dr_qp.Controller(rest, [[0]], task_scaling="none", beta=200.0, stretching_avoidance=False)
+    builder = ctrl._builder
+    assert (builder.task_scaling, builder.stretching_avoidance, builder.gamma.beta) == ("none", False, 200.0)
+    with pytest.raises(dr_qp.InvalidInputError, match="task_scaling"):
+        type(builder)(builder.stretch, builder.tracker, builder.grippers, builder.stretching, task_scaling="some")
