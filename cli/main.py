@@ -68,7 +68,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
 
 def _add_run_options(fold: argparse.ArgumentParser) -> None:
     """The options of a scenario's run (``dr-qp run`` and ``dr-qp fold``)."""
-    from dr_qp_sim.config import ROBOTS, FoldConfig
+    from dr_qp_sim.config import ROBOTS, STRETCHING_LIMITS, FoldConfig
 
     import dr_qp
 
@@ -108,7 +108,7 @@ def _add_run_options(fold: argparse.ArgumentParser) -> None:
     )
     fold.add_argument(
         "--stretching-limit",
-        choices=("rows", "cone", "both"),
+        choices=STRETCHING_LIMITS,
         default=d.stretching_limit,
         help="the constrained QP's stretching limit: the library's rows, smmap's stretching cone, or both "
         "(default %(default)s)",

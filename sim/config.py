@@ -6,6 +6,7 @@ Pure data (no pybullet): the command line reads its defaults before pybullet is 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -28,6 +29,17 @@ MODE_CHOICES = ("pinv", "qp-paper", "qp-constrained")
 ROBOTS = ("controller", "mirror", "follow", "still")
 #: FoldConfig.stretching_limit's choices.
 STRETCHING_LIMITS = ("rows", "cone", "both")
+
+#: How the user's grippers take the corners (:attr:`FoldConfig.corner_grasp`).
+CORNER_GRASPS = ("jaw", "radius")
+
+
+def one_of(name: str, value: Any, choices: Sequence[str]) -> str:
+    """``value`` if it is one of ``choices``, else an :class:`~dr_qp.InvalidInputError` naming ``name``."""
+    if value not in choices:
+        raise dr_qp.InvalidInputError(name, "one of " + ", ".join(map(repr, choices)), repr(value))
+    return str(value)
+
 
 #: Default largest ``quarter_error`` of a folded cloth, fraction of the side (FoldConfig.quarter_limit).
 QUARTER_LIMIT = 0.15
@@ -192,26 +204,16 @@ class FoldConfig:
         ratio = self.control_period / self.dt
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise dr_qp.InvalidInputError("control_period", f"a multiple of dt = {self.dt}", repr(self.control_period))
-        if self.mode not in dr_qp.MODES:
-            raise dr_qp.InvalidInputError("mode", "'pinv' or 'qp'", repr(self.mode))
-        if self.formulation not in dr_qp.FORMULATIONS:
-            raise dr_qp.InvalidInputError("formulation", "'paper' or 'constrained'", repr(self.formulation))
-        if self.scenario not in SCENARIO_NAMES:
-            raise dr_qp.InvalidInputError(
-                "scenario", "one of " + ", ".join(map(repr, SCENARIO_NAMES)), repr(self.scenario)
-            )
-        if self.stretching_limit not in STRETCHING_LIMITS:
-            raise dr_qp.InvalidInputError(
-                "stretching_limit", "one of " + ", ".join(map(repr, STRETCHING_LIMITS)), repr(self.stretching_limit)
-            )
-        if self.corner_grasp not in ("jaw", "radius"):
-            raise dr_qp.InvalidInputError("corner_grasp", "'jaw' or 'radius'", repr(self.corner_grasp))
-        if self.model not in dr_qp.MODEL_NAMES:
-            raise dr_qp.InvalidInputError(
-                "model", "one of " + ", ".join(map(repr, dr_qp.MODEL_NAMES)), repr(self.model)
-            )
-        if self.robot not in ROBOTS:
-            raise dr_qp.InvalidInputError("robot", "one of " + ", ".join(map(repr, ROBOTS)), repr(self.robot))
+        for name, choices in (
+            ("mode", dr_qp.MODES),
+            ("formulation", dr_qp.FORMULATIONS),
+            ("scenario", SCENARIO_NAMES),
+            ("stretching_limit", STRETCHING_LIMITS),
+            ("corner_grasp", CORNER_GRASPS),
+            ("model", dr_qp.MODEL_NAMES),
+            ("robot", ROBOTS),
+        ):
+            one_of(name, getattr(self, name), choices)
         if self.symmetry_limits is not None:
             bad = {k: v for k, v in self.symmetry_limits.items() if not (isinstance(v, (int, float)) and v > 0)}
             if bad or not set(self.symmetry_limits) <= set(PHASE_NAMES):
@@ -255,8 +257,7 @@ class FoldConfig:
     @classmethod
     def from_mode(cls, mode: str, **kwargs: Any) -> FoldConfig:
         """Config from a command-line mode name (:data:`MODE_CHOICES`)."""
-        if mode not in MODE_CHOICES:
-            raise dr_qp.InvalidInputError("mode", "one of " + ", ".join(MODE_CHOICES), repr(mode))
+        one_of("mode", mode, MODE_CHOICES)
         if mode == "pinv":
             return cls(mode="pinv", **kwargs)
         return cls(mode="qp", formulation=mode.split("-", 1)[1], **kwargs)

@@ -134,7 +134,12 @@ def test_the_least_squares_takes_its_own_parameters():
     from dr_qp.least_squares import Damping, LeastSquares
 
     cfg = dr_qp.ControllerConfig(
-        rotation="discard", rotation_length=0.3, max_speed=0.1, speed_limit="clamp", damping=1e-2, damping_threshold=1e-3
+        rotation="discard",
+        rotation_length=0.3,
+        max_speed=0.1,
+        speed_limit="clamp",
+        damping=1e-2,
+        damping_threshold=1e-3,
     )
     read = LeastSquares.from_config(cfg, 2)
     own = LeastSquares(
