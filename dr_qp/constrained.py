@@ -33,6 +33,9 @@ SLOWEST_ITERATIONS = 30
 #: Violations above this (m/s, normalised rows) are reported in ``Command.relaxed_rows``.
 RELAXED_REPORT = 1e-7
 
+#: A row or bound whose slack is within this times ``1 + |h|`` binds (``Command.active_rows``).
+ACTIVE_TOL = 1e-6
+
 
 class ConstrainedQP:
     """One QP: ``min 1/2 (q - q_ref)^T H (q - q_ref)`` under the speed bounds and the rows of ``limits``.
@@ -77,6 +80,7 @@ class ConstrainedQP:
         self.speed = speed
         # constant for a controller: the speed box, its labels and the clamp's metric
         self._bounds = speed.bounds(least_squares.n_grippers, least_squares.columns)
+        self._near_bound = ACTIVE_TOL * (1.0 + self._bounds[1])  # a bound's slack that counts as active
         self._speeds = least_squares.solved_clamp_norm  # |[v, rotation_speed_weight w]| per gripper
 
     def solve(self, tick: Tick, record: TickRecord) -> FloatArray:
@@ -91,7 +95,7 @@ class ConstrainedQP:
             if ls.rotation_mode == "discard":  # the QP runs over the translation block
                 h, qp_cond = h[np.ix_(ls.translation, ls.translation)], None
             h_eff = ls.qp_hessian(h, record, qp_cond)
-            if not np.any(h_eff):  # no point has a target: keep still unless a row says otherwise
+            if not h_eff.any():  # no point has a target: keep still unless a row says otherwise
                 h_eff = np.eye(len(h_eff))
             rows, rhs, labels = assemble(self.limits, tick, ls.columns, ls.max_speed)
             lb, ub, bound_labels = self._bounds
@@ -99,7 +103,8 @@ class ConstrainedQP:
             # sides, so what they give way by is in their own units
             scaled = VariableScaling(h_eff, reference, ub)
             problem = (scaled.hessian(h_eff), scaled.point(reference), scaled.rows(rows), rhs)
-            bounds = (scaled.point(lb), scaled.point(ub))
+            top = scaled.point(ub)
+            bounds = (-top, top)  # the box is symmetric
         record.n_rows = len(rhs)
 
         def fallback() -> FloatArray:  # pinv mode's answer: equations (1) and (2), scaled
@@ -114,7 +119,7 @@ class ConstrainedQP:
             if len(rhs):  # what the command (after the clamp, if it must act) does to each row
                 over = rows @ ls.clamped(x) - rhs
                 record.relaxed = {lab: float(v) for lab, v in zip(labels, over) if v > RELAXED_REPORT}
-            record.active = _active_labels(x, rows, rhs, labels, lb, ub, bound_labels)
+            record.active = _active_labels(x, rows, rhs, labels, ub, self._near_bound, bound_labels)
         return x
 
     def _solve_rows(
@@ -318,16 +323,17 @@ def _active_labels(
     rows: FloatArray,
     rhs: FloatArray,
     labels: list[str],
-    lb: FloatArray,
     ub: FloatArray,
+    near: FloatArray,
     bound_labels: list[str],
-    tol: float = 1e-6,
 ) -> list[str]:
-    """Labels of the rows and bounds that bind at ``x`` (slack within ``tol (1 + |h|)``)."""
+    """Labels of the rows and bounds that bind at ``x`` (slack within :data:`ACTIVE_TOL` ``(1 + |h|)``).
+
+    The box is symmetric, ``|x| <= ub``; ``near`` is ``ACTIVE_TOL (1 + ub)``.
+    """
     active = []
     if len(rhs):
         slack = rhs - rows @ x
-        active += [lab for lab, s, r in zip(labels, slack, rhs) if s <= tol * (1.0 + abs(r))]
-    at_bound = (x - lb <= tol * (1 + np.abs(lb))) | (ub - x <= tol * (1 + np.abs(ub)))
-    active += [bound_labels[k] for k in np.flatnonzero(at_bound)]
+        active += [lab for lab, s, r in zip(labels, slack, rhs) if s <= ACTIVE_TOL * (1.0 + abs(r))]
+    active += [bound_labels[k] for k in np.flatnonzero(ub - np.abs(x) <= near)]
     return active

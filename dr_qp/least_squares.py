@@ -374,6 +374,8 @@ class LeastSquares:
         if delta is not None:
             record.damped = True
             return hess + delta * np.eye(len(hess))
+        if self.qp_regularization == 0.0:  # the default: nothing to add (and no 6G x 6G to build)
+            return hess
         return hess + self.qp_regularization * lam_max * np.eye(len(hess))
 
     def reduce(self, x: FloatArray) -> FloatArray:
@@ -382,6 +384,10 @@ class LeastSquares:
 
     def clamped(self, x: FloatArray) -> FloatArray:
         """The speed clamp of :meth:`clamp` applied to an answer over the solved columns."""
+        if self.rotation_mode == "full":  # the columns are the twists
+            twists = x.reshape(self.n_grippers, 6).copy()
+            self.clamp(twists)
+            return twists.reshape(-1)
         twists = np.zeros((self.n_grippers, 6))
         twists.reshape(-1)[self.columns] = x
         self.clamp(twists)

@@ -13,6 +13,7 @@ the projection QP of equation (2) has the identity as its Hessian (``d = 1``), s
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -24,7 +25,7 @@ __all__ = ["VariableScaling", "jacobi_scaling", "answer_size", "in_twists"]
 
 def jacobi_scaling(h: FloatArray) -> FloatArray:
     """``diag(h)^-1/2`` (1 where the diagonal is not positive): the Jacobi scaling of a QP's variable."""
-    diag = np.diagonal(h)
+    diag = h.diagonal()
     return 1.0 / np.sqrt(np.where(diag > 0.0, diag, 1.0))
 
 
@@ -34,8 +35,8 @@ def answer_size(x: FloatArray) -> float:
     A QP is solved for ``x / size``; below 1 (m/s, rad/s) it is left as it is, since the
     solvers' absolute tolerances are then already small next to the speed limit.
     """
-    top = float(np.max(np.abs(x))) if x.size else 0.0
-    return top if np.isfinite(top) and top > 1.0 else 1.0
+    top = float(np.abs(x).max()) if x.size else 0.0  # the methods: np.max costs 3 us a call
+    return top if math.isfinite(top) and top > 1.0 else 1.0
 
 
 class VariableScaling:
@@ -68,11 +69,15 @@ class VariableScaling:
         d = jacobi_scaling(hessian)
         self.size = answer_size(estimate / d)
         self.m = 1.0
-        if bound is not None:
+        if bound is not None and d.size:
             d = np.minimum(d, bound / self.size)
-            diag = np.diagonal(hessian) * d * d
-            self.m = float(diag.max()) if diag.size and diag.max() > 0 else 1.0
+            # with size > 1 the column that sets it is within its bound (an estimate inside the
+            # box), so it keeps its unit diagonal: m is 1 to rounding, and is left at 1
+            if self.size == 1.0:
+                top = float((hessian.diagonal() * (d * d)).max())
+                self.m = top if top > 0 else 1.0
         self.d = d
+        self.scale = d * self.size  #: (n,) ``d' size``: ``x = scale * y`` (``Command.problem_scales``)
 
     def hessian(self, h: FloatArray) -> FloatArray:
         """(n, n) ``D' H D' / m``: the Hessian of ``y`` (the objective divided by ``size^2 m``)."""
@@ -86,20 +91,15 @@ class VariableScaling:
 
     def point(self, x: FloatArray) -> FloatArray:
         """(n,) ``x`` in the scaled variable (a reference, a bound, a fallback answer)."""
-        return x / (self.d * self.size)
+        return x / self.scale
 
     def rows(self, g: FloatArray) -> FloatArray:
         """(m, n) rows over ``y`` with the same right-hand sides: ``G D' size``."""
-        return g * (self.d * self.size)
-
-    @property
-    def scale(self) -> FloatArray:
-        """(n,) ``d' size``: ``x = scale * y`` (``Command.problem_scales``)."""
-        return self.d * self.size
+        return g * self.scale
 
     def back(self, y: FloatArray) -> FloatArray:
         """(n,) the answer ``x`` of a solved ``y``."""
-        return self.d * self.size * y
+        return self.scale * y
 
 
 def in_twists(problem: Any, scale: FloatArray) -> Any:
