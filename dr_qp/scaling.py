@@ -45,8 +45,9 @@ class VariableScaling:
     ``s = d' size``, ``d' = min(diag(H)^-1/2, bound / size)``: the Jacobi scaling times the size
     of the estimate (:func:`answer_size` of ``estimate / d``), capped so that no variable is
     stretched past its bound (a bounded variable then spans at most ``[-1, 1]``).  The
-    objective is divided by ``size^2 m``, ``m`` the largest diagonal of ``D' H D'`` (1 when no
-    cap acts: the Jacobi-scaled Hessian has a unit diagonal, and is used as it is).
+    objective is divided by ``size^2 m``, ``m`` the largest diagonal of ``D' H D'``: 1, and not
+    applied, without a bound (the Jacobi-scaled Hessian has a unit diagonal) or when ``size > 1``
+    (the column that sets the size is within its bound, so keeps its unit diagonal).
 
     Without a bound (the least squares, whose answer can be 1e20 m/s at k = 1e3) this is the
     Jacobi scaling.  With the speed box (the constrained QP) the cap acts on the weakly
