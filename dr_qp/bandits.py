@@ -239,6 +239,8 @@ class ModelSelector:
         self._explicit = [m for m in self.models if isinstance(m, ExplicitJacobian)]
         self._stack: FloatArray | None = None
         self._views: list[FloatArray] = []
+        self._step: FloatArray = np.empty(0)  # the update's buffer, (6G, 3N)
+        self._wants: tuple[Bandit | None, bool] = (None, False)  # (bandit, whether it needs every arm's command)
         if config is not None and not isinstance(config, ControllerConfig):
             raise InvalidInputError("config", "a dr_qp.ControllerConfig or None", type(config).__name__)
         self.config = ControllerConfig() if config is None else config
@@ -281,7 +283,9 @@ class ModelSelector:
         else:
             error = float(np.sqrt(np.sum(weights * np.einsum("ij,ij->i", target, target))))
         bandit = self.bandit
-        wants = isinstance(bandit, CommandBandit) and bool(bandit.needs_commands)
+        if self._wants[0] is not bandit:  # a Protocol's isinstance costs 25 us: once per bandit
+            self._wants = (bandit, isinstance(bandit, CommandBandit) and bool(bandit.needs_commands))
+        wants = self._wants[1]
         if self._last_error is not None and error is not None:
             if wants and self._commands is not None:
                 assert isinstance(bandit, CommandBandit)
@@ -293,6 +297,11 @@ class ModelSelector:
         self.active = self.bandit.select()
         self.history.append(self.active)
         return self.models[self.active].normal_equations(points, origins, weights, target)
+
+    @property
+    def acting(self) -> Model:
+        """The arm that acts this tick (:func:`dr_qp.models.translation_response` reads it)."""
+        return self.models[self.active]
 
     def point_rows(self, points: FloatArray, origins: FloatArray, index: IntArray) -> FloatArray:
         """The acting arm's rows."""
@@ -315,14 +324,20 @@ class ModelSelector:
             model.current(points, origins)  # the model's own start (a no-op once it has one)
 
     def _broyden_stack(self) -> FloatArray | None:
-        """The Broyden arms' Jacobians as one (A, 3N, 6G) array whose slices the arms hold."""
+        """The Broyden arms' Jacobians, transposed, as one (A, 6G, 3N) array whose slices' transposes the arms hold.
+
+        Transposed, a rank-one update runs along rows of 3N entries instead of 6G: 3 times
+        faster at 45 x 45 (the update was 1.7 ms of the bandit's 3.2 ms tick).
+        """
         arms = self._broyden
         held = [m.J for m in arms]
         if len(arms) < 2 or any(j is None for j in held) or len({j.shape for j in held if j is not None}) > 1:
             return None
         if self._stack is None or any(j is not view for j, view in zip(held, self._views)):
-            self._stack = np.stack([j for j in held if j is not None])  # (re)built when a J was replaced
-            self._views = list(self._stack)
+            # (re)built when a J was replaced; C-ordered (np.stack of the transposes keeps their order)
+            self._stack = np.ascontiguousarray(np.stack([j.T for j in held if j is not None]))
+            self._views = [s.T for s in self._stack]  # (3N, 6G) each, Fortran-ordered
+            self._step = np.empty(self._stack.shape[1:])
             for m, view in zip(arms, self._views):
                 m.J = view
         return self._stack
@@ -342,9 +357,11 @@ class ModelSelector:
             eta = np.array([m.eta if 0 < norm2 >= m.min_motion else 0.0 for m in self._broyden]) / max(norm2, 1e-300)
             if eta.any():
                 dp = (points_after - points_before).ravel()
-                residual = (dp - stack @ dq) * eta[:, None]  # (A, 3N)
-                for a in np.flatnonzero(eta):  # arm by arm: no (A, 3N, 6G) temporary (2.4x faster)
-                    stack[a] += residual[a][:, None] * dq
+                residual = (dp - dq @ stack) * eta[:, None]  # (A, 3N)
+                step = self._step
+                for a in np.flatnonzero(eta):  # arm by arm, in one buffer: no (A, 6G, 3N) temporary
+                    np.multiply(dq[:, None], residual[a], out=step)
+                    stack[a] += step
         for model in self.models:
             if id(model) not in batched:
                 model.observe(points_before, points_after, twists, dt)

@@ -131,8 +131,13 @@ def translation_response(model: Model, points: FloatArray, origins: FloatArray) 
     near 0 far from them.  ``ControllerConfig.task_scaling="rigidity"`` scales
     each point's desired velocity by it (docs' theory page, "The loop gain per tick").
     """
+    model = getattr(model, "acting", model)  # a model that acts through an arm (ModelSelector): the arm's
     if isinstance(model, DiminishingRigidity):
         return model.w_trans @ np.ones(model.w_trans.shape[1])  # 10x faster than sum(axis=1) on (N, 2)
+    if isinstance(model, ExplicitJacobian):  # read from J: the translation columns' own axes
+        jac = model.current(points, origins).reshape(len(points), 3, len(origins), 6)
+        along = jac[:, [0, 1, 2], :, [0, 1, 2]].sum(axis=2)  # (3, N): axis a's response to all grippers along a
+        return np.maximum((along[0] + along[1] + along[2]) / 3.0, 0.0)
     g = len(origins)
     total = np.zeros(len(points))
     for axis in range(3):
