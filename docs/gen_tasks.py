@@ -121,15 +121,39 @@ def _median(rows: list[dict[str, str]]) -> float | None:
     return float(np.median(v)) if v else None
 
 
-def _arm_row(label: str, rows: list[dict[str, str]], best: float | None, bandit: bool) -> str:
+#: Bootstrap draws of the ratio of medians (seeded: the table is the same every time it is made).
+BOOTSTRAP = 10000
+
+
+def ratio_interval(values: list[float], best: list[float]) -> tuple[float, float]:
+    """The 95 % bootstrap interval of ``median(values) / median(best)``, both resampled (seed 0).
+
+    With 10 seeds a cell's median moves with its draws: the rope's KF-MANDB cell went from 1.15x
+    to 1.06x between two versions whose only difference was 1e-15 in its arms' updates.
+    """
+    rng = np.random.default_rng(0)
+    a = np.asarray(values)[rng.integers(0, len(values), (BOOTSTRAP, len(values)))]
+    b = np.asarray(best)[rng.integers(0, len(best), (BOOTSTRAP, len(best)))]
+    lo, hi = np.percentile(np.median(a, axis=1) / np.median(b, axis=1), [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def _within(values: list[float], best: list[float]) -> str:
+    """``yes (1.06x; 0.90-1.16)``: within 10 % of the best fixed arm's median, with the ratio's 95 % interval."""
+    ratio = float(np.median(values) / np.median(best))
+    lo, hi = ratio_interval(values, best)
+    return f"{'yes' if ratio <= 1.1 else 'no'} ({ratio:.2f}x; {lo:.2f}-{hi:.2f})"
+
+
+def _arm_row(label: str, rows: list[dict[str, str]], best: list[float], bandit: bool) -> str:
     ok = [r for r in rows if r["status"] == "ok"]
     reached = _floats(ok, "time_to_threshold")
     stretch = _floats(ok, "max_stretch_ratio")
     clearance = _floats(ok, "min_obstacle_distance")
-    med = _median(ok)
+    errors = _floats(ok, "final_task_error_per_point")
     within = "-"
-    if bandit and med is not None and best is not None:
-        within = f"{'yes' if med <= 1.1 * best else 'no'} ({med / best:.2f}x)"
+    if bandit and errors and best:
+        within = _within(errors, best)
     return (
         f"| {label} | {_mm(_floats(ok, 'final_task_error_per_point'))} "
         f"| {f'{np.median(reached):.2f} s ({len(reached)})' if reached else 'never (0)'} "
@@ -152,7 +176,8 @@ def task_table(rows: list[dict[str, str]], tuning: list[dict[str, str]], task: s
     out += [
         "",
         "| arm | final error per cover point, mm (median [IQR]) | time to the success level (median; runs) "
-        "| success | largest stretch | closest obstacle, mm | within 10 % of the best fixed arm |",
+        "| success | largest stretch | closest obstacle, mm "
+        "| within 10 % of the best fixed arm (median ratio; its 95 % bootstrap interval) |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for mode in MODES:
@@ -164,7 +189,7 @@ def task_table(rows: list[dict[str, str]], tuning: list[dict[str, str]], task: s
         for r in cell:
             groups.setdefault(_label(r, task), []).append(r)
         best_rows = next((v for k, v in groups.items() if k.startswith("best fixed")), [])
-        best = _median([r for r in best_rows if r["status"] == "ok"])
+        best = _floats([r for r in best_rows if r["status"] == "ok"], "final_task_error_per_point")
         for label in sorted(groups, key=lambda k: next(i for i, p in enumerate(_ORDER) if p in k)):
             bandit = any(b in label for b in ("UCB1", "KF-MA"))
             out.append(_arm_row(label, groups[label], best, bandit))
@@ -198,9 +223,21 @@ def findings(rows: list[dict[str, str]], tuning: list[dict[str, str]]) -> str:
             best = _median(next((v for k, v in groups.items() if k.startswith("best fixed")), []))
             if best is None:
                 continue
-            ratios = {k: _median(v) / best for k, v in groups.items() if any(b in k for b in ("UCB1", "KF-MA"))}
+            best_values = _floats(
+                next(v for k, v in groups.items() if k.startswith("best fixed")), "final_task_error_per_point"
+            )
+            bandits = {
+                k: _floats(v, "final_task_error_per_point")
+                for k, v in groups.items()
+                if any(b in k for b in ("UCB1", "KF-MA"))
+            }
+            ratios = {k: float(np.median(v)) / best for k, v in bandits.items()}
             within = [k.split(" (")[0] for k, r in ratios.items() if r <= 1.1]
-            over = [f"{k.split(' (')[0]} ({r:.2f}x)" for k, r in ratios.items() if r > 1.1]
+            over = []
+            for k, r in ratios.items():
+                if r > 1.1:
+                    lo, hi = ratio_interval(bandits[k], best_values)
+                    over.append(f"{k.split(' (')[0]} ({r:.2f}x, 95 % {lo:.2f}-{hi:.2f})")
             stretched = sum(float(r["max_stretch_ratio"]) > 1.2 for r in by_mode if r["max_stretch_ratio"])
             parts.append(
                 f"In {mode}, {len(within)} of {len(ratios)} bandits end within 10 % of it"
@@ -237,6 +274,9 @@ def main(argv: list[str]) -> int:
     if argv == ["--pictures"]:
         pictures()
         return 0
+    if argv and argv[0].startswith("-"):
+        print("usage: python docs/gen_tasks.py [RUNS_DIR | --pictures]", file=sys.stderr)
+        return 2
     if argv:
         runs = Path(argv[0])
         rows, tuning = [], []
