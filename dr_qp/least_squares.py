@@ -344,7 +344,7 @@ class LeastSquares:
             return exact, None
         record.limited = np.zeros(self.n_grippers, dtype=bool)
         _, _, lam_max, delta = cond
-        base = hess + (delta or 0.0) * np.eye(len(hess))
+        base = hess if delta is None else hess + delta * np.eye(len(hess))  # no 6G x 6G eye when undamped
         # warm start from the last limited tick: consecutive ticks need nearly the same multipliers
         mu = self.speed_mu.copy() if self.speed_mu is not None and np.any(self.speed_mu > 0) else np.zeros(n.shape)
         for _ in range(SPEED_ITERATIONS):  # Newton on the secular equation, all grippers at once
