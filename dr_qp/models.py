@@ -79,6 +79,7 @@ class DiminishingRigidity:
         self.k_rot = as_scalar("k_rot", k_rot, minimum=0.0)
         self.w_trans: FloatArray = np.zeros((0, 0))
         self.w_rot: FloatArray = np.zeros((0, 0))
+        self.response: FloatArray = np.zeros(0)
 
     def __repr__(self) -> str:
         """``DiminishingRigidity(k_trans=..., k_rot=...)``."""
@@ -88,6 +89,8 @@ class DiminishingRigidity:
         """Compute the weights ``exp(-k d)`` (N, G) from the rest distances."""
         self.w_trans = rigidity_weights(distances, self.k_trans)
         self.w_rot = rigidity_weights(distances, self.k_rot)
+        #: (N,) ``sum_g exp(-k_trans d_ig)``, :func:`translation_response` (constant: read once)
+        self.response = self.w_trans @ np.ones(self.w_trans.shape[1])  # 10x faster than sum(axis=1)
 
     def normal_equations(
         self, points: FloatArray, origins: FloatArray, weights: FloatArray, target: FloatArray
@@ -133,7 +136,7 @@ def translation_response(model: Model, points: FloatArray, origins: FloatArray) 
     """
     model = getattr(model, "acting", model)  # a model that acts through an arm (ModelSelector): the arm's
     if isinstance(model, DiminishingRigidity):
-        return model.w_trans @ np.ones(model.w_trans.shape[1])  # 10x faster than sum(axis=1) on (N, 2)
+        return model.response
     if isinstance(model, ExplicitJacobian):  # read from J: the translation columns' own axes
         jac = model.current(points, origins).reshape(len(points), 3, len(origins), 6)
         along = jac[:, [0, 1, 2], :, [0, 1, 2]].sum(axis=2)  # (3, N): axis a's response to all grippers along a
