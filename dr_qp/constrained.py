@@ -20,7 +20,7 @@ from .qp_runner import Fallback, QPRunner
 from .scaling import VariableScaling
 from .tick import Tick, TickRecord
 
-__all__ = ["ConstrainedQP", "RELAXATION_MARGIN", "RELAXED_REPORT", "SLOWEST_ITERATIONS"]
+__all__ = ["ConstrainedQP", "RELAXATION_MARGIN", "RELAXED_REPORT", "SLOWEST_ITERATIONS", "ACTIVE_TOL"]
 
 #: When the constrained rows cannot all hold, each gives way by its least violation (found
 #: by :func:`dr_qp.qp.build_least_violation_problem`) plus this margin times ``1 + |h|``, so
