@@ -19,6 +19,7 @@ import numpy as np
 from ._validation import BoolArray, FloatArray, IntArray, as_array, as_index_sets, as_pairs, as_points
 from .config import ControllerConfig
 from .errors import InvalidInputError
+from .formulations import takes_limits
 from .geometry import neighbour_pairs
 from .limits import CollisionLimit, Limit, StretchLimit
 from .models import Model
@@ -61,8 +62,9 @@ CONSTRAINED_PARAMETERS = frozenset({"constrained_stretching_term", "stretch_limi
 
 def unused_parameters(params: dict[str, Any], config: ControllerConfig, mode: str, formulation: str) -> list[str]:
     """The keyword parameters of ``params`` (and ``formulation``) that do nothing in this setup, each with where it acts."""
-    constrained = mode == "qp" and formulation == "constrained"
-    out = [] if mode == "qp" or formulation == "paper" else [f"formulation={formulation!r} (QP mode only)"]
+    rows = takes_limits(formulation)  # the formulation with rows: the constrained one
+    constrained = mode == "qp" and rows
+    out = [f"formulation={formulation!r} (QP mode only)"] if mode != "qp" and rows else []
     for name in sorted(params):
         if name in QP_PARAMETERS and mode != "qp":
             out.append(f"{name} (QP mode only)")
