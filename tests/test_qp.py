@@ -156,3 +156,25 @@ def test_a_spent_tick_raises_without_a_fallback_and_is_not_relaxed(formulation):
     with pytest.raises(dr_qp.NoSolutionFound) as info:
         ctrl.step(points, poses, velocity)
     assert info.value.info["time_limit"] is True and "least_violation" not in info.value.label
+
+
+@pytest.mark.parametrize("formulation", ["paper", "constrained"])
+def test_a_problem_over_the_twists_has_the_commanded_twist_as_its_minimiser(formulation):
+    """Command.problems hold the scaled problems (dr_qp.scaling); twist_problem undoes the scale."""
+    rest = make_grid(5, 5)
+    points = rest + np.random.default_rng(4).normal(0.0, 5e-4, rest.shape)
+    velocity = np.tile([0.0, 0.0, 0.05], (25, 1))
+    wall = dr_qp.Box(position=(0.2, 0.2, -0.05), half_extents=(0.05, 0.05, 0.04))  # near gripper 1
+    ctrl = dr_qp.Controller(rest, [[0], [24]], mode="qp", solver="quadprog", formulation=formulation)
+    cmd = ctrl.step(points, poses_at(points[[0, 24]]), velocity, obstacles=[wall])
+    label = "least_squares" if formulation == "paper" else "constrained"
+    scaled, scale = cmd.problems[label], cmd.problem_scales[label]
+    assert scale.shape == (12,) and np.all(scale > 0)
+    twist = cmd.twist_problem(label)
+    again = qpsolvers.solve_problem(twist, solver="quadprog")
+    solved = qpsolvers.solve_problem(scaled, solver="quadprog")
+    np.testing.assert_allclose(again.x, scale * solved.x, rtol=1e-9, atol=1e-12)  # the same QP
+    if formulation == "constrained":  # the speed box in m/s and rad/s, the command its answer
+        assert np.allclose(twist.ub[:3], ctrl.config.max_speed)
+        np.testing.assert_allclose(again.x, cmd.twists.ravel(), atol=1e-9)
+        assert cmd.twist_problem("constrained").G.shape[1] == 12
