@@ -220,12 +220,11 @@ def findings(rows: list[dict[str, str]], tuning: list[dict[str, str]]) -> str:
             groups: dict[str, list[dict[str, str]]] = {}
             for r in by_mode:
                 groups.setdefault(_label(r, task), []).append(r)
-            best = _median(next((v for k, v in groups.items() if k.startswith("best fixed")), []))
-            if best is None:
+            best_rows = next((v for k, v in groups.items() if k.startswith("best fixed")), [])
+            best_values = _floats(best_rows, "final_task_error_per_point")
+            if not best_values:
                 continue
-            best_values = _floats(
-                next(v for k, v in groups.items() if k.startswith("best fixed")), "final_task_error_per_point"
-            )
+            best = float(np.median(best_values))
             bandits = {
                 k: _floats(v, "final_task_error_per_point")
                 for k, v in groups.items()

@@ -296,7 +296,7 @@ class ModelSelector:
             self._commands = arm_answers(self.models, points, origins, weights, target, self.config)
         self.active = self.bandit.select()
         self.history.append(self.active)
-        return self.models[self.active].normal_equations(points, origins, weights, target)
+        return self.acting.normal_equations(points, origins, weights, target)
 
     @property
     def acting(self) -> Model:
@@ -305,15 +305,15 @@ class ModelSelector:
 
     def point_rows(self, points: FloatArray, origins: FloatArray, index: IntArray) -> FloatArray:
         """The acting arm's rows."""
-        return self.models[self.active].point_rows(points, origins, index)
+        return self.acting.point_rows(points, origins, index)
 
     def jacobian(self, points: FloatArray, origins: FloatArray) -> FloatArray:
         """The acting arm's Jacobian."""
-        return self.models[self.active].jacobian(points, origins)
+        return self.acting.jacobian(points, origins)
 
     def predict(self, points: FloatArray, origins: FloatArray, twists: FloatArray) -> FloatArray:
         """The acting arm's prediction."""
-        return self.models[self.active].predict(points, origins, twists)
+        return self.acting.predict(points, origins, twists)
 
     def _start(self, points: FloatArray, origins: FloatArray) -> None:
         """Give every explicit-Jacobian arm its Jacobian at the first tick, acting or not.

@@ -107,19 +107,22 @@ class ConstrainedQP:
             bounds = (-top, top)  # the box is symmetric
         record.n_rows = len(rhs)
 
+        fell: list[FloatArray] = []  # pinv mode's answer, if the QP fell back to it
+
         def fallback() -> FloatArray:  # pinv mode's answer: equations (1) and (2), scaled
-            return scaled.point(equation_two(exact, tick, self.push_speed, record))
+            fell.append(equation_two(exact, tick, self.push_speed, record))
+            return scaled.point(fell[-1])
 
         y, held = self._solve_rows(*problem, *bounds, record, fallback, scaled.scale)
-        x = scaled.back(y)
-        if record.fallback_reason is None:
-            # the bounds are a box, the speed limit a ball: bring the answer into the ball along
-            # a path on which every (relaxed) row holds, so that the clamp has nothing to do
-            x = self._into_speed_ball(x, rows, held, lb, ub, record)
-            if len(rhs):  # what the command (after the clamp, if it must act) does to each row
-                over = rows @ ls.clamped(x) - rhs
-                record.relaxed = {lab: float(v) for lab, v in zip(labels, over) if v > RELAXED_REPORT}
-            record.active = _active_labels(x, rows, rhs, labels, ub, self._near_bound, bound_labels)
+        if record.fallback_reason is not None:  # pinv mode's answer as it gives it, not scaled there and back
+            return fell[-1] if fell else scaled.back(y)
+        # the bounds are a box, the speed limit a ball: bring the answer into the ball along
+        # a path on which every (relaxed) row holds, so that the clamp has nothing to do
+        x = self._into_speed_ball(scaled.back(y), rows, held, lb, ub, record)
+        if len(rhs):  # what the command (after the clamp, if it must act) does to each row
+            over = rows @ ls.clamped(x) - rhs
+            record.relaxed = {lab: float(v) for lab, v in zip(labels, over) if v > RELAXED_REPORT}
+        record.active = _active_labels(x, rows, rhs, labels, ub, self._near_bound, bound_labels)
         return x
 
     def _solve_rows(
@@ -249,12 +252,12 @@ class ConstrainedQP:
         x0 = np.full(len(metric), np.inf)
         for _ in range(SLOWEST_ITERATIONS):
             with record.timed("build"):
-                weight = metric * np.repeat(c, per)
+                weight = np.diag(metric * np.repeat(c, per))
                 # dr_qp.scaling's rule: here each variable over its bound
-                scaled = VariableScaling(np.diag(weight), np.zeros(len(metric)), ub)
+                scaled = VariableScaling(weight, np.zeros(len(metric)), ub)
                 g, lo, hi = scaled.rows(rows), scaled.point(lb), scaled.point(ub)
                 problem = qpmod.build_constrained_problem(
-                    scaled.hessian(np.diag(weight)), np.zeros(len(metric)), g, rhs, lo, hi, self.runner.solver
+                    scaled.hessian(weight), np.zeros(len(metric)), g, rhs, lo, hi, self.runner.solver
                 )
             try:
                 x0 = scaled.back(self.runner.solve(problem, "slowest", record, None, scaled.scale))

@@ -114,7 +114,8 @@ def in_twists(problem: Any, scale: FloatArray) -> Any:
     import qpsolvers  # lazily: pinv mode never needs it
     import scipy.sparse as sp
 
-    inv = 1.0 / np.asarray(scale, dtype=float)
+    s = np.asarray(scale, dtype=float)
+    inv = 1.0 / s
 
     def columns(m: Any) -> Any:  # m @ diag(1 / scale)
         if m is None:
@@ -123,7 +124,7 @@ def in_twists(problem: Any, scale: FloatArray) -> Any:
 
     p = problem.P
     p = (sp.diags(inv) @ p @ sp.diags(inv)).tocsc() if sp.issparse(p) else np.asarray(p) * np.outer(inv, inv)
-    lb = None if problem.lb is None else np.asarray(problem.lb) / inv
-    ub = None if problem.ub is None else np.asarray(problem.ub) / inv
+    lb = None if problem.lb is None else np.asarray(problem.lb) * s
+    ub = None if problem.ub is None else np.asarray(problem.ub) * s
     q = np.asarray(problem.q) * inv
     return qpsolvers.Problem(p, q, columns(problem.G), problem.h, columns(problem.A), problem.b, lb, ub)
