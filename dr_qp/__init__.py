@@ -53,6 +53,7 @@ from .qp import (
 from .shapes import Box, Capsule, ConvexMesh, Cylinder, GripperShape, Obstacle, Sphere
 from .stretching import (
     PairFilter,
+    chain_threshold,
     filter_factor,
     noise_baseline,
     separation_rows,
@@ -91,6 +92,7 @@ __all__ = [
     "baseline_pairs",
     "filter_factor",
     "noise_baseline",
+    "chain_threshold",
     "prediction_error",
     "separation_rows",
     "stretching_rates",

@@ -156,6 +156,15 @@ class ControllerConfig:
             end of the first fold (1.87 % of the side over its last 0.2 s, 1.85 % without it)
             and the move to the plane ended 12.1 % off instead of 5.8 % (docs' Sensing page).
         stretch_filter_time: time constant of that filter, s (default 0.05 s, five ticks).
+        chain_concentration: how many times the mean strain of a chain of links (the pairs under
+            sensing noise) its worst link strains; chains trigger at
+            ``1 + (stretching_threshold - 1) / chain_concentration`` (the constrained QP's rows
+            at the same shrink of ``stretch_limit``) and are that many times longer, so that
+            noise keeps to half of their margin (:func:`dr_qp.chain_threshold`).  Default 1.5,
+            below the 1.6 to 1.8 measured at a grasp's edge (fold's over-stretch scenario,
+            25 x 25, 5 mm of noise) and chosen on seeds 2 to 4 of that scenario: with 1 (chains
+            judged like links) it ended at 1.21 to 1.22 at 5 mm, past the allowed 1.2, with
+            1.5 at 1.16 to 1.18 (docs' theory page, "Sensing noise").  1 judges chains like links.
         control_period: time between two calls of :meth:`Controller.step`, s (default 0.01,
             the reference's 100 Hz).  Sets the filter's step and the default stretching gain.
         collision_avoidance: equation (2) and the constrained QP's collision rows (False
@@ -236,6 +245,7 @@ class ControllerConfig:
     unseen_hold: float = 1.0
     gain_estimation: bool = False
     stretch_filter_time: float = 0.05
+    chain_concentration: float = 1.5
     control_period: float = 0.01
     collision_avoidance: bool = True
     beta: float = 1000.0
@@ -312,10 +322,11 @@ class ControllerConfig:
             ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
             if not ok or not value > 0:
                 raise InvalidInputError("collision_influence", "None or a positive distance (m)", repr(value))
-        for name in ("stretching_threshold", "stretch_limit"):
+        for name in ("stretching_threshold", "stretch_limit", "chain_concentration"):
             value = getattr(self, name)
             if not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) or value < 1.0:
-                raise InvalidInputError(name, "a ratio >= 1 (current over rest length)", repr(value))
+                what = "a factor >= 1" if name == "chain_concentration" else "a ratio >= 1 (current over rest length)"
+                raise InvalidInputError(name, what, repr(value))
         if isinstance(self.model_seed, (bool, np.bool_)) or not isinstance(self.model_seed, (int, np.integer)):
             raise InvalidInputError("model_seed", "an integer seed", repr(self.model_seed))
         if self.model_seed < 0:

@@ -22,6 +22,7 @@ import numpy as np
 from ._validation import FloatArray, IntArray, as_index_sets, as_scalar
 from .config import ControllerConfig
 from .errors import InvalidInputError
+from .stretching import chain_threshold
 from .tick import Tick
 
 __all__ = ["Rows", "Limit", "SpeedLimit", "CollisionLimit", "StretchLimit", "StretchingCone", "assemble"]
@@ -155,7 +156,7 @@ class StretchLimit:
         hit = tick.stretched
         if not hit.size or tick.separation is None or tick.pairs is None or tick.rest_lengths is None:
             return Rows.empty(6 * tick.n_grippers)
-        limit = self.limit * tick.rest_lengths[hit]
+        limit = chain_threshold(self.limit, tick.strain_scale) * tick.rest_lengths[hit]
         rhs = self.gain * (limit - tick.pair_length[hit])
         i, j = tick.pairs[hit, 0], tick.pairs[hit, 1]
         labels = tuple(f"stretch[{a},{b}]" for a, b in zip(i.tolist(), j.tolist()))

@@ -28,7 +28,7 @@ from .config import STRETCHING_FORMS, ControllerConfig
 from .errors import InvalidInputError
 from .least_squares import rotation_diagonal
 from .limits import Rows, StretchLimit
-from .stretching import add_pair_correction
+from .stretching import add_pair_correction, chain_threshold
 
 if TYPE_CHECKING:  # pragma: no cover
     from .tick import Tick
@@ -155,7 +155,7 @@ class Stretching:
         if sep is None or tick.rest_lengths is None:
             return np.zeros((n, n)), np.zeros(n)
         length = tick.pair_length[hit]
-        rates = -self.gain * (length - self.threshold * tick.rest_lengths[hit])
+        rates = -self.gain * (length - chain_threshold(self.threshold, tick.strain_scale) * tick.rest_lengths[hit])
         total = float(tick.weights.sum())
         weight = self.weight * (total if total > 0 else 1.0)
         hess = sep.T @ sep + self.curvature(tick, sep, -rates, length)

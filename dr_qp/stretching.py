@@ -36,6 +36,7 @@ __all__ = [
     "separation_rows",
     "stretching_rates",
     "noise_baseline",
+    "chain_threshold",
     "filter_factor",
     "PairFilter",
     "StretchPairs",
@@ -229,6 +230,19 @@ def noise_baseline(sensing_noise: float, threshold: float = 1.1, noise_factor: f
     return 6.0 * math.sqrt(2.0) * noise_factor * sensing_noise / (threshold - 1.0)
 
 
+def chain_threshold(ratio: float, strain_scale: float) -> float:
+    """Ratio of a pair at which its worst link reaches ``ratio``: ``1 + (ratio - 1) / strain_scale``.
+
+    ``strain_scale``: how many times the pair's mean strain its worst link strains.
+
+    A chain of links (the stretch pairs under sensing noise, :func:`dr_qp.baseline_pairs`)
+    measures the mean strain of its links, and a cloth's strain gathers in the links at the edge
+    of a grasp: 1.6 to 1.8 times the chain's mean, measured in the fold's over-stretch scenario
+    at 25 x 25 and 5 mm of noise (docs' theory page, "Sensing noise").
+    """
+    return 1.0 + (float(ratio) - 1.0) / float(strain_scale)
+
+
 class PairFilter:
     """Exponential low-pass filter of the sensed pair vectors ``x_j - x_i`` (P, 3).
 
@@ -299,6 +313,11 @@ class StretchPairs:
     for it and shorter only once the noise has fallen to 3/4 of what the current set needs.
     Each switch restarts the pair filter.
 
+    A chain's mean strain hides how much more its worst link strains, so chains are judged at
+    :func:`chain_threshold` with ``strain_scale = concentration``: they trigger earlier, and are
+    ``concentration`` times longer than :func:`noise_baseline` so that noise still takes at most
+    half of their smaller margin.
+
     Args:
         rest_points: (N, 3) rest positions, m.
         links: (P, 2) the neighbour links (the pairs without noise).
@@ -306,9 +325,12 @@ class StretchPairs:
         alpha: the pair filter's step; noise_factor: how much it shrinks noise
             (:func:`filter_factor`).
         fixed: always use ``links`` (the caller chose the pairs); only the filter follows the noise.
+        concentration: how many times a chain's mean strain its worst link strains
+            (``ControllerConfig.chain_concentration``; 1 judges chains like links).
 
     Attributes:
         pairs: (P, 2) the pairs in use; rest_lengths: (P,) theirs, m; i, j: (P,) their ends.
+        strain_scale: ``concentration`` when the pairs are chains, else 1.
         filter: the :class:`PairFilter` of the pair vectors (None without noise).
     """
 
@@ -321,8 +343,10 @@ class StretchPairs:
         noise_factor: float,
         *,
         fixed: bool = False,
+        concentration: float = 1.0,
     ) -> None:
         self.fixed = fixed
+        self.concentration = as_scalar("concentration", concentration, minimum=1.0)
         self.rest_points = rest_points
         self.links = links
         self.threshold = threshold
@@ -352,8 +376,7 @@ class StretchPairs:
         if noise == self.noise:
             return False
         need = noise_baseline(noise, self.threshold, self.noise_factor) if noise > 0 and not self.fixed else 0.0
-        if need <= 1.2 * self.spacing:
-            need = 0.0
+        need = 0.0 if need <= 1.2 * self.spacing else need * self.concentration
         if not exact and need > 0:
             need = math.ceil(need / self.spacing) * self.spacing
         changed = self.noise < 0
@@ -367,6 +390,7 @@ class StretchPairs:
             changed = True
         pairs, rest = self._pairs_for(self.baseline)
         self.pairs, self.rest_lengths = pairs, rest
+        self.strain_scale = self.concentration if self.baseline > 1.2 * self.spacing else 1.0
         self.i = np.ascontiguousarray(pairs[:, 0])
         self.j = np.ascontiguousarray(pairs[:, 1])
         return changed

@@ -52,6 +52,9 @@ class Tick:
         gradient: (6G,) ``J^T W b`` plus theirs.
         pairs: (P, 2) the stretch pairs of this tick (they follow the sensing noise).
         rest_lengths: (P,) their rest lengths, m.
+        strain_scale: how many times their mean strain their worst link strains: 1 for
+            neighbour links, ``chain_concentration`` for the chains under noise; they are judged
+            at :func:`dr_qp.chain_threshold` of the trigger and of the constrained QP's limit.
         queries: the :class:`TickQueries` that compute :attr:`separation` on first use.
     """
 
@@ -73,6 +76,7 @@ class Tick:
     gradient: FloatArray
     pairs: IntArray | None = None
     rest_lengths: FloatArray | None = None
+    strain_scale: float = 1.0
     queries: TickQueries | None = field(default=None, repr=False, compare=False)
 
     @property

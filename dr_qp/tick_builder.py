@@ -25,7 +25,7 @@ from .models import Model, translation_response
 from .objective import PointTask, RotationWeight, Stretching
 from .proximity_queries import GripperQueries, ObstacleSet, Proximity
 from .sensing import PointTracker
-from .stretching import StretchPairs, filter_factor
+from .stretching import StretchPairs, chain_threshold, filter_factor
 from .tick import Tick, TickQueries, TickRecord
 
 __all__ = ["TickBuilder", "PairState", "stretch_and_tracker"]
@@ -54,7 +54,15 @@ def stretch_and_tracker(
     """
     cfg = config
     alpha, noise_factor = filter_factor(cfg.control_period, cfg.stretch_filter_time)
-    stretch = StretchPairs(rest_points, links, cfg.stretching_threshold, alpha, noise_factor, fixed=fixed)
+    stretch = StretchPairs(
+        rest_points,
+        links,
+        cfg.stretching_threshold,
+        alpha,
+        noise_factor,
+        fixed=fixed,
+        concentration=cfg.chain_concentration,
+    )
     stretch.use(cfg.sensing_noise, exact=True)  # a declared noise: its pairs from the start
     tracker = PointTracker(
         len(rest_points),
@@ -179,6 +187,7 @@ class TickBuilder:
             gradient=np.zeros(n),
             pairs=sp.pairs,
             rest_lengths=sp.rest_lengths,
+            strain_scale=sp.strain_scale,
             queries=TickQueries(model, gain),
         )
         # the task first: a model that picks among arms picks here; the stretching term after it,
@@ -208,7 +217,8 @@ class TickBuilder:
             ratio = np.where(watched, ratio, np.nan)
         # under noise a pair is judged only once its filter has settled (one time constant)
         on = self.stretching_avoidance and (sp.filter is None or sp.filter.settled)
-        hit = np.flatnonzero(ratio > self.stretching.threshold) if on else np.zeros(0, np.intp)
+        trigger = chain_threshold(self.stretching.threshold, sp.strain_scale)
+        hit = np.flatnonzero(ratio > trigger) if on else np.zeros(0, np.intp)
         return PairState(diff, length, ratio, hit, self.stretching.acts(hit.size))
 
     def collision_state(

@@ -98,3 +98,35 @@ def test_real_overstretch_still_fires_under_noise(factor: int) -> None:
     out = _ticks(told, stretched, np.random.default_rng(2), factor * PAPER_NOISE, ticks=60)
     assert all(c.stretched_pairs > 0.3 * len(told.pairs) and c.n_rows > 0 for c in out[20:])  # about the x half
     assert all(c.max_stretch_ratio > 1.1 for c in out[20:])
+
+
+def test_chain_threshold() -> None:
+    assert dr_qp.chain_threshold(1.1, 1.0) == pytest.approx(1.1)
+    assert dr_qp.chain_threshold(1.1, 1.5) == pytest.approx(1 + 0.1 / 1.5)
+    assert dr_qp.chain_threshold(1.15, 2.0) == pytest.approx(1.075)
+    with pytest.raises(dr_qp.InvalidInputError, match="chain_concentration"):
+        dr_qp.ControllerConfig(chain_concentration=0.5)
+
+
+def test_chains_are_judged_at_their_worst_link() -> None:
+    """Under 4x the paper's noise the pairs are chains of links.  A cloth stretched 8.5 % along x
+    is below the links' 1.1 trigger, but a chain's worst link strains more than its mean: by
+    default (``chain_concentration`` 1.5) the x chains trigger at 1.067, and they fire; judged like
+    links (1) they mostly do not.  The default chains are also 1.5 times longer, so that noise
+    keeps to half of their smaller margin.
+    """
+    rest = _grid(25)
+    nodes = [[0, 1, 25, 26], [23, 24, 48, 49]]
+    stretched = rest * [1.085, 1.0, 1.0]
+    noise = 4 * PAPER_NOISE
+    default = dr_qp.Controller(rest, nodes, sensing_noise=noise)
+    as_links = dr_qp.Controller(rest, nodes, sensing_noise=noise, chain_concentration=1.0)
+    assert default.stretch_baseline > 1.4 * as_links.stretch_baseline > 0
+    a = _ticks(default, stretched, np.random.default_rng(4), noise, ticks=60)
+    b = _ticks(as_links, stretched, np.random.default_rng(4), noise, ticks=60)
+    # the x chains are half of the pairs; 1.085 is 1.7 of their noise's deviations over 1.067
+    assert np.mean([c.stretched_pairs / len(default.pairs) for c in a[20:]]) > 0.4
+    # ... and 0.9 deviations under 1.1 for the shorter chains judged like links
+    assert np.mean([c.stretched_pairs / len(as_links.pairs) for c in b[20:]]) < 0.2
+    at_rest = _ticks(dr_qp.Controller(rest, nodes, sensing_noise=noise), rest, np.random.default_rng(5), noise)
+    assert sum(c.stretched_pairs for c in at_rest[20:]) == 0  # noise alone still does not fire them
