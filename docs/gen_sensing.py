@@ -1,11 +1,13 @@
 """The Sensing page's fault table: the fold with each camera fault, in each mode, on seeds 100 to 109.
 
     python docs/gen_sensing.py --run [--modes pinv,qp-paper,qp-constrained] [--seeds 100-109]
+    python docs/gen_sensing.py --run --again --modes pinv   # run those again with this checkout
     python docs/gen_sensing.py            # rewrite the table from the committed runs
 
 ``--run`` runs every (fault, mode, seed) fold at 25 x 25 (the fold's defaults otherwise) on a
 process pool and appends one JSON line per run to ``docs/generated/sensing_runs.jsonl``
-(committed; a run already there is not run again).  Without ``--run`` it writes
+(committed; a run already there is not run again, unless ``--again``: then its newer row is
+appended, and the table uses the newest row of each fault, mode and seed).  Without ``--run`` it writes
 ``docs/generated/sensing_table.md`` from that file: per fault and mode, the median over the
 seeds of the symmetry error at the end of each phase the robot holds (% of the side), the
 largest stretch over the seeds, and the successes.  The faults are those of
@@ -122,6 +124,8 @@ def _seeds(text: str) -> list[int]:
 
 def table(rows: list[dict[str, Any]]) -> str:
     """The markdown table of the runs."""
+    newest = {(r["fault"], r["mode"], r["seed"], r.get("rule")): r for r in rows}  # the file is in run order
+    rows = list(newest.values())
     lines = [
         "| fault | mode | seeds | first fold | re-grasp | to the plane | largest stretch | success |",
         "|---|---|---|---|---|---|---|---|",
@@ -158,6 +162,7 @@ def main() -> None:
     parser.add_argument("--faults", default=",".join(FAULTS), help="comma-separated fault names")
     parser.add_argument("--seeds", default="100-109", help="a seed or a range, e.g. 100-109")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--again", action="store_true", help="run the chosen folds even if they are in the runs file")
     args = parser.parse_args()
     rows = [json.loads(line) for line in RUNS.read_text().splitlines() if line.strip()] if RUNS.exists() else []
     if args.run:
@@ -167,7 +172,7 @@ def main() -> None:
             for f in args.faults.split(",")
             for m in args.modes.split(",")
             for s in _seeds(args.seeds)
-            if (f, m, s) not in done
+            if args.again or (f, m, s) not in done
         ]
         with (
             ProcessPoolExecutor(args.workers, initializer=_one_thread) as pool,
