@@ -237,7 +237,8 @@ class ConstrainedQP:
         """A twist that holds every row with each gripper within the speed limit, if one is found.
 
         ``min sum_g c_g |q_g|^2`` under the rows (a QP, labelled ``slowest``), with the weights
-        ``c_g`` multiplied by each gripper's speed (Lawson's algorithm for minimax problems), up
+        ``c_g`` multiplied by each gripper's speed to the power 1.5 (Lawson's algorithm for
+        minimax problems, its update raised to converge faster), up
         to :data:`SLOWEST_ITERATIONS` times or until the tick's time is spent: the twist that
         minimises the fastest gripper's speed (a cone program) minimises such a weighted sum
         for some weights, and a stretching row shared by two grippers lets one move for the
@@ -276,7 +277,13 @@ class ConstrainedQP:
             # the rows within it, and the caller's answer is the clamp's whatever comes next
             if float(c @ (v * v)) / float(c.sum()) > 1.02 * (vmax * (1.0 + 1e-6)) ** 2:
                 break
-            c = c * np.maximum(v / v.max(), 1e-6)  # Lawson's update for the minimax answer
+            # Lawson's update for the minimax answer, to the power 1.5: with the plain ratio three
+            # grippers within 0.3 % of the limit together took more than 30 QPs (a random tick of
+            # the property tests: 0.19937 m/s was possible, the 30th QP was at 0.20001); squared,
+            # another one swung between two grippers.  Over the property tests' random ticks
+            # (seeds 0 to 599 to choose, 600 to 2399 to check) the plain ratio missed 2 of the
+            # 448 on which the rows could hold, the squared 1 of 109, the power 1.5 none.
+            c = c * np.maximum((v / v.max()) ** 1.5, 1e-6)
             c = c / c.max()
         return x0
 

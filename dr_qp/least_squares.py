@@ -34,6 +34,11 @@ __all__ = [
 
 #: Largest number of Newton steps of the speed-limited least squares (a tick needs 3 to 6).
 SPEED_ITERATIONS = 30
+#: Newton steps that take each gripper's multiplier on its own (the derivative's diagonal) before
+#: the steps take the grippers' coupling too.  The diagonal steps converge in 3 to 6 on the fold's
+#: two grippers; three grippers at the limit together, sharing one cloth (a random tick of the
+#: property tests), took more than 30 and left the answer 1e-6 over the limit.
+SPEED_DIAGONAL_ITERATIONS = 10
 
 #: ``(eigenvalues, eigenvectors, largest eigenvalue, Tikhonov term or None)`` of a Hessian.
 Conditioning = tuple[FloatArray, FloatArray, float, "float | None"]
@@ -347,21 +352,17 @@ class LeastSquares:
         base = hess if delta is None else hess + delta * np.eye(len(hess))  # no 6G x 6G eye when undamped
         # warm start from the last limited tick: consecutive ticks need nearly the same multipliers
         mu = self.speed_mu.copy() if self.speed_mu is not None and np.any(self.speed_mu > 0) else np.zeros(n.shape)
-        for _ in range(SPEED_ITERATIONS):  # Newton on the secular equation, all grippers at once
+        for iteration in range(SPEED_ITERATIONS):  # Newton on the secular equation, all grippers at once
             inverse = np.linalg.inv(base + np.diag(mu[owner] * d))  # 6G x 6G, SPD: one call, two uses
             q = inverse @ grad
             n = norms(q)
-            active = (n > vmax) | (mu > 0)
             if np.all(np.abs(n - vmax)[mu > 0] <= 1e-10 * vmax) and np.all(n <= vmax * (1.0 + 1e-10)):
                 break
-            # dq/dmu_g = -M^-1 D_g q: one right-hand side per gripper
-            rhs = np.zeros((len(q), self.n_grippers))
-            rhs[np.arange(len(q)), owner] = d * q
-            dq = -(inverse @ rhs)
-            dn = np.einsum("i,i,ig->g", d, q, dq * (owner[:, None] == np.arange(self.n_grippers))) / n
-            phi, dphi = 1.0 / n - 1.0 / vmax, -dn / n**2
-            step = np.where(dphi > 0, mu - phi / np.where(dphi > 0, dphi, 1.0), 2.0 * mu + 1e-12 * lam_max)
-            mu = np.where(active, np.maximum(step, 0.0), mu)
+            coupled = iteration >= SPEED_DIAGONAL_ITERATIONS
+            mu = _secular_step(inverse, q, n, mu, d, owner, vmax, lam_max, coupled)
+        else:  # not converged: the answer of the last multipliers, so that a QP given them finds it
+            q = np.linalg.solve(base + np.diag(mu[owner] * d), grad)
+            n = norms(q)
         self.speed_mu = mu
         record.limited = (n >= vmax * (1.0 - 1e-9)) | (mu > 0)
         return q, mu[owner] * d
@@ -399,3 +400,45 @@ class LeastSquares:
         factor = np.minimum(1.0, self.max_speed / np.maximum(norm, 1e-300))
         twists *= factor[:, None]
         return factor < 1.0
+
+
+def _secular_step(
+    inverse: FloatArray,
+    q: FloatArray,
+    n: FloatArray,
+    mu: FloatArray,
+    d: FloatArray,
+    owner: IntArray,
+    vmax: float,
+    lam_max: float,
+    coupled: bool,
+) -> FloatArray:
+    """One Newton step of the speed limit's multipliers ``mu`` (G,) on ``phi = 1/n - 1/vmax``.
+
+    ``inverse`` is ``(H + D(mu))^-1`` (n, n), ``q`` its answer, ``n`` (G,) the grippers' speeds.
+    ``dq/dmu_h = -inverse D_h q``.  With ``coupled`` the step solves with the whole (G, G)
+    derivative over the active grippers, else with its diagonal (each gripper on its own).
+    """
+    n_grippers = len(n)
+    active = (n > vmax) | (mu > 0)
+    rhs = np.zeros((len(q), n_grippers))
+    rhs[np.arange(len(q)), owner] = d * q
+    dq = -(inverse @ rhs)
+    phi = 1.0 / n - 1.0 / vmax
+    if coupled and np.count_nonzero(active) > 1:
+        own = owner[None, :] == np.arange(n_grippers)[:, None]  # (G, n)
+        dphi = -(own.astype(float) @ ((d * q)[:, None] * dq)) / (n**3)[:, None]  # dphi_g / dmu_h
+        a = np.flatnonzero(active)
+        try:
+            delta = np.linalg.solve(dphi[np.ix_(a, a)], -phi[a])
+        except np.linalg.LinAlgError:
+            delta = None
+        if delta is not None and np.all(np.isfinite(delta)):
+            out = mu.copy()
+            out[a] = np.maximum(mu[a] + delta, 0.0)
+            return out
+    dn = np.einsum("i,i,ig->g", d, q, dq * (owner[:, None] == np.arange(n_grippers))) / n
+    dphi_diag = -dn / n**2
+    safe = np.where(dphi_diag > 0, dphi_diag, 1.0)
+    step = np.where(dphi_diag > 0, mu - phi / safe, 2.0 * mu + 1e-12 * lam_max)
+    return np.where(active, np.maximum(step, 0.0), mu)

@@ -86,6 +86,10 @@ def _dense(m):
 
 @PROPERTY
 @given(tick=ticks(), solver=st.sampled_from(SOLVERS))
+# found in CI: three grippers at the speed limit together; the speed limit's Newton steps took
+# each multiplier on its own, ran out of steps, and returned multipliers one step past the
+# answer, so the QP given them differed from pinv by 1.8e-7 in every solver
+@example(tick=make_tick(140, False, 1.0, 0.0, 0.0, 29.0), solver="daqp")
 def test_pinv_and_the_paper_qp_agree(tick, solver):
     inst, gains = tick
     _, ref = _step(inst, mode="pinv", **gains)
@@ -114,6 +118,11 @@ def test_twists_are_finite_and_within_the_speed_limit(tick, mode):
 # found in CI: osqp's second reweighted slowest-twist QP was "solved inaccurate", and the
 # too-fast first answer made the clamp undo four stretching rows by up to 0.059 m/s
 @example(tick=make_tick(6487, False, 1.0, 0.0, 0.0, 46.0), solver="osqp")
+# found in CI: three grippers within 0.3 % of the limit together; the slowest-twist QPs (plain
+# Lawson) had not reached the limit after 30, and the clamp undid a row by 0.057 m/s; with the
+# update squared instead, the second example swung between two grippers
+@example(tick=make_tick(1669, False, 1.0, 0.0, 0.0, 43.0), solver="daqp")
+@example(tick=make_tick(2403, False, 1.0, 0.0, 0.0, 2.0), solver="daqp")
 def test_the_constrained_rows_hold_whenever_they_can(tick, solver):
     inst, gains = tick
     ctrl, cmd = _step(inst, mode="qp", solver=solver, formulation="constrained", solver_time_limit=None, **gains)
