@@ -360,13 +360,20 @@ class StretchPairs:
         self.filter: PairFilter | None = None
         self.use(0.0, exact=True)
 
+    def _chained(self, baseline: float) -> bool:
+        """Whether pairs of this baseline (m) are chains of links rather than the links."""
+        return baseline > 1.2 * self.spacing
+
+    @property
+    def strain_scale(self) -> float:
+        """``concentration`` when the pairs in use are chains of links, else 1."""
+        return self.concentration if self._chained(self.baseline) else 1.0
+
     def _pairs_for(self, baseline: float) -> tuple[IntArray, FloatArray]:
         if baseline not in self._sets:
             from .geometry import baseline_pairs
 
-            pairs = (
-                self.links if baseline <= 1.2 * self.spacing else baseline_pairs(self.rest_points, baseline, self.links)
-            )
+            pairs = baseline_pairs(self.rest_points, baseline, self.links) if self._chained(baseline) else self.links
             rest = np.linalg.norm(self.rest_points[pairs[:, 1]] - self.rest_points[pairs[:, 0]], axis=1)
             self._sets[baseline] = (pairs, rest)
         return self._sets[baseline]
@@ -376,7 +383,7 @@ class StretchPairs:
         if noise == self.noise:
             return False
         need = noise_baseline(noise, self.threshold, self.noise_factor) if noise > 0 and not self.fixed else 0.0
-        need = 0.0 if need <= 1.2 * self.spacing else need * self.concentration
+        need = need * self.concentration if self._chained(need) else 0.0
         if not exact and need > 0:
             need = math.ceil(need / self.spacing) * self.spacing
         changed = self.noise < 0
@@ -390,7 +397,6 @@ class StretchPairs:
             changed = True
         pairs, rest = self._pairs_for(self.baseline)
         self.pairs, self.rest_lengths = pairs, rest
-        self.strain_scale = self.concentration if self.baseline > 1.2 * self.spacing else 1.0
         self.i = np.ascontiguousarray(pairs[:, 0])
         self.j = np.ascontiguousarray(pairs[:, 1])
         return changed
