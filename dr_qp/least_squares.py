@@ -9,6 +9,7 @@ closed-form answers (:meth:`LeastSquares.closed_form`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -26,6 +27,7 @@ __all__ = [
     "rotation_weighted",
     "rotation_diagonal",
     "tikhonov",
+    "tikhonov_one",
     "damped_solve",
     "SpeedNorm",
     "TickProblem",
@@ -159,12 +161,18 @@ def tikhonov(lam_min: FloatArray | float, lam_max: FloatArray | float, damping: 
     """The Tikhonov term ``(factor sigma_max)^2`` where ``sqrt(lam_min / lam_max) < threshold``, else 0.
 
     ``lam_min``, ``lam_max``: the extreme eigenvalues of ``J^T W J`` (scalars or (A,));
-    ``damping``: the rule (:class:`Damping`).
+    ``damping``: the rule (:class:`Damping`); :func:`tikhonov_one` is the same for one system.
     """
     lo = np.maximum(np.asarray(lam_min, dtype=np.float64), 0.0)
     hi = np.asarray(lam_max, dtype=np.float64)
     ill = (hi > 1e-300) & (np.sqrt(lo / np.maximum(hi, 1e-300)) < damping.threshold)
     return np.where(ill, (damping.factor**2) * hi, 0.0)
+
+
+def tikhonov_one(lam_min: float, lam_max: float, damping: Damping) -> float:
+    """:func:`tikhonov` for one system, in floats (every tick: no arrays), to the same bits."""
+    ill = lam_max > 1e-300 and math.sqrt(max(lam_min, 0.0) / max(lam_max, 1e-300)) < damping.threshold
+    return (damping.factor**2) * lam_max if ill else 0.0
 
 
 def damped_solve(hess: FloatArray, grad: FloatArray, damping: Damping) -> FloatArray:
@@ -305,7 +313,7 @@ class LeastSquares:
         """
         lam, vec = np.linalg.eigh(hess)
         lam_max = float(lam[-1]) if lam.size else 0.0
-        term = float(tikhonov(lam[0], lam_max, self.damping)) if lam.size else 0.0
+        term = tikhonov_one(float(lam[0]), lam_max, self.damping) if lam.size else 0.0
         return lam, vec, lam_max, term if term > 0 else None
 
     def exact(

@@ -20,7 +20,7 @@ twists did:
   the twists the controller sent since the frame was taken, and with each point's own recent
   motion that those twists do not explain (the user's hand, the object settling), averaged over
   ``drift_time``;
-* **stale** frames (equal to the last one) bring nothing new: the estimate is the frame as it
+* **stale** frames (the last one's bytes repeated) bring nothing new: the estimate is the frame as it
   is (the fold measured them harmless), and neither the gate nor the estimates learn from it;
 * the **model's gain** (actual over predicted motion, one scalar, :class:`GainEstimate`) is
   measured online; the controller scales its Jacobian by it, so the loop gain per tick is what
@@ -274,11 +274,12 @@ class PointTracker:
                 odd = None
         everything = bool(seen.all())  # the common case: every point seen (no NaN to mind)
         last = self.last_raw
-        # a stale frame: the first rows decide at once in the common case of a new one
+        # a stale frame repeats the last one's bytes (NaN rows included): compared as integers,
+        # 6x cheaper than array_equal(equal_nan=True); the first rows decide at once for a new one
         stale = (
             last is not None
-            and raw[:4].tobytes() == last[:4].tobytes()  # a repeated frame repeats its bytes
-            and np.array_equal(raw, last, equal_nan=True)
+            and raw[:4].tobytes() == last[:4].tobytes()
+            and np.array_equal(raw.view(np.int64), last.view(np.int64))
         )
         motion = self._frame_motion()
         predicted = self._predicted(raw, seen, everything, motion)
