@@ -4,6 +4,7 @@
         --seeds 20 --seed-start 100 --out runs/sweep25
     dr-qp sweep --modes pinv --noise 0.00125 --nodes 13,17,35 --seeds 10 --seed-start 100 --out runs/sizes
     python docs/gen_sweep.py runs/sweep25/summary.json runs/sizes/summary.json   # keep them, then write
+    python docs/gen_sweep.py --runs runs/sizes/runs      # keep what each size run did, then write
     python docs/gen_sweep.py                             # rewrite from the committed summary
 
 It copies the sweep's ``summary.json`` to ``docs/generated/sweep_summary.json`` (committed, so
@@ -11,11 +12,15 @@ that the table and the figure can be redrawn without the runs) and writes
 ``docs/generated/sweep_table.md`` (the command that makes the sweep, from the summary's grid,
 and the sweep's own markdown table), ``docs/generated/sweep_findings.md`` (the page's paragraph
 that quotes the sweep's numbers) and ``docs/generated/sweep_success_vs_noise.png``
-(:func:`dr_qp_sim.sweep.plot_success_vs_noise`).
+(:func:`dr_qp_sim.sweep.plot_success_vs_noise`).  With ``--runs`` it also keeps, per run of the
+sizes sweep, what the misses are judged by (``docs/generated/sizes_runs.csv``: the quarter errors,
+the user's first re-grasp of B, the ticks with stretched pairs, the largest stretch) and writes
+``docs/generated/sizes_misses.md``, which compares the runs that missed with the others.
 """
 
 from __future__ import annotations
 
+import csv
 import json
 import sys
 from datetime import date
@@ -27,6 +32,18 @@ ROOT = DOCS.parent
 GENERATED = DOCS / "generated"
 SUMMARY = GENERATED / "sweep_summary.json"
 SIZES = GENERATED / "sizes_summary.json"
+SIZE_RUNS = GENERATED / "sizes_runs.csv"
+RUN_FIELDS = (
+    "nodes",
+    "seed",
+    "quarter_error",
+    "mirror_quarter_error",
+    "folded_as_the_mirror",
+    "b_grasp",
+    "stretched_ticks",
+    "max_stretch_ratio",
+    "to_plane",
+)
 
 
 def command(grid: dict[str, Any]) -> str:
@@ -165,11 +182,70 @@ def sizes_table(sizes: dict[str, Any], sweep: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def run_row(metrics: dict[str, Any]) -> dict[str, Any]:
+    """What one run's ``metrics.json`` says of the checks against the mirror baseline (:data:`RUN_FIELDS`)."""
+    b_grasps = [e.get("nodes") for e in metrics["events"] if e["event"] == "B grasps"]
+    return {
+        "nodes": metrics["nodes"],
+        "seed": metrics["seed"],
+        "quarter_error": metrics["fold_quality"]["quarter_error"],
+        "mirror_quarter_error": metrics["mirror_fold_quality"]["quarter_error"],
+        "folded_as_the_mirror": bool(metrics["success_checks"]["folded_as_the_mirror"]),
+        "b_grasp": b_grasps[0] if b_grasps else "",  # the first re-grasp's, at the bottom of the user's side
+        "stretched_ticks": metrics["stretched_ticks"],
+        "max_stretch_ratio": metrics["max_stretch_ratio"],
+        "to_plane": metrics["phase_symmetry"]["to_plane"]["end_mean"],
+    }
+
+
+def misses_table(rows: list[dict[str, str]]) -> str:
+    """Per size, the runs that missed the check against the mirror baseline beside those that passed it."""
+    lines = [
+        "| nodes | runs | quarter error, % | B's first re-grasp, nodes | ticks with stretched pairs | largest stretch | to the plane, % |",
+        "|---|---|---|---|---|---|---|",
+    ]
+
+    def span(values: list[float], fmt: str) -> str:
+        lo, hi = min(values), max(values)
+        return format(lo, fmt) if lo == hi else f"{lo:{fmt}}-{hi:{fmt}}"
+
+    for nodes in sorted({int(r["nodes"]) for r in rows}):
+        of_size = [r for r in rows if int(r["nodes"]) == nodes]
+        for missed in (False, True):
+            group = [r for r in of_size if (r["folded_as_the_mirror"] == "False") == missed]
+            if not group:
+                continue
+            seeds = ", ".join(r["seed"] for r in group) if missed else f"{len(group)} passed"
+            lines.append(
+                f"| {nodes} | {('missed: seed ' if missed else '') + seeds} | "
+                f"{span([100 * float(r['quarter_error']) for r in group], '.2f')} "
+                f"(mirror {100 * float(group[0]['mirror_quarter_error']):.2f}) | "
+                f"{span([int(r['b_grasp']) for r in group], 'd')} | "
+                f"{span([int(r['stretched_ticks']) for r in group], 'd')} | "
+                f"{span([float(r['max_stretch_ratio']) for r in group], '.3f')} | "
+                f"{span([100 * float(r['to_plane']) for r in group], '.1f')} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def keep_runs(folder: Path) -> None:
+    """Write :data:`SIZE_RUNS` from every ``*/metrics.json`` under ``folder`` (a sweep's ``runs``)."""
+    rows = [run_row(json.loads(p.read_text(encoding="utf-8"))) for p in sorted(folder.glob("*/metrics.json"))]
+    rows.sort(key=lambda r: (r["nodes"], r["seed"]))
+    with SIZE_RUNS.open("w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=RUN_FIELDS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
 def main(argv: list[str]) -> int:
     """Copy the given summary (if any), then write the table and the figure from the committed copy."""
     sys.path.insert(0, str(ROOT))
     from dr_qp_sim.sweep.report import plot_success_vs_noise
 
+    if argv[:1] == ["--runs"]:
+        keep_runs(Path(argv[1]))
+        argv = argv[2:]
     for given, kept in zip(argv, (SUMMARY, SIZES)):  # the sweep's summary, then the sizes' one
         summary = json.loads(Path(given).read_text(encoding="utf-8"))
         summary.setdefault("measured", date.today().isoformat())
@@ -178,6 +254,9 @@ def main(argv: list[str]) -> int:
     if SIZES.exists():
         sizes = json.loads(SIZES.read_text(encoding="utf-8"))
         (GENERATED / "sizes_table.md").write_text(sizes_table(sizes, summary), encoding="utf-8")
+    if SIZE_RUNS.exists():
+        with SIZE_RUNS.open(encoding="utf-8") as f:
+            (GENERATED / "sizes_misses.md").write_text(misses_table(list(csv.DictReader(f))), encoding="utf-8")
     (GENERATED / "sweep_table.md").write_text(sweep_table(summary), encoding="utf-8")
     (GENERATED / "sweep_findings.md").write_text(findings(summary), encoding="utf-8")
     plot_success_vs_noise(summary, GENERATED / "sweep_success_vs_noise.png")

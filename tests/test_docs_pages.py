@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import csv
 import importlib
 import json
 import re
@@ -133,6 +134,14 @@ def test_sweep_table_figure_text_come_from_the_committed_summary() -> None:
     summary = json.loads(_page("docs/generated/sweep_summary.json"))
     assert gen.sweep_table(summary) == _page("docs/generated/sweep_table.md")
     assert gen.findings(summary) == _page("docs/generated/sweep_findings.md")
+    with (GENERATED / "sizes_runs.csv").open(encoding="utf-8") as f:
+        size_runs = list(csv.DictReader(f))
+    assert gen.misses_table(size_runs) == _page("docs/generated/sizes_misses.md")
+    sizes = json.loads(_page("docs/generated/sizes_summary.json"))
+    for cell in sizes["cells"]:  # the kept runs are the sizes sweep's, every one of them
+        of_size = [r for r in size_runs if int(r["nodes"]) == cell["nodes"]]
+        assert len(of_size) == cell["runs"]
+        assert sum(r["folded_as_the_mirror"] == "True" for r in of_size) == cell["folded_as_the_mirror"]
     page = " ".join(_page("docs/sweeps.md").split())
     grid = summary["grid"]
     assert "The fold at 25 x 25 in every mode, reported on seeds 100 to 119" in page
