@@ -11,7 +11,8 @@ trigger) or stretched (the cloth's bottom row of nodes 25 % wider, so that its p
 1.1 trigger and, in the constrained QP, over the 1.15 limit while the task pulls them further
 apart: rows that must be relaxed).  The cells of a run are measured in interleaved rounds, so
 that a slow spell of a shared machine hits them alike, and each figure is a median ratio to the
-floor measured in the same rounds.  The bandit's tick is compared with one model's (pinv, the
+floor measured in the same rounds; the warm ratio beside it times each tick right after an
+untimed one of the same cell (:func:`measure`), so that the two show what the caches cost.  The bandit's tick is compared with one model's (pinv, the
 defaults), the evaluation of the 60 reference arms (:func:`dr_qp.arms.arm_answers`) with the
 floor.  ``import dr_qp`` and ``dr-qp --help`` are timed as processes (median of 5).
 
@@ -111,8 +112,14 @@ def _cells(sc: dict[str, Any]) -> dict[str, Callable[[], Any]]:
     }
 
 
-def measure(n: int, ticks: int, warmup: int) -> dict[str, float]:
-    """Median seconds per cell, the cells interleaved tick by tick (in a rotating order)."""
+def measure(n: int, ticks: int, warmup: int, warm: bool = False) -> dict[str, float]:
+    """Median seconds per cell, the cells interleaved tick by tick (in a rotating order).
+
+    Interleaved, each cell runs after another one, whose arrays (the bandit's 6.4 MB at 45 x 45)
+    have taken the caches, as a control loop's tick runs after the simulator or the camera.
+    With ``warm`` each timed tick follows an untimed one of the same cell: its own arrays and
+    code are in the caches, which is the arithmetic alone.
+    """
     from dr_qp_sim.blas import set_blas_threads
 
     set_blas_threads(1)
@@ -122,6 +129,8 @@ def measure(n: int, ticks: int, warmup: int) -> dict[str, float]:
     for k in range(warmup + ticks):
         shift = k % len(names)
         for name in names[shift:] + names[:shift]:
+            if warm:
+                cells[name]()
             t0 = time.perf_counter()
             cells[name]()
             if k >= warmup:
@@ -147,23 +156,41 @@ def process_seconds(argv: list[str], repeats: int = 5) -> float:
     return float(np.median(out))
 
 
-def table(med: dict[str, float], import_s: float | None, help_s: float | None) -> str:
-    """The markdown table: each cell's median, its ratio, the target and PASS or FAIL."""
+def _ratio(med: dict[str, float], label: str, against: str) -> float:
+    return med[label] / med["pinv, defaults, at rest" if against == "one model's tick" else "floor"]
+
+
+def table(
+    med: dict[str, float], import_s: float | None, help_s: float | None, warm: dict[str, float] | None = None
+) -> str:
+    """The markdown table: each cell's median, its ratio, the target and PASS or FAIL.
+
+    The verdict is on the interleaved ratio; ``warm`` (:func:`measure`'s) adds its ratio beside it.
+    """
     floor = med["floor"]
-    one = med["pinv, defaults, at rest"]
+    extra = " warm ratio |" if warm else ""
     lines = [
-        "| tick | ms | ratio | target | |",
-        "|---|---|---|---|---|",
-        f"| floor: dense J^T W J, J^T W b and the 12 x 12 solve | {1e3 * floor:.3f} | 1.00 | | |",
+        "| tick | ms | ratio |" + extra + " target | |",
+        "|---|---|---|" + ("---|" if warm else "") + "---|---|",
+        f"| floor: dense J^T W J, J^T W b and the 12 x 12 solve | {1e3 * floor:.3f} | 1.00 |"
+        + (" 1.00 |" if warm else "")
+        + " | |",
     ]
     for label, target, against in TARGETS:
-        ratio = med[label] / (one if against == "one model's tick" else floor)
+        ratio = _ratio(med, label, against)
         verdict = "PASS" if ratio <= target else "FAIL"
-        lines.append(f"| {label} | {1e3 * med[label]:.3f} | {ratio:.2f} | <= {target:g}x {against} | {verdict} |")
+        beside = f" {_ratio(warm, label, against):.2f} |" if warm else ""
+        lines.append(
+            f"| {label} | {1e3 * med[label]:.3f} | {ratio:.2f} |{beside} <= {target:g}x {against} | {verdict} |"
+        )
     for label, value, limit in (("import dr_qp", import_s, IMPORT_LIMIT_S), ("dr-qp --help", help_s, HELP_LIMIT_S)):
         if value is not None:
             verdict = "PASS" if value <= limit else "FAIL"
-            lines.append(f"| {label} (process) | {1e3 * value:.0f} | | <= {1e3 * limit:.0f} ms | {verdict} |")
+            lines.append(
+                f"| {label} (process) | {1e3 * value:.0f} | |"
+                + (" |" if warm else "")
+                + f" <= {1e3 * limit:.0f} ms | {verdict} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -177,11 +204,12 @@ def main(argv: list[str] | None = None) -> str:
     args = parser.parse_args(argv)
     n, ticks = (9, 5) if args.quick else (args.nodes, args.ticks)
     med = measure(n, ticks, warmup=2 if args.quick else 20)
+    warm = measure(n, ticks, warmup=2 if args.quick else 20, warm=True)
     import_s = help_s = None
     if not args.quick:
         import_s = process_seconds([sys.executable, "-c", "import dr_qp"])
         help_s = process_seconds([sys.executable, "-m", "dr_qp_cli", "--help"])
-    out = table(med, import_s, help_s)
+    out = table(med, import_s, help_s, warm)
     head = f"Tick at {n} x {n}, medians of {ticks} interleaved rounds, {_machine()}.\n"
     print(head)
     print(out)

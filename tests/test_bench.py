@@ -115,6 +115,10 @@ def test_the_floor_table_has_every_row_with_its_verdict(capsys):
     for label, _, _ in TARGETS:
         row = next(line for line in out.splitlines() if line.startswith(f"| {label} |"))
         assert row.rstrip().endswith(("PASS |", "FAIL |")), row
+    header = next(line for line in out.splitlines() if line.startswith("| tick |"))
+    assert "warm ratio" in header  # the caches' share, beside the interleaved ratio
+    rows = [line for line in out.splitlines() if line.startswith("| ") and line.rstrip().endswith(("PASS |", "FAIL |"))]
+    assert all(row.count("|") == header.count("|") for row in rows)
     # the stretched scene makes the rows the labels promise: pairs over the trigger, rows that give way
     sc = scene(9)
     ctrl = dr_qp.Controller(sc["rest"], sc["nodes"], mode="qp", solver="daqp", formulation="constrained")
