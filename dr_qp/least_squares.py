@@ -199,7 +199,11 @@ def damped_solve(hess: FloatArray, grad: FloatArray, damping: Damping) -> FloatA
         lam_max = np.maximum(lam[:, -1], 1e-300)
         delta = tikhonov(lam[:, 0], lam_max, damping)
         denominator = np.where(delta[:, None] > 0, np.maximum(lam, 0.0) + delta[:, None], lam)
-        coef = np.einsum("ajk,aj->ak", vec, grad[screened]) / denominator
+        # a system with nothing in it (no weighted point: H = 0) answers 0, as LeastSquares.exact does
+        some = lam[:, -1] > 1e-300
+        coef = np.divide(
+            np.einsum("ajk,aj->ak", vec, grad[screened]), denominator, out=np.zeros_like(lam), where=some[:, None]
+        )
         solved[screened] = np.einsum("ajk,ak->aj", vec, coef)
     return solved
 

@@ -315,6 +315,23 @@ def test_the_correlated_bandit_drives_the_controller_with_every_arms_commands():
     assert np.allclose(np.diag(sim), 1.0) and np.abs(sim).max() <= 1.0 + 1e-12
 
 
+def test_a_tick_without_a_weighted_point_gives_every_arm_zero_twists():
+    # the fold's first tick weights no point; the batched solve of H = 0 gave NaN commands, and
+    # KF-MANDB refused them on the next tick (every noise-free 15 x 15 fold raised)
+    from dr_qp.arms import arm_answers
+
+    rest = make_grid(5, 5)
+    nodes = [[0], [24]]
+    ctrl = dr_qp.Controller(rest, nodes, model="bandit-kfmandb", model_seed=1)
+    poses = poses_at(rest[[0, 24]])
+    none = np.zeros(len(rest))
+    answers = arm_answers(ctrl.model.models, rest, poses[:, :3], none, np.zeros_like(rest), ctrl.config)
+    assert answers.shape == (60, 12) and np.array_equal(answers, np.zeros_like(answers))
+    for _ in range(3):  # weightless ticks in a row: the bandit is given (zero) commands and goes on
+        cmd = ctrl.step(rest, poses, np.zeros_like(rest), none)
+        assert np.array_equal(cmd.twists, np.zeros_like(cmd.twists))
+
+
 def test_kfmandb_draws_come_from_the_joint_posterior():
     # arm 0 wins a draw when x0 - x1 > 0, x0 - x1 ~ N(-0.5, P00 + P11 - 2 P01): the correlation matters
     bandit = dr_qp.KFMANDB(2, rng=5)
