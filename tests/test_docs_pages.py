@@ -120,12 +120,20 @@ def test_models_table_is_rendered_from_its_csv_and_runs_what_the_page_says() -> 
 
     gen = _gen("gen_models")
     rows = list(csv.DictReader((GENERATED / "models15_results.csv").open()))
-    assert gen.models_table(rows) + "\n" == _page("docs/generated/models_table.md")
+    grid = list(csv.DictReader((GENERATED / "models15_grid.csv").open()))
+    best = gen.best_arm(grid)
+    assert gen.models_table(rows, best) + "\n" == _page("docs/generated/models_table.md")
+    assert gen.versus_table(rows, best) == _page("docs/generated/models_versus.md")
+    assert gen.best_text(grid, best, rows) == _page("docs/generated/models_best.md")
     page = " ".join(_page("docs/models.md").split())
     assert "All runs are 15 x 15 nodes, pinv mode" in page and "seeds 100 to 119" in page
-    assert {r["nodes"] for r in rows} == {"15"} and {r["mode"] for r in rows} == {"pinv"}
+    assert {r["nodes"] for r in rows + grid} == {"15"} and {r["mode"] for r in rows + grid} == {"pinv"}
     noisy = [int(r["seed"]) for r in rows if float(r["noise"]) > 0]
     assert min(noisy) == 100 and max(noisy) == 119
+    # the best arm's own runs are in the table, under the k the page's command gives
+    assert f"--set k_trans={best[0]:g} --set k_rot={best[1]:g}" in page
+    assert len(grid) == 49 and all(float(r["noise"]) == 0 for r in grid)
+    assert all(r["status"] == "ok" for r in rows)  # a retried run replaced its failed row
 
 
 def test_sweep_table_figure_text_come_from_the_committed_summary() -> None:
