@@ -27,7 +27,6 @@ __all__ = [
     "rotation_weighted",
     "rotation_diagonal",
     "tikhonov",
-    "tikhonov_one",
     "damped_solve",
     "SpeedNorm",
     "TickProblem",
@@ -36,10 +35,9 @@ __all__ = [
 
 #: Largest number of Newton steps of the speed-limited least squares (a tick needs 3 to 6).
 SPEED_ITERATIONS = 30
-#: Newton steps that take each gripper's multiplier on its own (the derivative's diagonal) before
-#: the steps take the grippers' coupling too.  The diagonal steps converge in 3 to 6 on the fold's
-#: two grippers; three grippers at the limit together, sharing one cloth (a random tick of the
-#: property tests), took more than 30 and left the answer 1e-6 over the limit.
+#: Newton steps that take each gripper's multiplier on its own (the derivative's diagonal) before the
+#: grippers' coupling too: 3 to 6 suffice on the fold's two grippers; three at the limit on one cloth
+#: (a random tick of the property tests) took more than 30 and left the answer 1e-6 over the limit.
 SPEED_DIAGONAL_ITERATIONS = 10
 
 #: ``(eigenvalues, eigenvectors, largest eigenvalue, Tikhonov term or None)`` of a Hessian.
@@ -156,23 +154,22 @@ class Damping:
         """The damping rule of a controller's configuration (``damping_threshold``, ``damping``)."""
         return cls(config.damping_threshold, config.damping)
 
+    def term(self, lam_min: float, lam_max: float) -> float:
+        """:func:`tikhonov` for one system, in floats (every tick: no arrays), to the same bits."""
+        ill = lam_max > 1e-300 and math.sqrt(max(lam_min, 0.0) / max(lam_max, 1e-300)) < self.threshold
+        return (self.factor**2) * lam_max if ill else 0.0
+
 
 def tikhonov(lam_min: FloatArray | float, lam_max: FloatArray | float, damping: Damping) -> FloatArray:
     """The Tikhonov term ``(factor sigma_max)^2`` where ``sqrt(lam_min / lam_max) < threshold``, else 0.
 
     ``lam_min``, ``lam_max``: the extreme eigenvalues of ``J^T W J`` (scalars or (A,));
-    ``damping``: the rule (:class:`Damping`); :func:`tikhonov_one` is the same for one system.
+    ``damping``: the rule (:class:`Damping`); :meth:`Damping.term` is the same for one system.
     """
     lo = np.maximum(np.asarray(lam_min, dtype=np.float64), 0.0)
     hi = np.asarray(lam_max, dtype=np.float64)
     ill = (hi > 1e-300) & (np.sqrt(lo / np.maximum(hi, 1e-300)) < damping.threshold)
     return np.where(ill, (damping.factor**2) * hi, 0.0)
-
-
-def tikhonov_one(lam_min: float, lam_max: float, damping: Damping) -> float:
-    """:func:`tikhonov` for one system, in floats (every tick: no arrays), to the same bits."""
-    ill = lam_max > 1e-300 and math.sqrt(max(lam_min, 0.0) / max(lam_max, 1e-300)) < damping.threshold
-    return (damping.factor**2) * lam_max if ill else 0.0
 
 
 def damped_solve(hess: FloatArray, grad: FloatArray, damping: Damping) -> FloatArray:
@@ -199,11 +196,8 @@ def damped_solve(hess: FloatArray, grad: FloatArray, damping: Damping) -> FloatA
         lam_max = np.maximum(lam[:, -1], 1e-300)
         delta = tikhonov(lam[:, 0], lam_max, damping)
         denominator = np.where(delta[:, None] > 0, np.maximum(lam, 0.0) + delta[:, None], lam)
-        # a system with nothing in it (no weighted point: H = 0) answers 0, as LeastSquares.exact does
-        some = lam[:, -1] > 1e-300
-        coef = np.divide(
-            np.einsum("ajk,aj->ak", vec, grad[screened]), denominator, out=np.zeros_like(lam), where=some[:, None]
-        )
+        some = (lam[:, -1] > 1e-300)[:, None]  # H = 0 (no weighted point) answers 0, as LeastSquares.exact
+        coef = np.divide(np.einsum("ajk,aj->ak", vec, grad[screened]), denominator, out=np.zeros_like(lam), where=some)
         solved[screened] = np.einsum("ajk,ak->aj", vec, coef)
     return solved
 
@@ -317,7 +311,7 @@ class LeastSquares:
         """
         lam, vec = np.linalg.eigh(hess)
         lam_max = float(lam[-1]) if lam.size else 0.0
-        term = tikhonov_one(float(lam[0]), lam_max, self.damping) if lam.size else 0.0
+        term = self.damping.term(float(lam[0]), lam_max) if lam.size else 0.0
         return lam, vec, lam_max, term if term > 0 else None
 
     def exact(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 import dr_qp
-from dr_qp.least_squares import Damping, LeastSquares, tikhonov, tikhonov_one
+from dr_qp.least_squares import Damping, LeastSquares, tikhonov
 from dr_qp.tick import TickRecord
 
 
@@ -33,7 +33,7 @@ def test_the_one_system_tikhonov_term_is_the_batched_one_to_the_bit():
     lam_min = np.concatenate([rng.normal(scale=1e-3, size=300), [0.0, -1e-9, 1e-12, 2.5e-3 * 4.0]])
     lam_max = np.concatenate([rng.uniform(0.0, 10.0, size=300), [1.0, 1.0, 1e-301, 1.0]])
     batched = tikhonov(lam_min, lam_max, damping)
-    one = np.array([tikhonov_one(float(lo), float(hi), damping) for lo, hi in zip(lam_min, lam_max)])
+    one = np.array([damping.term(float(lo), float(hi)) for lo, hi in zip(lam_min, lam_max)])
     assert np.array_equal(one, batched)
     assert 0 < np.count_nonzero(one) < len(one)  # both sides of the threshold were drawn
 
