@@ -70,7 +70,7 @@ def best_arm(grid: list[dict[str, str]]) -> tuple[float, float]:
 
     Among the arms whose run succeeds (all of them when none does), the lowest mean over the
     three phases of each phase's end divided by the smallest end any of them reaches, so that
-    every phase counts alike (the move to the plane's ends are 30 times the others').  One
+    every phase counts alike (the move to the plane's ends are many times the others').  One
     deterministic run per arm: the report's seeds take no part in the choice.
     """
     ok = [r for r in grid if r["status"] == "ok"]
