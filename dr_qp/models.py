@@ -79,8 +79,6 @@ class DiminishingRigidity:
         self.k_rot = as_scalar("k_rot", k_rot, minimum=0.0)
         self.w_trans: FloatArray = np.zeros((0, 0))
         self.w_rot: FloatArray = np.zeros((0, 0))
-        self._w_trans_f: FloatArray = self.w_trans
-        self._w_rot_f: FloatArray = self.w_rot
         self.response: FloatArray = np.zeros(0)
 
     def __repr__(self) -> str:
@@ -91,10 +89,6 @@ class DiminishingRigidity:
         """Compute the weights ``exp(-k d)`` (N, G) from the rest distances."""
         self.w_trans = rigidity_weights(distances, self.k_trans)
         self.w_rot = rigidity_weights(distances, self.k_rot)
-        # the same weights laid out point-fastest (Fortran order), as the normal equations read
-        # them: their (G, N) rows are copied and broadcast contiguously (the same numbers)
-        self._w_trans_f = np.asfortranarray(self.w_trans)
-        self._w_rot_f = np.asfortranarray(self.w_rot)
         #: (N,) ``sum_g exp(-k_trans d_ig)``, :func:`translation_response` (constant: read once)
         self.response = self.w_trans @ np.ones(self.w_trans.shape[1])  # 10x faster than sum(axis=1)
 
@@ -102,7 +96,7 @@ class DiminishingRigidity:
         self, points: FloatArray, origins: FloatArray, weights: FloatArray, target: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """``J^T W J`` and ``J^T W b`` without forming J (:func:`dr_qp.jacobian.normal_equations`)."""
-        return normal_equations(points, origins, self._w_trans_f, self._w_rot_f, weights, target)
+        return normal_equations(points, origins, self.w_trans, self.w_rot, weights, target)
 
     def point_rows(self, points: FloatArray, origins: FloatArray, index: IntArray) -> FloatArray:
         """The rows of J of the points ``index``: (K, 3, 6G)."""
