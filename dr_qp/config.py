@@ -77,10 +77,11 @@ class ControllerConfig:
             1 rad/s costs as much as a translation error of ``l`` m/s at every tracked point.
             It shrinks the model's rotation response by ``r^2 / (r^2 + l^2)`` (``r`` the
             effective lever arm): a cloth without bending stiffness follows a rotation of its
-            grasp about an in-plane axis with a gain of 0.3 to 0.5 of what the rigid-body columns
-            promise (``dr-qp probe``; 0.00 to 0.06 reported with a 3-node grasp and k = 14), and
-            a translation with 2.0 to 2.5.  Default 0.5 m, about the size of the reference cloth,
-            chosen on the fold (docs' theory page).  0 is the paper.
+            grasp about an in-plane axis with a gain well below what the rigid-body columns
+            promise, and a translation with about twice (``dr-qp probe``; the docs' theory page,
+            "Rotation needs care", has the probed gains and the fold with each treatment).
+            Default 0.5 m, about the size of the reference cloth, chosen on the fold.  0 is the
+            paper.
         task_scaling: ``"rigidity"`` (default): each point's desired velocity is multiplied by
             how far the model says it follows a common translation of the grippers,
             ``r_i = sum_g exp(-k d_ig)`` (:func:`dr_qp.models.translation_response`),

@@ -115,6 +115,36 @@ def test_gen_tables_runs_what_the_folding_page_says() -> None:
             assert cfg.seed == 1, key
 
 
+def test_rotation_table_is_rendered_from_its_json_and_runs_what_the_theory_page_says() -> None:
+    gen = _gen("gen_rotation")
+    data = json.loads(_page("docs/generated/rotation.json"))
+    assert _table_part(_page("docs/generated/rotation_table.md")) == gen.rotation_table(data["results"])
+    assert _page("docs/generated/rotation_findings.md").rstrip("\n") == gen.findings(data["results"])
+    page = " ".join(_page("docs/theory.md").split())
+    assert "at 25 x 25 without noise, pinv mode, at the reference cloth's $k$ = 14 /m and the fold's 20" in page
+    assert data["nodes"] == 25
+    pytest.importorskip("pybullet")
+    cfgs = gen.configs(25)
+    assert set(cfgs) == set(data["results"])
+    paper = dr_qp.ControllerConfig.paper()
+    for key, cfg in cfgs.items():
+        treatment, k = key.split("/")
+        assert (cfg.nodes, cfg.noise, cfg.mode) == (25, 0.0, "pinv"), key
+        assert cfg.controller["k_trans"] == cfg.controller["k_rot"] == float(k[1:]), key
+        if treatment == "paper":  # every field of the preset, not only the ones a reader expects
+            built = dr_qp.ControllerConfig(**cfg.controller)
+            assert built.replace(k_trans=paper.k_trans, k_rot=paper.k_rot) == paper, key
+
+
+def test_probed_gains_are_rendered_from_their_json() -> None:
+    gen = _gen("gen_tables")
+    data = json.loads(_page("docs/generated/probe.json"))
+    rows = [(label, summary) for label, summary in data["rows"]]
+    assert _table_part(_page("docs/generated/probe_table.md")) == gen.probe_table(rows)
+    assert _page("docs/generated/probe_findings.md").rstrip("\n") == gen.probe_findings(rows)
+    assert '--8<-- "docs/generated/probe_findings.md"' in _page("docs/theory.md")
+
+
 def test_models_table_is_rendered_from_its_csv_and_runs_what_the_page_says() -> None:
     import csv
 
