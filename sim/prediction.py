@@ -35,7 +35,7 @@ import dr_qp
 from .experiment import FoldConfig, run_fold
 from .grippers import Gripper
 
-__all__ = ["track_models", "default_models", "plot_tracking", "tracking_table"]
+__all__ = ["track_models", "default_models", "plot_tracking", "tracking_table", "tracking_summary", "tracking_findings"]
 
 
 def default_models(k: float = 20.0) -> dict[str, dr_qp.Model]:
@@ -113,24 +113,80 @@ def track_models(
     return {"config": asdict(config), "phases": result.metrics.get("phases", []), "models": out}
 
 
-def tracking_table(study: Mapping[str, Any]) -> str:
-    """A markdown table: the median prediction error per phase and overall, per model."""
+def tracking_summary(study: Mapping[str, Any]) -> dict[str, dict[str, float | None]]:
+    """Per model: the median prediction errors and the rotation columns' final scale.
+
+    Each model's row has the median in each scored phase and over the run (``"run"``), and the
+    rotation columns' scale at the end (``"rotation"``, None for a recomputed Jacobian).
+    """
     times = np.concatenate([np.asarray(d["t"], float) for d in study["models"].values()] or [np.zeros(0)])
     phases = [ph for ph in study["phases"] if ((times >= ph["start"]) & (times < ph["end"])).any()]
-    head = "| model | " + " | ".join(ph["name"] for ph in phases) + " | whole run | rotation columns at the end |"
-    lines = [head, "|" + " --- |" * (len(phases) + 3)]
+    out: dict[str, dict[str, float | None]] = {}
     for name, data in study["models"].items():
         t, e = np.asarray(data["t"], float), np.asarray(data["error"], float)
-        cells = []
+        row: dict[str, float | None] = {}
         for ph in phases:
             inside = (t >= ph["start"]) & (t < ph["end"]) & np.isfinite(e)
-            cells.append(f"{np.median(e[inside]):.2f}" if inside.any() else "-")
+            row[ph["name"]] = float(np.median(e[inside])) if inside.any() else None
         finite = np.isfinite(e)
+        row["run"] = float(np.median(e[finite])) if finite.any() else None
         scales = [s for s in data["scale"] if s is not None]
-        rot = f"{scales[-1][1]:.2f} x the start" if scales else "- (recomputed every tick)"
-        cells.append(f"{np.median(e[finite]):.2f}" if finite.any() else "-")
+        row["rotation"] = float(scales[-1][1]) if scales else None
+        out[name] = row
+    return out
+
+
+def tracking_table(study: Mapping[str, Any]) -> str:
+    """A markdown table: the median prediction error per phase and overall, per model."""
+    summary = tracking_summary(study)
+    phases = [k for k in next(iter(summary.values()), {}) if k not in ("run", "rotation")]
+    head = "| model | " + " | ".join(phases) + " | whole run | rotation columns at the end |"
+    lines = [head, "|" + " --- |" * (len(phases) + 3)]
+    for name, row in summary.items():
+        cells = ["-" if row[k] is None else f"{row[k]:.2f}" for k in (*phases, "run")]
+        rot = "- (recomputed every tick)" if row["rotation"] is None else f"{row['rotation']:.2f} x the start"
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {rot} |")
     return "\n".join(lines)
+
+
+def tracking_findings(study: Mapping[str, Any]) -> dict[str, str]:
+    """The numbers the docs' Models page quotes of the study, as sentences keyed by finding.
+
+    The keys name the default study's models (:func:`default_models`): ``"dr"`` (diminishing
+    rigidity), ``"broyden"`` (the adaptive arms with eta from 1e-2 to 1 at the reference's
+    threshold), ``"min_motion"`` and ``"least_squares"``.
+    """
+    summary = tracking_summary(study)
+    names = list(summary)
+    dr = summary[names[0]]
+    broyden = [summary[n] for n in names if n.startswith("adaptive") and "min_motion" not in n and "1e-6" not in n]
+    gated = next(summary[n] for n in names if "min_motion" in n)
+    ls = summary["least-squares"]
+
+    def num(x: float | None) -> str:
+        return "-" if x is None else f"{x:,.0f}" if x >= 100 else f"{x:.2f}"
+
+    grown = [b["rotation"] for b in broyden if b["rotation"] is not None]
+    worse = [b["run"] for b in broyden if b["run"] is not None]
+    ls_phases = {k: v for k, v in ls.items() if k not in ("run", "rotation") and v is not None}
+    ls_worst = max(ls_phases, key=lambda k: ls_phases[k])
+    return {
+        "dr": f"Its median error is {num(dr['run'])} over the run ({num(dr.get('fold'))} in the first fold).",
+        "broyden": (
+            f"With eta from 1e-2 to 1 the rotation columns end {min(grown):,.0f} to {max(grown):,.0f} times their "
+            f"start, and over the run the predictions are {min(worse):.1f} to {max(worse):.1f} times worse than "
+            "predicting nothing."
+        ),
+        "min_motion": (
+            f"With eta = 0.1 it brings the error to {num(gated['run'])} over the run (diminishing rigidity: "
+            f"{num(dr['run'])}), and its rotation columns end {num(gated['rotation'])} times their start, growing "
+            "smoothly instead of at once."
+        ),
+        "least_squares": (
+            f"Over the run its median error is {num(ls['run'])}, the best of the study, but {num(ls_phases[ls_worst])} "
+            f"through the {ls_worst} phase, and its rotation columns end {num(ls['rotation'])} times their start."
+        ),
+    }
 
 
 def plot_tracking(study: Mapping[str, Any], path: Path, window: int = 25) -> None:
@@ -146,16 +202,19 @@ def plot_tracking(study: Mapping[str, Any], path: Path, window: int = 25) -> Non
     fig, (ax, bx) = plt.subplots(2, 1, figsize=(8, 6.6), sharex=True, height_ratios=(3, 2))
     colours = plt.get_cmap("tab10")
     for k, (name, data) in enumerate(study["models"].items()):
+        # the first model (diminishing rigidity) as a wide pale band under the others: the adaptive
+        # model that barely learns lies on it, and a thin line there would hide it
+        style = {"lw": 4.0, "alpha": 0.45, "zorder": 1} if k == 0 else {"lw": 1.2, "zorder": 2}
         t, e = np.asarray(data["t"], float), np.asarray(data["error"], float)
         if len(e) >= window:
             pad = np.pad(e, (window // 2, window - 1 - window // 2), mode="edge")
             med = np.nanmedian(np.lib.stride_tricks.sliding_window_view(pad, window), axis=1)
-            ax.plot(t, med, label=name, lw=1.2, color=colours(k))
+            ax.plot(t, med, label=name, color=colours(k), **style)
         scales = [(tt, s) for tt, s in zip(t, data["scale"]) if s is not None]
         if scales:
             ts = np.array([tt for tt, _ in scales])
             rot = np.array([s[1] for _, s in scales])
-            bx.plot(ts, rot, lw=1.2, color=colours(k))
+            bx.plot(ts, rot, color=colours(k), **style)
     for ph in study["phases"]:
         for a in (ax, bx):
             a.axvline(ph["start"], color="0.85", lw=0.8, zorder=0)
@@ -173,7 +232,11 @@ def plot_tracking(study: Mapping[str, Any], path: Path, window: int = 25) -> Non
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Write ``prediction.json``, ``models_prediction.png`` and ``prediction_table.md`` into ``--out``."""
+    """Write the study's data, figure, table and quoted findings into ``--out``.
+
+    That is ``prediction.json``, ``models_prediction.png``, ``prediction_table.md`` and
+    ``prediction_<key>.md`` (:func:`tracking_findings`).
+    """
     parser = argparse.ArgumentParser(prog="python -m dr_qp_sim.prediction", description=__doc__.splitlines()[0])
     parser.add_argument("--nodes", type=int, default=25, help="nodes per cloth side (default 25)")
     parser.add_argument("--noise", type=float, default=0.0, help="sensing noise std, m (default 0)")
@@ -192,6 +255,10 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "prediction.json").write_text(json.dumps(study, default=str))
     plot_tracking(study, args.out / "models_prediction.png")
     (args.out / "prediction_table.md").write_text(tracking_table(study) + "\n")
+    for key, sentence in tracking_findings(study).items():  # the numbers the Models page quotes
+        # no newline at the end: the page includes each inside a list item, where a snippet's
+        # trailing newline becomes a blank line that ends the list
+        (args.out / f"prediction_{key}.md").write_text(sentence)
     print(tracking_table(study))
     return 0
 

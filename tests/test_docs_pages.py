@@ -145,6 +145,17 @@ def test_probed_gains_are_rendered_from_their_json() -> None:
     assert '--8<-- "docs/generated/probe_findings.md"' in _page("docs/theory.md")
 
 
+def test_prediction_table_and_findings_are_rendered_from_prediction_json() -> None:
+    from dr_qp_sim.prediction import tracking_findings, tracking_table
+
+    study = json.loads(_page("docs/generated/prediction.json"))
+    assert _page("docs/generated/prediction_table.md").rstrip("\n") == tracking_table(study)
+    page = _page("docs/models.md")
+    for key, sentence in tracking_findings(study).items():
+        assert _page(f"docs/generated/prediction_{key}.md").rstrip("\n") == sentence, key
+        assert f'--8<-- "docs/generated/prediction_{key}.md"' in page, key
+
+
 def test_models_table_is_rendered_from_its_csv_and_runs_what_the_page_says() -> None:
     import csv
 
