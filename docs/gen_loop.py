@@ -1,7 +1,8 @@
 """The Sensing page's loop study: the symmetry loop at rest and at the phase ends, before and after.
 
-    python docs/gen_loop.py --run     # the folds and rest episodes (hours at 45 x 45), then the tables
-    python docs/gen_loop.py           # rewrite the tables from docs/generated/loop_study.jsonl
+    python docs/gen_loop.py --run          # the missing cells' folds and rest episodes, then the tables
+    python docs/gen_loop.py --run --again  # every cell again at this commit (about 40 minutes on two cores)
+    python docs/gen_loop.py                # rewrite the tables from docs/generated/loop_study.jsonl
 
 The linear model of one robot-held point: ``e_{k+1} = e_k - a e_{k-d}``, with ``a = K T g`` the
 loop gain per tick (task gain K in 1/s, control period T, the cloth's motion over the model's
@@ -15,13 +16,15 @@ with the task's velocities as given (``task_scaling="none"``, the controller bef
 by each point's rigidity (``"rigidity"``, the default).  Per run: the mean and the swing
 (max - min) of the symmetry error over the last 0.2 s of each robot-held phase, and the Gymnasium episode with zero
 user actions (3 s): the largest error after 1 s and its largest change from one tick to the next.
-Deterministic: one run per cell.  Each run is appended to the data file as it ends.
+Deterministic: one run per cell.  Each run is appended to the data file as it ends, with the
+commit it ran at; the tables show the last run of each cell.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -90,9 +93,11 @@ def run_one(cell: tuple[int, str, str]) -> dict[str, Any]:
     from dr_qp_sim.experiment import FoldConfig, run_fold
 
     nodes, mode, scaling = cell
+    commit = subprocess.run(["git", "-C", str(DOCS), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
     m = run_fold(FoldConfig(gif=False, **_config(nodes, mode, scaling)), None, progress=False).metrics
     series = np.array(m["symmetry_error"])
     out: dict[str, Any] = {"nodes": nodes, "mode": mode, "scaling": scaling, "success": m["success"]}
+    out["commit"] = commit.stdout.strip() or None
     out["max_stretch"] = m["max_stretch_ratio"]
     for ph in m["phases"]:
         if ph["name"] in PHASES:
@@ -153,10 +158,12 @@ def main() -> None:
     parser.add_argument("--run", action="store_true")
     parser.add_argument("--nodes", type=int, nargs="*", default=list(SIZES))
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--again", action="store_true", help="with --run: run the cells already recorded too")
     args = parser.parse_args()
     if args.run:
-        done = {(r["nodes"], r["mode"], r["scaling"]) for r in load()}
+        done = set() if args.again else {(r["nodes"], r["mode"], r["scaling"]) for r in load()}
         cells = [(n, m, s) for n in args.nodes for m in MODES for s in SCALINGS if (n, m, s) not in done]
+        cells.sort(key=lambda c: -c[0])  # the largest cloths first, so that no worker waits on one at the end
         with ProcessPoolExecutor(args.workers) as pool, DATA.open("a", encoding="utf-8") as out:
             for result in pool.map(run_one, cells):
                 out.write(json.dumps(result) + "\n")
