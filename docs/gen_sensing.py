@@ -122,36 +122,137 @@ def _seeds(text: str) -> list[int]:
     return list(range(int(lo), int(hi or lo) + 1))
 
 
-def table(rows: list[dict[str, Any]]) -> str:
-    """The markdown table of the runs."""
+def cells(rows: list[dict[str, Any]]) -> dict[tuple[str, str], tuple[list[dict[str, Any]], bool]]:
+    """``{(fault, mode): (runs, of the current rule)}``.
+
+    The runs are the newest row of each seed, of the current rule where the cell has such rows.
+    """
     newest = {(r["fault"], r["mode"], r["seed"], r.get("rule")): r for r in rows}  # the file is in run order
     rows = list(newest.values())
+    out = {}
+    for fault in FAULTS:
+        for mode in MODES:
+            cell = [r for r in rows if r["fault"] == fault and r["mode"] == mode]
+            if cell:
+                current = [r for r in cell if r.get("rule") == RULE]
+                out[(fault, mode)] = (current or cell, bool(current))
+    return out
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """The markdown table of the runs."""
     lines = [
         "| fault | mode | seeds | first fold | re-grasp | to the plane | largest stretch | success |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for fault in FAULTS:
-        for mode in MODES:
-            cell = [r for r in rows if r["fault"] == fault and r["mode"] == mode]
-            if not cell:
-                continue
-            current = [r for r in cell if r.get("rule") == RULE]
-            cell = current or cell
-            old = "" if current else " (old rule)"
-            ok = [r for r in cell if r.get("fold") is not None]
+    for (fault, mode), (cell, current) in cells(rows).items():
+        old = "" if current else " (old rule)"
+        ok = [r for r in cell if r.get("fold") is not None]
 
-            def med(key: str, ok: list[dict[str, Any]] = ok) -> str:
-                return f"{100 * float(np.median([r[key] for r in ok])):.2f} %" if ok else "-"
+        def med(key: str, ok: list[dict[str, Any]] = ok) -> str:
+            return f"{100 * float(np.median([r[key] for r in ok])):.2f} %" if ok else "-"
 
-            stretch = f"{max(r['max_stretch'] for r in ok):.3f}" if ok else "-"
-            failed = len(cell) - len(ok)
-            wins = sum(bool(r.get("success")) for r in cell)
-            note = f" ({failed} failed)" if failed else ""
-            lines.append(
-                f"| {fault} | {mode} | {len(cell)} | {med('fold')} | {med('regrasp_1')} | {med('to_plane')} "
-                f"| {stretch} | {wins} of {len(cell)}{note}{old} |"
-            )
+        stretch = f"{max(r['max_stretch'] for r in ok):.3f}" if ok else "-"
+        failed = len(cell) - len(ok)
+        wins = sum(bool(r.get("success")) for r in cell)
+        note = f" ({failed} failed)" if failed else ""
+        lines.append(
+            f"| {fault} | {mode} | {len(cell)} | {med('fold')} | {med('regrasp_1')} | {med('to_plane')} "
+            f"| {stretch} | {wins} of {len(cell)}{note}{old} |"
+        )
     return "\n".join(lines) + "\n"
+
+
+def _median(cell: list[dict[str, Any]], key: str) -> float:
+    return float(np.median([r[key] for r in cell if r.get(key) is not None]))
+
+
+def findings(rows: list[dict[str, Any]]) -> dict[str, str]:
+    """The numbers the Sensing page quotes of the table, as sentences keyed by fault (pinv rows).
+
+    Each compares a fault's medians at the first fold's and the re-grasp's end with the row
+    without the fault (``none``; for the 5 mm rows the declared 5 mm row), the larger of the two
+    ratios, and the successes; ``modes`` says how far the QP modes' runs are from pinv's.
+    """
+    table_cells = cells(rows)
+
+    def pinv(fault: str) -> list[dict[str, Any]]:
+        return table_cells[(fault, "pinv")][0]
+
+    def ends(fault: str) -> str:
+        return " and ".join(f"{100 * _median(pinv(fault), p):.2f} %" for p in ("fold", "regrasp_1"))
+
+    def ratio(fault: str, base: str) -> str:
+        r = max(_median(pinv(fault), p) / _median(pinv(base), p) for p in ("fold", "regrasp_1"))
+        return f"at most {r:.2f} times"
+
+    def wins(fault: str) -> str:
+        cell = pinv(fault)
+        return f"{sum(bool(r.get('success')) for r in cell)} of {len(cell)}"
+
+    none, big = "none (told 1.25 mm)", "told 5 mm"
+    occ = pinv("camera occlusion")
+    missed = sorted(100 * r["quarter_error"] for r in occ if not r.get("success") and r.get("quarter_error"))
+    mirror = max(100 * r["mirror_quarter_error"] for r in occ if r.get("mirror_quarter_error"))
+    out = {
+        "outliers": (
+            f"{ends('outliers 1 %')} of the side against {ends(none)} without them (pinv), "
+            f"{ratio('outliers 1 %', none)} those; {wins('outliers 1 %')} folds succeed."
+        ),
+        "latency": (
+            f"{ends('latency 3 ticks')} (pinv), {ratio('latency 3 ticks', none)} the run without latency; "
+            f"{wins('latency 3 ticks')} succeed."
+        ),
+        "occlusion": (
+            f"{ends('camera occlusion')} against {ends(none)} (pinv), {ratio('camera occlusion', none)} those, "
+            f"with the largest stretch {max(r['max_stretch'] for r in occ):.3f}; {wins('camera occlusion')} "
+            f"succeed. The others end with quarter errors of {', '.join(f'{q:.2f}' for q in missed)} % against the "
+            f"mirror's {mirror:.2f} % (the rule allows 1.1 times it)."
+        ),
+        "undeclared": (
+            f"1.25 mm ends the first fold and the re-grasp at {ends('undeclared 1.25 mm')} against {ends(none)} "
+            f"when declared ({ratio('undeclared 1.25 mm', none)} those); 5 mm at {ends('undeclared 5 mm')} "
+            f"against {ends(big)} ({ratio('undeclared 5 mm', big)}; pinv). At 5 mm "
+            f"{wins('undeclared 5 mm')} succeed undeclared and {wins(big)} declared."
+        ),
+        "dropout_stale": (
+            f"dropout ends the first fold and the re-grasp at {ends('dropout 10 %')}, stale frames at "
+            f"{ends('stale 30 %')} (pinv), {ratio('dropout 10 %', none)} and {ratio('stale 30 %', none)} the row "
+            f"without them; {wins('dropout 10 %')} and {wins('stale 30 %')} succeed."
+        ),
+    }
+    gaps, differing = {}, {}
+    for mode in ("qp-paper", "qp-constrained"):
+        per_fault = {}
+        for fault in FAULTS:
+            by_seed = {r["seed"]: r for r in pinv(fault)}
+            worst = 0.0
+            for r in table_cells[(fault, mode)][0]:
+                other = by_seed.get(r["seed"])
+                for p in ("fold", "regrasp_1"):
+                    if other is not None and r.get(p) is not None and other.get(p) is not None:
+                        worst = max(worst, abs(r[p] - other[p]))
+            per_fault[fault] = worst
+        gaps[mode] = max(per_fault.values())
+        differing[mode] = [f for f, gap in per_fault.items() if gap > 1e-6]  # 1e-4 % of the side
+    won = {key: sum(bool(r.get("success")) for r in cell) for key, (cell, _) in table_cells.items()}
+    apart = {
+        mode: max(abs(won[(f, mode)] - won[(f, "pinv")]) for f in FAULTS if (f, mode) in won and (f, "pinv") in won)
+        for mode in ("qp-paper", "qp-constrained")
+    }
+    out["modes"] = (
+        f"Run for run, the paper QP's first fold and re-grasp end within {100 * gaps['qp-paper']:.1e} % of the side "
+        f"of pinv's, the constrained QP's within {100 * gaps['qp-constrained']:.2f} %; in any row their successes "
+        f"differ from pinv's by at most {apart['qp-paper']} and {apart['qp-constrained']}. The constrained QP "
+        f"differs by more than 1e-4 % of the side only in the rows {', '.join(differing['qp-constrained'])}."
+    )
+    return out
+
+
+def write_findings(rows: list[dict[str, Any]]) -> None:
+    """``sensing_<key>.md``, each without a final newline (the page includes them in list items)."""
+    for key, sentence in findings(rows).items():
+        (DOCS / "generated" / f"sensing_{key}.md").write_text(sentence, encoding="utf-8")
 
 
 def main() -> None:
@@ -183,7 +284,8 @@ def main() -> None:
                 out.flush()
                 rows.append(row)
     TABLE.write_text(table(rows), encoding="utf-8")
-    print(f"wrote {TABLE} from {len(rows)} runs")
+    write_findings(rows)
+    print(f"wrote {TABLE} and the findings it quotes from {len(rows)} runs")
 
 
 if __name__ == "__main__":

@@ -156,6 +156,16 @@ def test_prediction_table_and_findings_are_rendered_from_prediction_json() -> No
         assert f'--8<-- "docs/generated/prediction_{key}.md"' in page, key
 
 
+def test_the_sensing_table_and_its_quoted_findings_are_rendered_from_the_runs() -> None:
+    gen = _gen("gen_sensing")
+    rows = [json.loads(line) for line in _page("docs/generated/sensing_runs.jsonl").splitlines() if line.strip()]
+    assert _page("docs/generated/sensing_table.md") == gen.table(rows)
+    page = _page("docs/sensing.md")
+    for key, sentence in gen.findings(rows).items():
+        assert _page(f"docs/generated/sensing_{key}.md") == sentence, key
+        assert f'--8<-- "docs/generated/sensing_{key}.md"' in page, key
+
+
 def test_models_table_is_rendered_from_its_csv_and_runs_what_the_page_says() -> None:
     import csv
 
