@@ -35,6 +35,7 @@ DOCS = Path(__file__).resolve().parent
 DATA = DOCS / "generated" / "loop_study.jsonl"
 TABLE = DOCS / "generated" / "loop_table.md"
 LAGS_TABLE = DOCS / "generated" / "loop_lags_table.md"
+FINDINGS = DOCS / "generated" / "loop_findings.md"
 SIZES = (9, 17, 25, 35, 45)
 #: label -> FoldConfig overrides of the mode
 MODES: dict[str, dict[str, Any]] = {
@@ -140,6 +141,35 @@ def tables(runs: list[dict[str, Any]]) -> tuple[str, str]:
     return "\n".join(rows) + "\n", "\n".join(lags) + "\n"
 
 
+def findings(runs: list[dict[str, Any]]) -> str:
+    """What the Sensing page says of the study, with its numbers: the default against the task as given."""
+
+    def of(scaling: str) -> list[dict[str, Any]]:
+        return [r for r in runs if r["scaling"] == scaling]
+
+    def worst(rs: list[dict[str, Any]], key: str) -> float:
+        return 100 * max(r[p][key] for r in rs for p in ("fold", "regrasp_1"))
+
+    def plane(rs: list[dict[str, Any]]) -> str:
+        ends = [100 * r["to_plane"]["mean"] for r in rs]
+        return f"{min(ends):.2f} to {max(ends):.2f} %"
+
+    scaled, given = of("rigidity"), of("none")
+    commits = sorted({str(r.get("commit")) for r in runs})
+    return (
+        f"With the default scaling, at every size from {min(SIZES)} to {max(SIZES)} and in every mode, the first fold "
+        f"and the re-grasp end at most {worst(scaled, 'mean'):.2f} % of the side off and swing at most "
+        f"{worst(scaled, 'swing'):.3f} % over their last 0.2 s, every robot-held phase at most "
+        f"{100 * max(r[p]['swing'] for r in scaled for p in PHASES):.3f} %; at rest the error after 1 s is at most "
+        f"{100 * max(r['rest']['max'] for r in scaled):.3f} % and changes at most "
+        f"{100 * max(r['rest']['max_change'] for r in scaled):.3f} % from one tick to the next. With the task as "
+        f"given, the first fold and the re-grasp swing up to {worst(given, 'swing'):.2f} % and the error at rest "
+        f"reaches {100 * max(r['rest']['max'] for r in given):.2f} %. The move to the plane ends {plane(scaled)} off "
+        f"with the scaling and {plane(given)} without it. (Commit{'s' if len(commits) > 1 else ''} "
+        f"{', '.join(f'`{c}`' for c in commits)}.)"
+    )
+
+
 def load() -> list[dict[str, Any]]:
     """The runs in the data file (the last of each cell)."""
     if not DATA.exists():
@@ -169,10 +199,12 @@ def main() -> None:
                 out.write(json.dumps(result) + "\n")
                 out.flush()
                 print(result["nodes"], result["mode"], result["scaling"], flush=True)
-    folds, lags = tables(load())
+    runs = load()
+    folds, lags = tables(runs)
     TABLE.write_text(folds, encoding="utf-8")
     LAGS_TABLE.write_text(lags, encoding="utf-8")
-    print(f"wrote {TABLE} and {LAGS_TABLE}")
+    FINDINGS.write_text(findings(runs) + "\n", encoding="utf-8")
+    print(f"wrote {TABLE}, {LAGS_TABLE} and {FINDINGS.name}")
 
 
 if __name__ == "__main__":

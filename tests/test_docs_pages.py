@@ -212,6 +212,8 @@ def test_the_loop_tables_are_what_gen_loop_makes_of_its_data() -> None:
     folds, lags = gen.tables(gen.load())
     assert folds == _page("docs/generated/loop_table.md")
     assert lags == _page("docs/generated/loop_lags_table.md")
+    assert _page("docs/generated/loop_findings.md") == gen.findings(gen.load()) + "\n"
+    assert '--8<-- "docs/generated/loop_findings.md"' in _page("docs/sensing.md")
     cells = {(r["nodes"], r["mode"], r["scaling"]) for r in gen.load()}
     assert cells == {(n, m, s) for n in gen.SIZES for m in gen.MODES for s in gen.SCALINGS}
     page = " ".join(_page("docs/sensing.md").split())
