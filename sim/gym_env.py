@@ -42,14 +42,12 @@ true ones plus the configured noise, ``FoldConfig.noise``, drawn from the genera
 ``A``, ``B``, ``R0``, ``R1`` (m, unit quaternion); ``time`` (1,), the time since the episode's
 start, s.
 
-Rendering: ``render_mode="rgb_array"`` makes :meth:`ScenarioEnv.render` return a (320, 320, 3)
-uint8 picture of the scene now, drawn on the CPU as ``fold.gif`` is (:class:`dr_qp_sim.figures.FrameRenderer`):
-no display is needed.
+Rendering: ``render_mode="rgb_array"`` makes :meth:`ScenarioEnv.render` return a (320, 320, 3) uint8 picture of
+the scene now, drawn on the CPU as ``fold.gif`` is (:class:`dr_qp_sim.figures.FrameRenderer`): no display is needed.
 
-Reward: ``-symmetry_error``, the negative mean distance between each autonomous-side node and the
-mirror image of its user-side partner, m (:meth:`dr_qp.SymmetryTask.error`, on the true
-positions).  The ``info`` and the end of an episode are described in the docs' Gymnasium page
-(``docs/gym.md``) and in :meth:`CollabFoldEnv.step`.
+Reward: ``-symmetry_error``, the negative mean distance between each autonomous-side node and the mirror image
+of its user-side partner, m (:meth:`dr_qp.SymmetryTask.error`, on the true positions).  The ``info`` and the
+end of an episode are described in the docs' Gymnasium page (``docs/gym.md``) and in :meth:`CollabFoldEnv.step`.
 
 Registration: gymnasium 1.x loads no plugin entry points (its ``gymnasium.envs`` plugin system
 was removed in 1.0), so ``import gymnasium`` alone does not know the id.  Either
@@ -72,7 +70,7 @@ import dr_qp
 from .cloth import required_substeps
 from .config import BLOW_UP_SPEED, WORKSPACE, FoldConfig, SimulationBlowUp
 from .engine import Session, controlled_phases
-from .metrics import largest_distance
+from .metrics import fold_quality, largest_distance
 from .scenarios import GYM_SCENARIOS, gym_id, load_scenario
 from .scenarios.base import Outcome
 from .scene import FoldScene
@@ -421,7 +419,8 @@ class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         phase_end = {k: v / side for k, v in st.phase_end_error.items()}
         now = dict(phase_end) if session.done else {**phase_end, session.phase.name: error / side}
         most = max([stretch, *(s for _, s in st.series.stretch)])
-        checks = self.scenario.checks(cfg, Outcome(True, most, spread, side, now, at_end=False))
+        quarter = fold_quality(x, cfg.nodes, side, self._spec.collision_margin)["quarter_error"]
+        checks = self.scenario.checks(cfg, Outcome(True, most, spread, side, now, quarter, at_end=False))
         collisions, contacts, distance = self._contacts()
         return {
             "symmetry_error": error,
@@ -435,6 +434,7 @@ class ScenarioEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "gripper_contacts": contacts,
             "min_obstacle_distance": distance,
             "corner_spread": spread,
+            "quarter_error": quarter,
             "success": bool(all(checks.values())),
             "success_checks": checks,
             "phase_end_symmetry": phase_end,

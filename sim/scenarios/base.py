@@ -60,11 +60,11 @@ class Outcome:
         corner_spread: largest distance between two of the cloth's four corners, m (None: not measured).
         phase_end: symmetry error at the end of each phase that has ended, fraction of the side.
         side: the cloth's side, m.
-        quarter_error: the cloth's ``quarter_error`` at the end
+        quarter_error: the cloth's ``quarter_error`` at the end, or now in an episode
             (:func:`dr_qp_sim.metrics.fold_quality`; None: not measured).
         mirror_quarter_error: the mirror baseline's on the same scene (None: not measured).
         at_end: the run is judged at its end; False (a Gymnasium episode, which ends before the
-            cloth is displayed) leaves out the checks of the cloth's final state.
+            cloth is displayed) leaves out the checks that need the end (the mirror baseline's).
         task: what the scenario adds to the metrics (:meth:`Scenario.task_metrics`; empty for
             the fold's scenarios).
     """

@@ -50,19 +50,22 @@ class FoldScenario(Scenario):
         """The six checks of the fold (the class docstring), by name.
 
         ``completed``, ``stretch_within_limit``, ``symmetry_within_limits``, ``corners_together``,
-        ``folded`` and ``folded_as_the_mirror``.  The last two need the cloth at the end (``outcome.at_end``); without it (a Gymnasium
-        episode) they are left out.  ``folded_as_the_mirror`` is left out when the mirror
-        baseline was not measured (``cfg.mirror_reference=False``), and holds for the mirror
-        baseline itself.
+        ``folded`` and ``folded_as_the_mirror``.  ``folded`` judges the cloth's ``quarter_error``
+        at the end, or as it is now in a Gymnasium episode (``outcome.at_end`` False), which then
+        ends on success only once the cloth is folded twice, not as soon as an agent brings the
+        corners together.  ``folded_as_the_mirror`` needs the end; it is left out
+        in an episode and when the mirror baseline was not measured
+        (``cfg.mirror_reference=False``), and holds for the mirror baseline itself.
         """
         checks = super().checks(cfg, outcome)
         limits = self.symmetry_limits(cfg)
         checks["symmetry_within_limits"] = all(outcome.phase_end.get(k, math.inf) <= v for k, v in limits.items())
         spread = outcome.corner_spread
         checks["corners_together"] = spread is not None and spread <= cfg.corner_tolerance * outcome.side
-        if outcome.at_end:
-            quarter = outcome.quarter_error
+        quarter = outcome.quarter_error
+        if outcome.at_end or quarter is not None:
             checks["folded"] = quarter is not None and quarter <= cfg.quarter_limit
+        if outcome.at_end:
             mirror = outcome.mirror_quarter_error
             if cfg.robot == "mirror":
                 checks["folded_as_the_mirror"] = quarter is not None

@@ -119,7 +119,7 @@ def test_the_storyboard_replayed_as_twists_follows_the_harness_on_its_clock():
     metrics = run_fold(FoldConfig(nodes=7, gif=False), None, progress=False).metrics
     for phase in ("fold", "regrasp_1", "to_plane"):
         assert info["phase_end_symmetry"][phase] == pytest.approx(metrics["phase_symmetry"][phase]["end"], rel=0.02)
-    # at 7 x 7 the fold misses its 6 % limit at the plane (12.7 %, as in run_fold): no success
+    # at 7 x 7 the episode ends on its time limit without success, far from symmetric at the plane
     assert not info["success"] and info["symmetry_error_fraction"] > 0.06
     ref = -info["reference_performance"]
     assert info["normalized_performance"] == pytest.approx(1.0 - info["symmetry_error"] / ref)
@@ -241,3 +241,27 @@ def test_the_loop_is_still_when_nobody_moves(mode):
     late = np.array(errors[100:])
     assert late.max() <= 0.003
     assert np.abs(np.diff(late)).max() <= 0.0005
+
+
+def test_an_episode_succeeds_only_once_the_cloth_is_folded_twice():
+    # with the first fold and the re-grasp within their limits, the corners' meeting alone ended an
+    # episode on success, so an agent that brought the corners together without folding the cloth
+    # succeeded; the cloth's quarter error is judged now too
+    from dr_qp_sim.scenarios import load_scenario
+    from dr_qp_sim.scenarios.base import Outcome
+
+    cfg, fold = FoldConfig(nodes=7, gif=False), load_scenario("fold")
+    ends = {"fold": 0.001, "regrasp_1": 0.001, "to_plane": 0.17}
+
+    def now(quarter):
+        return fold.checks(cfg, Outcome(True, 1.05, 0.01, 0.5, ends, quarter, at_end=False))
+
+    assert now(0.30)["folded"] is False and not all(now(0.30).values())  # corners together, not folded
+    assert all(now(0.07).values()) and "folded_as_the_mirror" not in now(0.07)
+    assert "folded" not in now(None)  # nothing measured: the check is left out, as before
+    # the environment measures it every step and reports it
+    env = CollabFoldEnv(nodes=5)
+    _, info = env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(12))
+    env.close()
+    assert 0.0 <= info["quarter_error"] < 1.0 and "folded" in info["success_checks"]
