@@ -166,6 +166,15 @@ def test_the_sensing_table_and_its_quoted_findings_are_rendered_from_the_runs() 
         assert f'--8<-- "docs/generated/sensing_{key}.md"' in page, key
 
 
+def test_the_gym_table_is_rendered_from_its_json() -> None:
+    gen = _gen("gen_gym")
+    rows = json.loads(_page("docs/generated/gym.json"))
+    assert _table_part(_page("docs/generated/gym_table.md")) == gen.gym_table(rows)
+    assert _page("docs/generated/gym_findings.md") == gen.findings(rows) + "\n"
+    assert [(r["nodes"], r["noise"], r["agent"]) for r in rows] == list(gen.EPISODES)
+    assert '--8<-- "docs/generated/gym_table.md"' in _page("docs/gym.md")
+
+
 def test_models_table_is_rendered_from_its_csv_and_runs_what_the_page_says() -> None:
     import csv
 
