@@ -22,6 +22,8 @@ from datetime import date
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
 GENERATED = DOCS / "generated"
@@ -42,18 +44,13 @@ TREATMENTS: tuple[tuple[str, str, dict[str, Any]], ...] = (
 
 
 def controller(key: str, k: float) -> dict[str, Any]:
-    """The ``FoldConfig.controller`` overrides of one cell: the treatment's changes and its k."""
+    """The ``FoldConfig.controller`` of one cell: the treatment's changes (the paper: its whole preset) and its k."""
     sys.path.insert(0, str(ROOT))
     from dr_qp import ControllerConfig
 
-    ks = {"k_trans": k, "k_rot": k}
     if key == "paper":
-        base, paper = ControllerConfig(), ControllerConfig.paper()
-        changed = {
-            f: getattr(paper, f) for f in ControllerConfig.field_names() if getattr(paper, f) != getattr(base, f)
-        }
-        return {**changed, **ks}
-    return {**dict(next(ch for name, _, ch in TREATMENTS if name == key)), **ks}
+        return ControllerConfig.paper(k_trans=k, k_rot=k).to_dict()
+    return {**next(ch for name, _, ch in TREATMENTS if name == key), "k_trans": k, "k_rot": k}
 
 
 def jobs(nodes: int) -> list[tuple[str, dict[str, Any]]]:
@@ -67,14 +64,10 @@ def jobs(nodes: int) -> list[tuple[str, dict[str, Any]]]:
 
 def configs(nodes: int = 25) -> dict[str, Any]:
     """``{key: FoldConfig}`` of every run (what the docs test compares with the page)."""
-    sys.path.insert(0, str(ROOT))
-    from dr_qp_sim.experiment import FoldConfig
+    sys.path.insert(0, str(DOCS))
+    from gen_tables import fold_configs
 
-    out = {}
-    for key, kwargs in jobs(nodes):
-        kwargs = dict(kwargs)
-        out[key] = FoldConfig.from_mode(kwargs.pop("mode"), gif=False, **kwargs)
-    return out
+    return fold_configs(jobs(nodes))
 
 
 def _pct(x: float | None) -> str:
@@ -118,12 +111,8 @@ def findings(results: dict[str, dict[str, Any]]) -> str:
     def spin(key: str, k: float) -> str:
         return f"{results[f'{key}/k{k:g}']['max_angular_speed']:.2f} rad/s"
 
-    weighted = [f"{key}/k{k:g}" for key in ("l0.25-clamp", "l0.5-clamp", "l1-clamp") for k in KS]
-    spread = max(
-        max(_end(results, f"{key}/k{k:g}") for key in ("l0.25-clamp", "l0.5-clamp", "l1-clamp"))
-        - min(_end(results, f"{key}/k{k:g}") for key in ("l0.25-clamp", "l0.5-clamp", "l1-clamp"))
-        for k in KS
-    )
+    clamped = ("l0.25-clamp", "l0.5-clamp", "l1-clamp")  # the length scale under the reference's clamp
+    spread = max(np.ptp([_end(results, f"{key}/k{k:g}") for key in clamped]) for k in KS)
     folded = [key for key in results if results[key]["success"]]
     plane = [_end(results, key, "to_plane") for key in folded]
     return (
@@ -135,7 +124,7 @@ def findings(results: dict[str, dict[str, Any]]) -> str:
         f"up to {spin('l0-limited', 20)}. Translation-only grippers end it at {end('none', 20)} and "
         f"{end('none', 14)}, and the defaults at {end('defaults', 20)} and {end('defaults', 14)}, turning at up to "
         f"{spin('defaults', 20)}: the weight keeps the grippers from turning at their limit. Between 0.25 and "
-        f"1.0 m (under the clamp, {len(weighted)} runs) the length scale moves the first fold's end by at most "
+        f"1.0 m (under the clamp, {len(clamped) * len(KS)} runs) the length scale moves the first fold's end by at most "
         f"{100 * spread:.2f} % of the side at either k. The move to the plane ends {100 * min(plane):.2f} to "
         f"{100 * max(plane):.2f} % off in the {len(folded)} runs that succeed."
     )

@@ -75,16 +75,21 @@ def fold_controller(**changes: Any) -> dict[str, Any]:
     return {**FoldConfig().controller, **changes}
 
 
-def configs(nodes: int = 25) -> dict[str, Any]:
-    """``{key: FoldConfig}`` of every run the tables need (what the docs test compares with the pages)."""
+def fold_configs(todo: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
+    """``{key: FoldConfig}`` of jobs in the form of :func:`run_fold_metrics` (what the docs tests compare with the pages)."""
     sys.path.insert(0, str(ROOT))
     from dr_qp_sim.experiment import FoldConfig
 
     out = {}
-    for key, kwargs in jobs(nodes):
+    for key, kwargs in todo:
         kwargs = dict(kwargs)
         out[key] = FoldConfig.from_mode(kwargs.pop("mode"), gif=False, **kwargs)
     return out
+
+
+def configs(nodes: int = 25) -> dict[str, Any]:
+    """``{key: FoldConfig}`` of every run the tables need."""
+    return fold_configs(jobs(nodes))
 
 
 def jobs(nodes: int) -> list[tuple[str, dict[str, Any]]]:
